@@ -45,7 +45,7 @@ def is_mutually_non_dominated(f):
     ('inertia', (0.5, 0.1)), ('cognitive', (1.0,)), ('social', (-1.0, 1.0)),
     ('velocity_clamp', 0.0), ('mutation', 'gaussian'), ('mutation_probability', 1.5),
     ('epsilon', -0.1), ('epsilon', (0.1, 0.1, 0.1)), ('constriction', 1),
-    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'),
+    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchors', -1), ('anchors', 13),
 ])
 def test_invalid_settings_name_the_field(field, bad):
     with pytest.raises(ValueError, match=f'MOPSOSettings.{field}'):
@@ -201,6 +201,44 @@ def test_particles_restarted_at_their_leader_always_mutate_a_variable():
         others = x[np.arange(len(x)) % 3 != 1]
         assert np.all(np.count_nonzero(others[:, None, :] != archive[None, :, :],
                                        axis=2).min(axis=1) > 1)  # flown, not restarted
+
+
+def test_anchors_follow_and_remember_the_best_in_their_objective():
+    """The last 2 x 3 particles anchor f1, f2, f1, f2, f1, f2: their leader is the archive's
+    best member in that objective, their personal best the best position they met in it
+    (a position as good replaces it, as in OMOPSO)."""
+    s = small(anchors=3)
+    swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
+    objective = np.array([-1] * 14 + [0, 1] * 3)
+    met = {}  # particle -> every (f, x) it evaluated
+    for _ in range(10):
+        x = swarm.ask()
+        f = ZDT1(x)
+        for i in range(20):
+            met.setdefault(i, []).append((f[i], x[i]))
+        swarm.tell(f)
+        leaders, archive = swarm.snapshot()['leaders'], swarm.archive_objectives
+        for i in range(14, 20):
+            j = objective[i]
+            assert leaders[i] == np.argmin(archive[:, j])
+            # ties replace, as in OMOPSO: the last of the best
+            best_f, best_x = min(reversed(met[i]), key=lambda pair: pair[0][j])
+            assert np.array_equal(swarm.personal_best_positions[i], best_x)
+    # the others keep OMOPSO's rules: some personal best is not the best of its first objective
+    assert any(swarm.personal_best_objectives[i][0] > min(f[0] for f, _ in met[i]) for i in range(14))
+
+
+def test_anchors_fly_without_turbulence():
+    """With flight switched off (no inertia, no attraction), only turbulence moves particles."""
+    s = small(anchors=2, inertia=(0.0, 0.0), cognitive=(0.0, 0.0), social=(0.0, 1e-300),
+              mutation_probability=1.0, turbulence_at_leader=False)
+    swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
+    x0 = swarm.ask()
+    swarm.tell(ZDT1(x0))
+    x1 = swarm.ask()
+    moved = np.any(x1 != x0, axis=1)
+    assert not moved[16:].any()  # the four anchors stayed
+    assert moved[:16][np.arange(16) % 3 != 2].all()  # every mutated particle moved
 
 
 def test_the_published_omopso_configuration():

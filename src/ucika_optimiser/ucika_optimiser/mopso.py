@@ -61,6 +61,16 @@ available as an option:
   four times further from the front than NSGA-II's population.
 * Personal best: replaced by the new position unless the personal best
   dominates it [1].
+* Anchors (``anchors``, default 0; not in OMOPSO): the last ``anchors * M``
+  particles are split among the objectives, and each searches its objective
+  alone, like the one-swarm-per-objective scheme of VEPSO (Parsopoulos and
+  Vrahatis [9]) inside the multi-objective swarm: its leader is the archive
+  member best in that objective, its personal best is replaced only by a
+  position better in that objective (Deb's rules on that objective), and it
+  flies without turbulence. What it finds enters the archive like any other
+  evaluation. The crowding tournament spreads the leaders over the whole
+  front, so a front's ends are refined less than by a run aimed at one of
+  them; anchors put part of the same budget on the ends.
 
 Constraints and failures follow Deb's rules [7], as in ``ucika_optimiser.pso``:
 a feasible point with finite objectives beats any infeasible one; among
@@ -116,6 +126,9 @@ References
     pp. 311-338, 2000.
 [8] E. Zitzler, M. Laumanns and L. Thiele, "SPEA2: Improving the strength
     Pareto evolutionary algorithm", TIK-Report 103, ETH Zurich, 2001.
+[9] K. E. Parsopoulos and M. N. Vrahatis, "Particle swarm optimization
+    method in multiobjective problems", Proceedings of the 2002 ACM
+    Symposium on Applied Computing (SAC 2002), pp. 603-607, 2002.
 
 Defaults (``MOPSOSettings()``), chosen with benchmarks/bench_mopso.py on
 ZDT1-3 and DTLZ2 at 5 000 and 25 000 evaluations against pymoo's NSGA-II:
@@ -201,6 +214,9 @@ class MOPSOSettings:
             coordinate hit a wall, in [-1, 1] (-1 in jMetal's OMOPSO).
         epsilon: None, or the epsilon of epsilon-dominance for archive
             admission, in objective units, a number or one per objective (>= 0).
+        anchors: particles per objective that search that objective alone
+            (the last ``anchors * M`` particles; see "Anchors" in the module
+            docstring); 0 (the default, OMOPSO) for none.
         seed: of the PCG64 generator.
     """
 
@@ -223,6 +239,7 @@ class MOPSOSettings:
     archive_truncation: str = 'nearest'
     wall_velocity_factor: float = 0.0
     epsilon: Optional[float | tuple] = None
+    anchors: int = 0
     seed: int = 0
 
     def __post_init__(self):
@@ -232,6 +249,8 @@ class MOPSOSettings:
         for field in ('n_particles', 'n_iterations', 'archive_size', 'polynomial_period'):
             if not _is_int(getattr(self, field)) or getattr(self, field) < 1:
                 fail(field, 'must be an integer >= 1')
+        if not _is_int(self.anchors) or self.anchors < 0:
+            fail('anchors', 'must be an integer >= 0')
         if not _is_int(self.seed) or self.seed < 0:
             fail('seed', 'must be a non-negative integer')
         try:
@@ -242,6 +261,9 @@ class MOPSOSettings:
                                       for d in directions):
             fail('directions', f'needs two or more entries, each one of {DIRECTIONS}')
         object.__setattr__(self, 'directions', directions)
+        if self.anchors * len(directions) > self.n_particles:
+            fail('anchors', f'{len(directions)} objectives x {self.anchors} anchors exceed '
+                 f'the {self.n_particles} particles')
         for field in ('inertia', 'cognitive', 'social'):
             value = getattr(self, field)
             try:
@@ -459,6 +481,10 @@ class MultiObjectiveSwarm:
         self._archive_score = np.empty((0, m))
         self._archive_crowding = np.empty(0)
         self._leaders = np.full(n, -1)
+        # objective each particle anchors, -1 for the rest
+        self._anchor_objective = np.full(n, -1)
+        first_anchor = n - settings.anchors * m
+        self._anchor_objective[first_anchor:] = np.arange(n - first_anchor) % m
         self._iteration = 0
         self._last: Optional[dict] = None
 
@@ -579,6 +605,14 @@ class MultiObjectiveSwarm:
         # OMOPSO: the new position replaces the personal best unless dominated by it.
         keep = self._dominates(self._pbest_class, self._pbest_violation, self._pbest_score,
                                cls, violation, score)
+        anchored = self._anchor_objective >= 0
+        if anchored.any():  # an anchor keeps the better one in its own objective
+            j = self._anchor_objective[anchored]
+            rows = np.flatnonzero(anchored)
+            keep[anchored] = self._dominates(
+                self._pbest_class[anchored], self._pbest_violation[anchored],
+                self._pbest_score[rows, j][:, None], cls[anchored], violation[anchored],
+                score[rows, j][:, None])
         replace = ~keep
         self._pbest_x[replace] = x[replace]
         self._pbest_score[replace] = score[replace]
@@ -704,7 +738,12 @@ class MultiObjectiveSwarm:
         pair = np.minimum((draws * size).astype(np.int64), size - 1)
         a, b = pair[:, 0], pair[:, 1]
         crowd = self._archive_crowding
-        return np.where(crowd[b] > crowd[a], b, a)
+        leaders = np.where(crowd[b] > crowd[a], b, a)
+        anchored = self._anchor_objective >= 0
+        # an anchor follows the archive's best member in its objective
+        best = np.argmin(self._archive_score, axis=0)
+        leaders[anchored] = best[self._anchor_objective[anchored]]
+        return leaders
 
     def _move(self) -> None:
         s, x, v = self._settings, self._x, self._v
@@ -753,16 +792,17 @@ class MultiObjectiveSwarm:
         """Particles that turbulence_at_leader moves onto their leader, shape (n,) bool:
         the non-uniform third for "omopso", the polynomial group otherwise."""
         if self._settings.mutation == 'omopso':
-            return np.arange(n) % 3 == 1
+            return (np.arange(n) % 3 == 1) & (self._anchor_objective < 0)
         return self._mutation_group(n)
 
     def _mutation_group(self, n: int) -> np.ndarray:
         """Particles subject to turbulence, shape (n,) bool."""
         index = np.arange(n)
+        free = self._anchor_objective < 0  # anchors only fly
         if self._settings.mutation == 'omopso':
-            return index % 3 != 2
+            return (index % 3 != 2) & free
         if self._settings.mutation == 'polynomial':
-            return index % self._settings.polynomial_period == 0
+            return (index % self._settings.polynomial_period == 0) & free
         return np.zeros(n, dtype=bool)
 
     def _mutate(self, x: np.ndarray) -> np.ndarray:
