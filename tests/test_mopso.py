@@ -45,7 +45,7 @@ def is_mutually_non_dominated(f):
     ('inertia', (0.5, 0.1)), ('cognitive', (1.0,)), ('social', (-1.0, 1.0)),
     ('velocity_clamp', 0.0), ('mutation', 'gaussian'), ('mutation_probability', 1.5),
     ('epsilon', -0.1), ('epsilon', (0.1, 0.1, 0.1)), ('constriction', 1),
-    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchors', -1), ('anchors', 13),
+    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchors', -1), ('anchors', 13), ('init_attempts', -1),
 ])
 def test_invalid_settings_name_the_field(field, bad):
     with pytest.raises(ValueError, match=f'MOPSOSettings.{field}'):
@@ -114,6 +114,25 @@ def test_initial_positions_start_the_first_particles():
     assert np.array_equal(seeded.ask()[2:], plain.ask()[2:])
     with pytest.raises(ValueError, match='k <= 20'):
         MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(), initial_positions=np.zeros((21, 10)))
+
+
+def test_init_attempts_redraw_infeasible_initial_positions_but_keep_given_ones():
+    def violation(x):  # feasible only where x0 < 0.1: nine in ten random positions break it
+        return np.maximum(0.0, x[:, 0] - 0.1)
+
+    given = np.full((1, 10), 0.9)
+    plain = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(), constraint=violation,
+                                initial_positions=given)
+    redrawn = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(init_attempts=100),
+                                  constraint=violation, initial_positions=given)
+    x0, x1 = plain.ask(), redrawn.ask()
+    assert np.count_nonzero(violation(x0) > 0) > 10  # OMOPSO's uniform start
+    assert np.array_equal(x1[0], given[0]) and np.all(violation(x1[1:]) == 0)
+    feasible = violation(x0) == 0
+    assert np.array_equal(x1[feasible], x0[feasible])  # feasible draws are kept
+    again = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(init_attempts=100),
+                                constraint=violation, initial_positions=given)
+    assert np.array_equal(again.ask(), x1)
 
 
 # ------------------------------------------------------------------ archive
@@ -229,16 +248,19 @@ def test_anchors_follow_and_remember_the_best_in_their_objective():
 
 
 def test_anchors_fly_without_turbulence():
-    """With flight switched off (no inertia, no attraction), only turbulence moves particles."""
-    s = small(anchors=2, inertia=(0.0, 0.0), cognitive=(0.0, 0.0), social=(0.0, 1e-300),
-              mutation_probability=1.0, turbulence_at_leader=False)
-    swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
+    """Each anchor is told the best value of its objective, so it is its own leader and personal
+    best with no velocity yet: it stays, while every particle in a turbulence group moves."""
+    s = MOPSOSettings(n_particles=8, n_iterations=3, archive_size=10, anchors=1,
+                      mutation_probability=1.0)
+    swarm = MultiObjectiveSwarm(np.zeros(3), np.ones(3), s)
     x0 = swarm.ask()
-    swarm.tell(ZDT1(x0))
+    f = np.array([[1.0, 5.0]] * 6 + [[0.0, 9.0], [9.0, 0.0]])  # particle 6 best in f1, 7 in f2
+    swarm.tell(f)
     x1 = swarm.ask()
-    moved = np.any(x1 != x0, axis=1)
-    assert not moved[16:].any()  # the four anchors stayed
-    assert moved[:16][np.arange(16) % 3 != 2].all()  # every mutated particle moved
+    leaders = swarm.snapshot()['leaders'][6:]
+    assert np.array_equal(swarm.archive_positions[leaders], x0[6:])
+    assert np.array_equal(x1[6:], x0[6:])
+    assert np.all(np.any(x1[:6] != x0[:6], axis=1)[np.arange(6) % 3 != 2])
 
 
 def test_the_published_omopso_configuration():

@@ -67,7 +67,12 @@ available as an option:
   Vrahatis [9]) inside the multi-objective swarm: its leader is the archive
   member best in that objective, its personal best is replaced only by a
   position better in that objective (Deb's rules on that objective), and it
-  flies without turbulence. What it finds enters the archive like any other
+  flies without turbulence, with the single-objective flight of
+  ``ucika_optimiser.pso``'s defaults (the paper's PSO: per-dimension
+  ``r1, r2``, ``w`` falling linearly from 0.9 to 0.4 over the run,
+  ``c1 = c2 = 1.49``, speed clamped to 20% of the range; ``ANCHOR_*``):
+  OMOPSO's flight, with its low inertia and one ``r`` per particle, let a
+  few anchors collapse onto their leader. What it finds enters the archive like any other
   evaluation. The crowding tournament spreads the leaders over the whole
   front, so a front's ends are refined less than by a run aimed at one of
   them; anchors put part of the same budget on the ends.
@@ -91,11 +96,19 @@ velocity is a displacement per iteration); objectives in their own units;
 ``n`` particles, ``d`` variables, ``M`` objectives (2 or more; tested with
 2 and 3).
 
+Initial positions: uniform in the box; with a constraint and
+``init_attempts`` (default 0; not in OMOPSO), a random initial position that
+breaks it is drawn again, up to ``init_attempts`` times, as in
+``ucika_optimiser.pso``: where most of the box is infeasible (seven in eight
+of the fish's designs break the amplitude limit or span > chord) a swarm
+that starts uniformly spends its first iterations finding the feasible part.
+
 Determinism: a single ``numpy.random.Generator(PCG64(seed))``; draws, in
-order, initial positions ``(n, d)``, then per move: ``(n, 5)`` for
+order, initial positions ``(n, d)`` (then ``(k, d)`` for the k initial
+positions re-drawn, per attempt), then per move: ``(n, 5)`` for
 ``W, C1, C2, r1, r2``, ``(n, 2)`` for the tournaments, and (unless mutation is
 "none") three ``(n, d)`` matrices for the mutation. The number of draws never
-depends on the values told, so the same seed and values reproduce
+depends on the values told (the re-draws depend only on the constraint at the start), so the same seed and values reproduce
 bit-identical runs, and a killed run is resumed by replaying the recorded
 objectives (``MultiObjectiveSwarm.replay``). Initial velocities are zero [6].
 
@@ -164,6 +177,11 @@ __all__ = [
 DIRECTIONS = ('maximise', 'minimise')
 MUTATIONS = ('omopso', 'polynomial', 'none')
 TRUNCATIONS = ('crowding', 'nearest')
+#: The anchors' flight, ucika_optimiser.pso's defaults (the paper's PSO): inertia falling
+#: linearly from 0.9 to 0.4 over the run, c1 = c2 = 1.49, speed clamped to 20% of the range.
+ANCHOR_INERTIA = (0.9, 0.4)
+ANCHOR_ACCELERATION = 1.49
+ANCHOR_VELOCITY_CLAMP = 0.2
 
 # Ranking classes (lower is better), as in ucika_optimiser.pso.
 _FEASIBLE, _INFEASIBLE, _FAILED = 0, 1, 2
@@ -217,6 +235,9 @@ class MOPSOSettings:
         anchors: particles per objective that search that objective alone
             (the last ``anchors * M`` particles; see "Anchors" in the module
             docstring); 0 (the default, OMOPSO) for none.
+        init_attempts: re-draws of a random initial position that breaks the
+            constraint (the least violating draw is kept); 0 (the default,
+            OMOPSO) keeps the first draw.
         seed: of the PCG64 generator.
     """
 
@@ -240,6 +261,7 @@ class MOPSOSettings:
     wall_velocity_factor: float = 0.0
     epsilon: Optional[float | tuple] = None
     anchors: int = 0
+    init_attempts: int = 0
     seed: int = 0
 
     def __post_init__(self):
@@ -249,8 +271,9 @@ class MOPSOSettings:
         for field in ('n_particles', 'n_iterations', 'archive_size', 'polynomial_period'):
             if not _is_int(getattr(self, field)) or getattr(self, field) < 1:
                 fail(field, 'must be an integer >= 1')
-        if not _is_int(self.anchors) or self.anchors < 0:
-            fail('anchors', 'must be an integer >= 0')
+        for field in ('anchors', 'init_attempts'):
+            if not _is_int(getattr(self, field)) or getattr(self, field) < 0:
+                fail(field, 'must be an integer >= 0')
         if not _is_int(self.seed) or self.seed < 0:
             fail('seed', 'must be a non-negative integer')
         try:
@@ -471,6 +494,7 @@ class MultiObjectiveSwarm:
         self._x = self._lower + self._rng.random((n, d)) * self._range
         given = self._validated_initial_positions(initial_positions, n, d)
         self._x[:given.shape[0]] = given
+        self._resample_infeasible(given.shape[0])
         self._v = np.zeros((n, d))
 
         self._pbest_x = self._x.copy()
@@ -501,6 +525,26 @@ class MultiObjectiveSwarm:
         if not np.all(np.isfinite(given)):
             raise ValueError('initial_positions must be finite')
         return np.clip(given, self._lower, self._upper)
+
+    def _resample_infeasible(self, given: int) -> None:
+        """Re-draw the random initial positions that break the constraint, at most
+        ``init_attempts`` times each, keeping the least violating draw (as ucika_optimiser.pso)."""
+        if self._constraint is None or self._settings.init_attempts == 0:
+            return
+        n, d = self._x.shape
+        violation = self._violations(self._x)
+        violation[:given] = 0.0  # given positions are kept, feasible or not
+        for _ in range(self._settings.init_attempts):
+            bad = np.flatnonzero(violation > 0)
+            if bad.size == 0:
+                break
+            trial = self._lower + self._rng.random((bad.size, d)) * self._range
+            candidate = self._x.copy()
+            candidate[bad] = trial
+            trial_violation = self._violations(candidate)[bad]
+            better = trial_violation < violation[bad]
+            self._x[bad[better]] = trial[better]
+            violation[bad[better]] = trial_violation[better]
 
     def _violations(self, x: np.ndarray) -> np.ndarray:
         if self._constraint is None:
@@ -750,6 +794,12 @@ class MultiObjectiveSwarm:
         n, d = x.shape
         coefficients = self._rng.random((n, 5))
         tournament = self._rng.random((n, 2))
+        # the mutation's three (n, d) draws; an anchor never mutates, so its rows of the last
+        # two serve as its per-dimension r1, r2
+        draws = ([self._rng.random((n, d)) for _ in range(3)] if s.mutation != 'none'
+                 else [None] + [self._rng.random((n, d)) for _ in range(2)] if s.anchors
+                 else None)
+        v_old = v
 
         def spread(pair, u):
             return pair[0] + (pair[1] - pair[0]) * u
@@ -776,6 +826,9 @@ class MultiObjectiveSwarm:
             v = chi * v
         if self._vmax is not None:
             v = np.clip(v, -self._vmax, self._vmax)
+        anchored = (self._anchor_objective >= 0)[:, None]
+        if s.anchors:
+            v = np.where(anchored, self._anchor_velocity(x, v_old, guide, draws[1], draws[2]), v)
         x = x + v
         out = (x < self._lower) | (x > self._upper)
         x = np.clip(x, self._lower, self._upper)
@@ -785,8 +838,18 @@ class MultiObjectiveSwarm:
             x = np.where(restart, guide, x)
             v = np.where(restart, 0.0, v)
         if s.mutation != 'none':
-            x = self._mutate(x)
+            x = self._mutate(x, *draws)
         self._x, self._v = x, v
+
+    def _anchor_velocity(self, x, v, guide, r1, r2) -> np.ndarray:
+        """The single-objective flight of ucika_optimiser.pso's defaults (see "Anchors"), shape (n, d)."""
+        start, end = ANCHOR_INERTIA
+        updates = self._settings.n_iterations - 1  # this move follows tell number self._iteration
+        w = start if updates <= 1 else start + (end - start) * (self._iteration - 1) / (updates - 1)
+        v = (w * v + ANCHOR_ACCELERATION * r1 * (self._pbest_x - x)
+             + ANCHOR_ACCELERATION * r2 * (guide - x))
+        vmax = ANCHOR_VELOCITY_CLAMP * self._range
+        return np.clip(v, -vmax, vmax)
 
     def _restart_group(self, n: int) -> np.ndarray:
         """Particles that turbulence_at_leader moves onto their leader, shape (n,) bool:
@@ -805,13 +868,12 @@ class MultiObjectiveSwarm:
             return (index % self._settings.polynomial_period == 0) & free
         return np.zeros(n, dtype=bool)
 
-    def _mutate(self, x: np.ndarray) -> np.ndarray:
+    def _mutate(self, x: np.ndarray, draw: np.ndarray, u: np.ndarray,
+                side: np.ndarray) -> np.ndarray:
+        """Turbulence of positions x (n, d), from three (n, d) uniform draws."""
         s = self._settings
         n, d = x.shape
-        draw = self._rng.random((n, d))
         hit = draw < self._mutation_probability
-        u = self._rng.random((n, d))
-        side = self._rng.random((n, d))
         index = np.arange(n)[:, None]
         lo, hi, span = self._lower, self._upper, self._range
         if s.mutation == 'omopso':
