@@ -45,7 +45,7 @@ def is_mutually_non_dominated(f):
     ('inertia', (0.5, 0.1)), ('cognitive', (1.0,)), ('social', (-1.0, 1.0)),
     ('velocity_clamp', 0.0), ('mutation', 'gaussian'), ('mutation_probability', 1.5),
     ('epsilon', -0.1), ('epsilon', (0.1, 0.1, 0.1)), ('constriction', 1),
-    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchors', -1), ('anchors', 13), ('init_attempts', -1),
+    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchor_share', -0.1), ('anchor_share', 1.5), ('init_attempts', -1),
 ])
 def test_invalid_settings_name_the_field(field, bad):
     with pytest.raises(ValueError, match=f'MOPSOSettings.{field}'):
@@ -226,7 +226,8 @@ def test_anchors_follow_and_remember_the_best_in_their_objective():
     """The last 2 x 3 particles anchor f1, f2, f1, f2, f1, f2: their leader is the archive's
     best member in that objective, their personal best the best position they met in it
     (a position as good replaces it, as in OMOPSO)."""
-    s = small(anchors=3)
+    s = small(anchor_share=0.3)
+    assert s.anchors == 3
     swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
     objective = np.array([-1] * 14 + [0, 1] * 3)
     met = {}  # particle -> every (f, x) it evaluated
@@ -250,7 +251,7 @@ def test_anchors_follow_and_remember_the_best_in_their_objective():
 def test_anchors_fly_without_turbulence():
     """Each anchor is told the best value of its objective, so it is its own leader and personal
     best with no velocity yet: it stays, while every particle in a turbulence group moves."""
-    s = MOPSOSettings(n_particles=8, n_iterations=3, archive_size=10, anchors=1,
+    s = MOPSOSettings(n_particles=8, n_iterations=3, archive_size=10, anchor_share=0.25,
                       mutation_probability=1.0)
     swarm = MultiObjectiveSwarm(np.zeros(3), np.ones(3), s)
     x0 = swarm.ask()
@@ -376,21 +377,25 @@ def test_same_seed_gives_bit_identical_runs(mutation):
     assert not np.array_equal(xa[0], xc[0]) and not np.array_equal(xa[-1], xc[-1])
 
 
-def test_replay_reproduces_the_archive_and_continues_identically():
+@pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5, 'init_attempts': 50}])
+def test_replay_reproduces_the_archive_and_continues_identically(changes):
     rng = np.random.default_rng(5)
     noise = 0.01 * rng.normal(size=(30, 20, 2))  # objectives need not be a function of x
 
     def objectives(x, k):
         return ZDT1(x) + noise[k]
 
-    s = small()
-    original = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
+    def violation(x):
+        return np.maximum(0.0, x[:, 0] + x[:, 1] - 1.2)
+
+    s = small(**changes)
+    original = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s, constraint=violation)
     asked, told = [], []
     for k in range(12):
         asked.append(original.ask())
         told.append(objectives(asked[-1], k))
         original.tell(told[-1])
-    resumed = MultiObjectiveSwarm.replay(ZDT1.lower, ZDT1.upper, s, told,
+    resumed = MultiObjectiveSwarm.replay(ZDT1.lower, ZDT1.upper, s, told, constraint=violation,
                                          positions_sequence=asked)
     assert np.array_equal(resumed.archive_positions, original.archive_positions)
     assert np.array_equal(resumed.archive_objectives, original.archive_objectives)
@@ -403,7 +408,7 @@ def test_replay_reproduces_the_archive_and_continues_identically():
     assert np.array_equal(resumed.archive_objectives, original.archive_objectives)
     with pytest.raises(ValueError, match='iteration 0'):
         MultiObjectiveSwarm.replay(ZDT1.lower, ZDT1.upper, s.replace(seed=9), told,
-                                   positions_sequence=asked)
+                                   constraint=violation, positions_sequence=asked)
 
 
 # ------------------------------------------------- against NSGA-II (pymoo)

@@ -61,8 +61,9 @@ available as an option:
   four times further from the front than NSGA-II's population.
 * Personal best: replaced by the new position unless the personal best
   dominates it [1].
-* Anchors (``anchors``, default 0; not in OMOPSO): the last ``anchors * M``
-  particles are split among the objectives, and each searches its objective
+* Anchors (``anchor_share``, default 0; not in OMOPSO): the last
+  ``anchors * M`` particles (``anchors = floor(anchor_share * n) // M``) are
+  split among the objectives, and each searches its objective
   alone, like the one-swarm-per-objective scheme of VEPSO (Parsopoulos and
   Vrahatis [9]) inside the multi-objective swarm: its leader is the archive
   member best in that objective, its personal best is replaced only by a
@@ -107,10 +108,12 @@ Determinism: a single ``numpy.random.Generator(PCG64(seed))``; draws, in
 order, initial positions ``(n, d)`` (then ``(k, d)`` for the k initial
 positions re-drawn, per attempt), then per move: ``(n, 5)`` for
 ``W, C1, C2, r1, r2``, ``(n, 2)`` for the tournaments, and (unless mutation is
-"none") three ``(n, d)`` matrices for the mutation. The number of draws never
-depends on the values told (the re-draws depend only on the constraint at the start), so the same seed and values reproduce
-bit-identical runs, and a killed run is resumed by replaying the recorded
-objectives (``MultiObjectiveSwarm.replay``). Initial velocities are zero [6].
+"none") three ``(n, d)`` matrices for the mutation (with mutation "none" and
+anchors, two for the anchors' ``r1, r2``). The number of draws never depends
+on the values told (the re-draws only on the constraint at the start), so
+the same seed and values reproduce bit-identical runs, and a killed run is
+resumed by replaying the recorded objectives (``MultiObjectiveSwarm.replay``).
+Initial velocities are zero [6].
 
 References
 ----------
@@ -232,9 +235,9 @@ class MOPSOSettings:
             coordinate hit a wall, in [-1, 1] (-1 in jMetal's OMOPSO).
         epsilon: None, or the epsilon of epsilon-dominance for archive
             admission, in objective units, a number or one per objective (>= 0).
-        anchors: particles per objective that search that objective alone
-            (the last ``anchors * M`` particles; see "Anchors" in the module
-            docstring); 0 (the default, OMOPSO) for none.
+        anchor_share: the share of the particles that anchor the objectives,
+            ``floor(anchor_share * n) // M`` per objective, the last ones (see
+            "Anchors" in the module docstring); 0 (the default, OMOPSO) for none.
         init_attempts: re-draws of a random initial position that breaks the
             constraint (the least violating draw is kept); 0 (the default,
             OMOPSO) keeps the first draw.
@@ -260,7 +263,7 @@ class MOPSOSettings:
     archive_truncation: str = 'nearest'
     wall_velocity_factor: float = 0.0
     epsilon: Optional[float | tuple] = None
-    anchors: int = 0
+    anchor_share: float = 0.0
     init_attempts: int = 0
     seed: int = 0
 
@@ -271,9 +274,10 @@ class MOPSOSettings:
         for field in ('n_particles', 'n_iterations', 'archive_size', 'polynomial_period'):
             if not _is_int(getattr(self, field)) or getattr(self, field) < 1:
                 fail(field, 'must be an integer >= 1')
-        for field in ('anchors', 'init_attempts'):
-            if not _is_int(getattr(self, field)) or getattr(self, field) < 0:
-                fail(field, 'must be an integer >= 0')
+        if not _is_int(self.init_attempts) or self.init_attempts < 0:
+            fail('init_attempts', 'must be an integer >= 0')
+        if not _is_real(self.anchor_share) or not 0.0 <= self.anchor_share <= 1.0:
+            fail('anchor_share', 'must be a number in [0, 1]')
         if not _is_int(self.seed) or self.seed < 0:
             fail('seed', 'must be a non-negative integer')
         try:
@@ -284,9 +288,6 @@ class MOPSOSettings:
                                       for d in directions):
             fail('directions', f'needs two or more entries, each one of {DIRECTIONS}')
         object.__setattr__(self, 'directions', directions)
-        if self.anchors * len(directions) > self.n_particles:
-            fail('anchors', f'{len(directions)} objectives x {self.anchors} anchors exceed '
-                 f'the {self.n_particles} particles')
         for field in ('inertia', 'cognitive', 'social'):
             value = getattr(self, field)
             try:
@@ -343,6 +344,11 @@ class MOPSOSettings:
     @property
     def n_objectives(self) -> int:
         return len(self.directions)
+
+    @property
+    def anchors(self) -> int:
+        """Anchors per objective."""
+        return int(self.anchor_share * self.n_particles + 1e-9) // self.n_objectives
 
     def replace(self, **changes) -> 'MOPSOSettings':
         """A copy with some fields changed (validated again)."""
@@ -796,9 +802,12 @@ class MultiObjectiveSwarm:
         tournament = self._rng.random((n, 2))
         # the mutation's three (n, d) draws; an anchor never mutates, so its rows of the last
         # two serve as its per-dimension r1, r2
-        draws = ([self._rng.random((n, d)) for _ in range(3)] if s.mutation != 'none'
-                 else [None] + [self._rng.random((n, d)) for _ in range(2)] if s.anchors
-                 else None)
+        if s.mutation != 'none':
+            draws = [self._rng.random((n, d)) for _ in range(3)]
+        elif s.anchors:
+            draws = [None] + [self._rng.random((n, d)) for _ in range(2)]
+        else:
+            draws = None
         v_old = v
 
         def spread(pair, u):
