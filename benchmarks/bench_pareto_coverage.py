@@ -8,7 +8,8 @@ cost of transport, the optimiser's eligibility rules, in-process evaluator):
 one multi-objective run of ``pareto.DEFAULT_MOPSO`` (20 particles x 25
 iterations = 500 episodes) against one single-objective PSO run per
 objective with half the budget each (10 x 25 = 250 episodes, speed
-maximised, cost of transport minimised; the same seed). An optimum is
+maximised, cost of transport minimised; the same seed; ``--single`` sets
+their shape, which must keep the total). An optimum is
 covered when some front design is within 1% of it in both objectives, or
 better (:func:`ucika_optimiser.pareto.covers`). Prints per seed and
 optimum the shortfall (the smallest tolerance that would cover it; 0 when
@@ -56,6 +57,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="override DEFAULT_MOPSO fields")
+    parser.add_argument("--single", metavar="NxI", help="the single-objective runs' particles x iterations "
+                        "(default: half the particles, the same iterations)")
     parser.add_argument("--optima-cache", type=Path, help="JSON file keeping the single-objective optima between runs")
     args = parser.parse_args(argv)
     overrides = {}
@@ -63,7 +66,13 @@ def main(argv=None) -> int:
         field, _, text = item.partition("=")
         overrides[field] = eval(text, {})  # numbers, tuples, strings, bools
     mopso = DEFAULT_MOPSO.replace(**overrides)
-    particles, iterations = mopso.n_particles // 2, mopso.n_iterations
+    if args.single:
+        particles, iterations = (int(v) for v in args.single.split("x"))
+    else:
+        particles, iterations = mopso.n_particles // 2, mopso.n_iterations
+    if 2 * particles * iterations != mopso.n_particles * mopso.n_iterations:
+        parser.error(f"the single-objective runs ({particles} x {iterations} each) must share the "
+                     f"multi-objective run's budget ({mopso.n_particles} x {mopso.n_iterations})")
     cache = json.loads(args.optima_cache.read_text()) if args.optima_cache and args.optima_cache.exists() else {}
     covered = total = 0
     print(f"MOPSO {mopso.n_particles} x {mopso.n_iterations} against PSO {particles} x {iterations} per objective; "

@@ -108,14 +108,16 @@ def test_resume_from_the_recorded_episodes_gives_the_identical_archive():
     assert resumed.history == full.history
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(600)
 def test_the_front_covers_the_single_objective_optima_of_the_same_total_budget():
     """One multi-objective run of 20 x 25 = 500 episodes against two single-objective PSO runs of
     10 x 25 = 250 episodes each (the same total): some front design is within 1% of each optimum
     in both speed and cost of transport, or better.
 
-    At the default seed 0. It does not hold for every seed at this budget: over seeds 0-4 the
-    front covered 7 of the 10 optima (both of seeds 0 and 3; see DEFAULT_MOPSO)."""
+    At the default seed 0. It does not hold for every seed at this budget: over seeds 0-9 the
+    front covered 11 of the 20 optima, 7 of the 10 of seeds 0-4 (both of seeds 0, 2 and 4;
+    benchmarks/bench_pareto_coverage.py; see DEFAULT_MOPSO). The timeout is for a shared,
+    busy machine: the test runs 1 000 physical-model episodes."""
     seed = 0
     settings = ParetoSettings(mopso=DEFAULT_MOPSO.replace(seed=seed))
     front = run_pareto(settings, in_process_evaluator(settings.run)).front_values

@@ -47,13 +47,15 @@ OBJECTIVE_UNITS = {
     "eta_froude_no_regen": "-",
     "eta_paper": "N m/rad",
 }
-#: The swarm for a front of the fish: 20 particles x 25 iterations (500 episodes, about 7 s in
-#: process, 11 s through one worker) and an archive of 20. The smaller archive (MOPSOSettings' default is 100) makes the
-#: crowding tournament pick the front's ends as leaders more often; on speed against cost of
-#: transport at this budget (seeds 0-4) the front came within 1% of, or beat, 7 of the 10 optima
-#: of single-objective PSO runs of half the budget each, against 5 of 10 with
-#: an archive of 100, whose fronts also ended short of the fastest designs found.
-DEFAULT_MOPSO = MOPSOSettings(n_particles=20, n_iterations=25, archive_size=20)
+#: The swarm for a front of the fish: 20 particles x 25 iterations (500 episodes), half of them
+#: anchors (five per objective searching it alone, mopso's "Anchors"), the random starts re-drawn
+#: until they keep the amplitude limit and span > chord (seven in eight do not), and an archive of
+#: 100 (which 500 episodes do not fill: the front is every non-dominated eligible design found).
+#: benchmarks/bench_pareto_coverage.py, speed against cost of transport, against single-objective
+#: PSO runs of half the budget each: the front came within 1% of, or beat, 11 of the 20 optima of
+#: seeds 0-9 (7 of 10 over seeds 0-4), against 6 of 20 (6 of 10) with plain OMOPSO starts, no
+#: anchors and an archive of 20, the default before; an archive of 100 without anchors did worse.
+DEFAULT_MOPSO = MOPSOSettings(n_particles=20, n_iterations=25, archive_size=100, anchor_share=0.5, init_attempts=100)
 
 
 @dataclass(frozen=True)
