@@ -22,6 +22,7 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- foxglove_bridge: the foxglove-sdk wheel (pip; no rosdep key), installed by scripts/setup.sh -->
 
   <test_depend>python3-pytest</test_depend>
 

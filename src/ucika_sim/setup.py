@@ -12,6 +12,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/foxglove', sorted(glob('foxglove/*.json'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -23,6 +24,7 @@ setup(
         'console_scripts': [
             'simulator = ucika_sim.simulator_node:main',
             'tail_driver = ucika_sim.tail_driver_node:main',
+            'foxglove_bridge = ucika_sim.foxglove_bridge_node:main',
             'ucika-evaluate = ucika_sim.evaluate_cli:main',
             'ucika-figures = ucika_sim.figures_cli:main',
         ],

@@ -1,0 +1,257 @@
+"""ROS 2 node ``foxglove_bridge``: chosen ROS topics, live in the Foxglove app.
+
+A WebSocket server of the Foxglove SDK (``foxglove-sdk``), as the ROS
+``foxglove_bridge`` package offers on a full ROS install: the app connects to
+``ws://localhost:8765`` and sees each forwarded topic as a channel whose
+schema is the ROS 2 message definition (``ros2msg``) and whose messages are
+the CDR bytes exactly as published (``cdr``), so the app decodes them as ROS 2
+messages. Topics are subscribed with ``raw=True``; nothing is deserialised.
+
+Topics named in ``topics`` are looked for in the ROS graph every
+``graph_poll_period_s``, so a topic that appears later (a node started after
+the bridge) is forwarded from then on. The subscription takes the QoS its
+publishers offer: transient local (latched, like ``robot_description``) when
+they all offer it, best effort when any of them is best effort. A latched
+topic's last message is sent again whenever a client subscribes, as a late ROS
+subscriber would get it. A topic whose type is not installed here, or whose
+definition cannot be found, is skipped with one warning.
+"""
+
+from __future__ import annotations
+
+import importlib
+import threading
+
+import foxglove
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from .node_runner import NodeStartupError, run_node
+from .parameters import StrictParameters
+
+#: The simulator's state topics, its TF tree, robot description and markers.
+DEFAULT_TOPICS = [
+    "/tf",
+    "/tf_static",
+    "robot_description",
+    "markers",
+    "pose",
+    "twist",
+    "odom",
+    "joint_states",
+    "fin_wrench",
+    "motor_state",
+]
+
+#: Messages a subscription keeps while the executor is busy; the state topics run at 50 Hz.
+QUEUE_DEPTH = 10
+
+
+def message_definition(type_name: str) -> tuple[str, str]:
+    """``(schema encoding, full text)`` of a ROS message type, as rosbag2 puts it in an MCAP schema.
+
+    ``('ros2msg', text)`` or ``('ros2idl', text)``; ``('unknown', '')`` when no
+    definition is installed.
+    """
+    # The bag code is moving to a home both packages share; this line follows it.
+    from ucika_optimiser.bag import message_definition as definition
+
+    return definition(type_name)
+
+
+def message_class(type_name: str):
+    """The Python class of ``pkg/msg/Type``; ImportError or AttributeError when it is not installed."""
+    package, interface, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{interface}"), name)
+
+
+def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
+    """A subscription QoS compatible with every offered publisher QoS, and latched when they all are.
+
+    Best effort if any publisher is best effort (a reliable subscription would
+    not match it); transient local only if every publisher is (a transient local
+    subscription does not match a volatile publisher).
+    """
+    reliable = all(qos.reliability == ReliabilityPolicy.RELIABLE for qos in offered)
+    latched = bool(offered) and all(qos.durability == DurabilityPolicy.TRANSIENT_LOCAL for qos in offered)
+    return QoSProfile(
+        depth=1 if latched else QUEUE_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+class _SubscribeListener(foxglove.ServerListener):
+    """Tells the node, from the server's thread, which channels a client just subscribed to."""
+
+    def __init__(self, on_subscribe):
+        self._on_subscribe = on_subscribe
+
+    def on_subscribe(self, client, channel) -> None:
+        self._on_subscribe(channel.id)
+
+
+class _Forwarded:
+    """One ROS topic and the Foxglove channel it is forwarded to."""
+
+    def __init__(self, channel: foxglove.Channel, latched: bool):
+        self.channel = channel
+        self.latched = latched
+        self.last = None  # (bytes, log time in ns) of a latched topic's last message
+
+    def forward(self, data: bytes, log_time_ns: int) -> None:
+        if self.latched:
+            self.last = (data, log_time_ns)
+        self.channel.log(data, log_time=log_time_ns)
+
+
+class FoxgloveBridgeNode(StrictParameters, Node):
+    """Serves the chosen topics to Foxglove clients over the Foxglove WebSocket protocol."""
+
+    def __init__(self):
+        super().__init__("foxglove_bridge")
+        self.declare(
+            "address",
+            "127.0.0.1",
+            ParameterDescriptor(
+                description="address the WebSocket server binds to (127.0.0.1: this machine only; 0.0.0.0: every interface)",
+                read_only=True,
+            ),
+        )
+        self.declare(
+            "port",
+            8765,
+            ParameterDescriptor(
+                description="TCP port of the WebSocket server (0: any free port, logged at start)",
+                integer_range=[IntegerRange(from_value=0, to_value=65535, step=1)],
+                read_only=True,
+            ),
+        )
+        self.declare(
+            "topics",
+            list(DEFAULT_TOPICS),
+            ParameterDescriptor(
+                description="topics to forward, relative names resolved in the node's namespace", read_only=True
+            ),
+        )
+        self.declare(
+            "graph_poll_period_s",
+            1.0,
+            ParameterDescriptor(
+                description="how often the ROS graph is searched for topics not yet forwarded [s]",
+                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0)],
+                read_only=True,
+            ),
+        )
+        names = [name for name in self.get_parameter("topics").value if name]
+        if not names:
+            raise NodeStartupError(self.get_name(), "topics is empty: name at least one topic to forward")
+        self.wanted = sorted({self.resolve_topic_name(name) for name in names})
+        self.forwarded: dict[str, _Forwarded] = {}
+        self.skipped: dict[str, str] = {}  # topic -> type it was skipped for (warned once)
+        self._by_channel_id: dict[int, _Forwarded] = {}
+        self._resend_lock = threading.Lock()
+        self._resend_ids: set[int] = set()
+
+        self.foxglove_context = foxglove.Context()  # this node's channels only, not the SDK's global ones
+        address = self.get_parameter("address").value
+        try:
+            self.server = foxglove.start_server(
+                name="ucika_sim foxglove_bridge",
+                host=address,
+                port=self.get_parameter("port").value,
+                server_listener=_SubscribeListener(self._client_subscribed),
+                context=self.foxglove_context,
+            )
+        except RuntimeError as error:
+            raise NodeStartupError(
+                self.get_name(), f"no WebSocket server on {address}:{self.get_parameter('port').value}: {error}"
+            ) from None
+        self.get_logger().info(
+            f"Foxglove WebSocket server listening on ws://{address}:{self.server.port}; "
+            f"forwarding {', '.join(self.wanted)} as they appear"
+        )
+        # A client's subscription arrives on the server's thread; latched messages are re-sent from the executor.
+        self._resend_guard = self.create_guard_condition(self._resend_latched)
+        self._poll_graph()
+        self.create_timer(self.get_parameter("graph_poll_period_s").value, self._poll_graph)
+
+    def _poll_graph(self) -> None:
+        types_by_topic = dict(self.get_topic_names_and_types())
+        for topic in self.wanted:
+            if topic in self.forwarded or topic not in types_by_topic:
+                continue
+            types = types_by_topic[topic]
+            if self.skipped.get(topic) == types[0]:
+                continue
+            self._forward(topic, types)
+
+    def _forward(self, topic: str, types: list[str]) -> None:
+        type_name = types[0]
+        if len(types) > 1:
+            self.get_logger().warning(f"{topic} has publishers of several types {types}; forwarding {type_name}")
+        try:
+            msg_type = message_class(type_name)
+            encoding, definition = message_definition(type_name)
+        except (ImportError, AttributeError, ValueError) as error:
+            self._skip(topic, type_name, f"its type {type_name} is not installed here ({error})")
+            return
+        if encoding == "unknown":
+            self._skip(topic, type_name, f"no message definition of {type_name} is installed")
+            return
+        offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+        qos = subscription_qos(offered)
+        latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        channel = foxglove.Channel(
+            topic,
+            schema=foxglove.Schema(name=type_name, encoding=encoding, data=definition.encode("utf-8")),
+            message_encoding="cdr",
+            context=self.foxglove_context,
+        )
+        forwarded = _Forwarded(channel, latched)
+        clock = self.get_clock()
+        self.create_subscription(
+            msg_type, topic, lambda data: forwarded.forward(data, clock.now().nanoseconds), qos, raw=True
+        )
+        self.forwarded[topic] = forwarded
+        self._by_channel_id[channel.id()] = forwarded
+        self.skipped.pop(topic, None)
+        self.get_logger().info(
+            f"forwarding {topic} ({type_name}, {'latched, ' if latched else ''}"
+            f"{'reliable' if qos.reliability == ReliabilityPolicy.RELIABLE else 'best effort'})"
+        )
+
+    def _skip(self, topic: str, type_name: str, reason: str) -> None:
+        self.skipped[topic] = type_name
+        self.get_logger().warning(f"not forwarding {topic}: {reason}")
+
+    def _client_subscribed(self, channel_id: int) -> None:
+        with self._resend_lock:
+            self._resend_ids.add(channel_id)
+        self._resend_guard.trigger()
+
+    def _resend_latched(self) -> None:
+        with self._resend_lock:
+            ids, self._resend_ids = self._resend_ids, set()
+        for channel_id in ids:
+            forwarded = self._by_channel_id.get(channel_id)
+            if forwarded is not None and forwarded.last is not None:
+                forwarded.channel.log(forwarded.last[0], log_time=forwarded.last[1])
+
+    def destroy_node(self):
+        server = getattr(self, "server", None)
+        if server is not None:
+            server.stop()
+            self.server = None
+        for forwarded in getattr(self, "forwarded", {}).values():
+            forwarded.channel.close()
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run_node(FoxgloveBridgeNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
