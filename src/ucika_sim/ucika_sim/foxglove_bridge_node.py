@@ -109,8 +109,8 @@ class _Forwarded:
 class FoxgloveBridgeNode(StrictParameters, Node):
     """Serves the chosen topics to Foxglove clients over the Foxglove WebSocket protocol."""
 
-    def __init__(self):
-        super().__init__("foxglove_bridge")
+    def __init__(self, **node_options):
+        super().__init__("foxglove_bridge", **node_options)
         self.declare(
             "address",
             "127.0.0.1",
@@ -144,10 +144,7 @@ class FoxgloveBridgeNode(StrictParameters, Node):
                 read_only=True,
             ),
         )
-        names = [name for name in self.get_parameter("topics").value if name]
-        if not names:
-            raise NodeStartupError(self.get_name(), "topics is empty: name at least one topic to forward")
-        self.wanted = sorted({self.resolve_topic_name(name) for name in names})
+        self.wanted = self._resolve_topics(self.get_parameter("topics").value)
         self.forwarded: dict[str, _Forwarded] = {}
         self.skipped: dict[str, str] = {}  # topic -> type it was skipped for (warned once)
         self._by_channel_id: dict[int, _Forwarded] = {}
@@ -176,6 +173,19 @@ class FoxgloveBridgeNode(StrictParameters, Node):
         self._resend_guard = self.create_guard_condition(self._resend_latched)
         self._poll_graph()
         self.create_timer(self.get_parameter("graph_poll_period_s").value, self._poll_graph)
+
+    def _resolve_topics(self, names: list[str]) -> list[str]:
+        """The topics' full names, or NodeStartupError naming the first bad one."""
+        if not names:
+            raise NodeStartupError(self.get_name(), "topics is empty: name at least one topic to forward")
+        resolved = set()
+        for name in names:
+            try:
+                resolved.add(self.resolve_topic_name(name))
+            except RuntimeError as error:  # rclpy's RCLError: rcl says what is wrong with the name
+                reason = str(error).removeprefix("failed to resolve name: ").split(", at ")[0]
+                raise NodeStartupError(self.get_name(), f"topics: {name!r} is not a topic name: {reason}") from None
+        return sorted(resolved)
 
     def _poll_graph(self) -> None:
         types_by_topic = dict(self.get_topic_names_and_types())

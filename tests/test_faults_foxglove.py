@@ -1,0 +1,169 @@
+"""Bad start-up arguments, hostile WebSocket clients and unusable topics given to foxglove_bridge.
+
+A case passes when the bridge says what was wrong in one line (a FATAL line
+and exit code 2 at start-up, one warning for a topic it cannot forward) and
+keeps serving everything else.
+"""
+
+import json
+import signal
+import socket
+import subprocess
+import time
+
+import pytest
+
+from ros_helpers import process_log, wait_for_node, wait_until
+from test_foxglove_bridge import FoxgloveClient, start_bridge
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def exit_of(proc, timeout=60):
+    try:
+        return proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"the bridge did not exit on a bad start-up; log:\n{process_log(proc)}")
+
+
+def assert_one_fatal_line(proc, *fragments):
+    log = process_log(proc)
+    assert "Traceback" not in log, log
+    fatal = [line for line in log.splitlines() if "FATAL" in line]
+    assert len(fatal) == 1, log
+    for fragment in fragments:
+        assert fragment in fatal[0], fatal[0]
+
+
+def test_a_port_in_use_is_one_fatal_line(ros_processes):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        proc = ros_processes.run("ucika_sim", "foxglove_bridge", "--ros-args", "-p", f"port:={port}")
+        assert exit_of(proc) == 2
+    assert_one_fatal_line(proc, f"127.0.0.1:{port}", "in use")
+
+
+@pytest.mark.parametrize("argument, fragment", [
+    ("port:=70000", "port = 70000 is invalid: out of range [0, 65535]"),
+    ("topics:=['pose', 'bad name!']", "'bad name!' is not a topic name"),
+    ("graph_poll_period_s:=0.0", "graph_poll_period_s = 0.0 is invalid"),
+    ("port:=eight", "port = 'eight' has the wrong type"),
+])
+def test_a_bad_parameter_is_one_fatal_line(ros_processes, argument, fragment):
+    proc = ros_processes.run("ucika_sim", "foxglove_bridge", "--ros-args", "-p", argument)
+    assert exit_of(proc) == 2
+    assert_one_fatal_line(proc, fragment)
+
+
+def test_hostile_clients_leave_the_others_served(ros_processes, ros_executor, ros_node):
+    from std_msgs.msg import String
+
+    ros_executor.add_node(ros_node)
+    bridge, port = start_bridge(ros_processes, ros_node, "-p", "topics:=[chatter]", "-p", "graph_poll_period_s:=0.1")
+    publisher = ros_node.create_publisher(String, "/chatter", 10)
+
+    # Not the Foxglove protocol at all: a plain HTTP request, then bytes that are no handshake.
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as raw:
+        raw.sendall(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n")
+        raw.recv(1024)
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as raw:
+        raw.sendall(b"\x00\xff" * 4096)
+    # The protocol, misused: text that is no JSON, unknown operations, a subscription to no channel,
+    # a binary frame a server never expects.
+    rude = FoxgloveClient(port)
+    for frame in ("{not json", json.dumps({"op": "conquer"}), json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": 1, "channelId": 999999}]}), json.dumps({"op": "subscribe", "subscriptions": "all"})):
+        try:
+            rude.ws.send(frame)
+        except Exception:
+            break  # the server may close a misbehaving client; that is fine too
+    try:
+        rude.ws.send(b"\x02" + b"\x00" * 64)
+    except Exception:
+        pass
+    rude.close()
+
+    client = FoxgloveClient(port)
+    try:
+        deadline = time.monotonic() + 30
+        while "/chatter" not in client.channels:
+            assert time.monotonic() < deadline, f"/chatter never advertised; log:\n{process_log(bridge)}"
+            publisher.publish(String(data="wait"))
+            ros_executor.spin_once(timeout_sec=0.05)
+            client.pump(0.1)
+        subscription = client.subscribe("/chatter")
+        deadline = time.monotonic() + 15
+        while not client.payloads(subscription):
+            assert time.monotonic() < deadline, "no message forwarded after the hostile clients"
+            publisher.publish(String(data="still here"))
+            client.pump(0.1)
+    finally:
+        client.close()
+    assert bridge.poll() is None, process_log(bridge)
+    ros_processes.assert_clean_stop(bridge)
+
+
+def test_ctrl_c_with_a_client_subscribed_is_a_clean_stop(ros_processes, ros_executor, ros_node):
+    from std_msgs.msg import String
+
+    ros_executor.add_node(ros_node)
+    bridge, port = start_bridge(ros_processes, ros_node, "-p", "topics:=[chatter]", "-p", "graph_poll_period_s:=0.1")
+    publisher = ros_node.create_publisher(String, "/chatter", 10)
+    client = FoxgloveClient(port)
+    try:
+        assert wait_until(lambda: (publisher.publish(String(data="x")), client.pump(0.1))
+                          and "/chatter" in client.channels, 30)
+        client.subscribe("/chatter")
+        publisher.publish(String(data="x"))
+        client.pump(0.5)
+        started = time.monotonic()
+        ros_processes.assert_clean_stop(bridge, signal.SIGINT, timeout=15)
+        assert time.monotonic() - started < 10
+    finally:
+        client.close()
+
+
+def test_a_topic_of_an_uninstalled_type_is_skipped_with_one_warning(ros_context, monkeypatch):
+    """In-process: the type's package is made unimportable; the topic is skipped once, the others forwarded."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Int32, String
+    from ucika_sim import foxglove_bridge_node as bridge_module
+
+    real_message_class = bridge_module.message_class
+
+    def without_string(type_name):
+        if type_name == "std_msgs/msg/String":
+            raise ImportError("No module named 'std_msgs_missing'")
+        return real_message_class(type_name)
+
+    monkeypatch.setattr(bridge_module, "message_class", without_string)
+    bridge = bridge_module.FoxgloveBridgeNode(context=ros_context, parameter_overrides=[
+        Parameter("port", value=0), Parameter("topics", value=["ghost", "counter"]),
+        Parameter("graph_poll_period_s", value=0.05)])
+    talker = Node("talker", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    try:
+        executor.add_node(bridge)
+        executor.add_node(talker)
+        talker.create_publisher(String, "/ghost", 10)
+        talker.create_publisher(Int32, "/counter", 10)
+        warnings = []
+        real_skip = bridge._skip
+        monkeypatch.setattr(bridge, "_skip", lambda *args: (warnings.append(args), real_skip(*args)))
+        deadline = time.monotonic() + 20
+        while not ("/counter" in bridge.forwarded and warnings):
+            assert time.monotonic() < deadline, "the bridge found neither topic"
+            executor.spin_once(timeout_sec=0.05)
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:  # ten more graph polls
+            executor.spin_once(timeout_sec=0.05)
+        assert "/ghost" not in bridge.forwarded
+        assert len(warnings) == 1 and warnings[0][0] == "/ghost" and "not installed" in warnings[0][2]
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        talker.destroy_node()
+        bridge.destroy_node()
