@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from ros_helpers import process_log, wait_for_node, wait_until
+from ros_helpers import process_log
 from test_foxglove_bridge import FoxgloveClient, start_bridge
 
 pytestmark = pytest.mark.timeout(120)
@@ -113,8 +113,7 @@ def test_ctrl_c_with_a_client_subscribed_is_a_clean_stop(ros_processes, ros_exec
     publisher = ros_node.create_publisher(String, "/chatter", 10)
     client = FoxgloveClient(port)
     try:
-        assert wait_until(lambda: (publisher.publish(String(data="x")), client.pump(0.1))
-                          and "/chatter" in client.channels, 30)
+        client.pump_until(lambda: "/chatter" in client.channels, 30, "/chatter to be advertised")
         client.subscribe("/chatter")
         publisher.publish(String(data="x"))
         client.pump(0.5)

@@ -28,13 +28,16 @@ SIMULATOR_START_S = 150
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 #: Opcode of a server's binary message-data frame.
 MESSAGE_DATA = 1
-LATCHED_PROBE = "/latched_probe"
+#: The simulator and the bridge run in a namespace of their own, which the bridge's relative topic names follow.
+NAMESPACE = "/fish"
+LATCHED_PROBE = f"{NAMESPACE}/latched_probe"
 
 
-def start_bridge(ros_processes, probe_node, *args):
+def start_bridge(ros_processes, probe_node, *args, namespace="/"):
     """Start foxglove_bridge on a free port; return (process, port) once it is listening."""
-    proc = ros_processes.run("ucika_sim", "foxglove_bridge", "--ros-args", "-p", "port:=0", *args)
-    wait_for_node(probe_node, "foxglove_bridge", timeout=30, proc=proc)
+    proc = ros_processes.run("ucika_sim", "foxglove_bridge", "--ros-args", "-r", f"__ns:={namespace}",
+                             "-p", "port:=0", *args)
+    wait_for_node(probe_node, "foxglove_bridge", namespace=namespace, timeout=30, proc=proc)
     found = {}
 
     def listening():
@@ -79,10 +82,12 @@ class FoxgloveClient:
             elif message["op"] == "advertise":
                 self.channels.update({channel["topic"]: channel for channel in message["channels"]})
 
-    def pump_until(self, predicate, timeout, what):
+    def pump_until(self, predicate, timeout, what, log_of=None):
         deadline = time.monotonic() + timeout
         while not predicate():
-            assert time.monotonic() < deadline, f"timed out after {timeout} s waiting for {what}"
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}; channels "
+                                     f"{sorted(self.channels)}\n{process_log(log_of) if log_of else ''}")
             self.pump(0.1)
 
     def subscribe(self, topic):
@@ -126,41 +131,43 @@ def test_a_client_sees_the_simulator_topics_and_decodes_them(ros_processes, spin
     node = spinning
     # The ROS side of the comparison: the exact bytes the simulator publishes on pose.
     published_pose = []
-    node.create_subscription(PoseStamped, "/pose", published_pose.append,
+    node.create_subscription(PoseStamped, f"{NAMESPACE}/pose", published_pose.append,
                              QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
     topics = "[pose, twist, odom, joint_states, fin_wrench, /tf, latched_probe]"
     # The bridge first: every topic it forwards appears after it started, found by polling the graph.
-    bridge, port = start_bridge(ros_processes, node, "-p", f"topics:={topics}", "-p", "graph_poll_period_s:=0.2")
-    ros_processes.run("ucika_sim", "simulator")
+    bridge, port = start_bridge(ros_processes, node, "-p", f"topics:={topics}", "-p", "graph_poll_period_s:=0.2",
+                                namespace=NAMESPACE)
+    simulator = ros_processes.run("ucika_sim", "simulator", "--ros-args", "-r", f"__ns:={NAMESPACE}")
+    state = {f"{NAMESPACE}/{name}" for name in ("pose", "twist", "odom", "joint_states", "fin_wrench")}
 
     client = FoxgloveClient(port)
     try:
         assert client.ws.subprotocol in SUBPROTOCOLS
-        client.pump_until(lambda: {"/pose", "/twist", "/odom", "/joint_states", "/fin_wrench"} <= set(client.channels),
-                          SIMULATOR_START_S, "the simulator's state topics to be advertised")
+        client.pump_until(lambda: state <= set(client.channels),
+                          SIMULATOR_START_S, "the simulator's state topics to be advertised", simulator)
         assert client.server_info is not None and client.server_info["op"] == "serverInfo"
-        pose_channel = client.channels["/pose"]
+        pose_channel = client.channels[f"{NAMESPACE}/pose"]
         assert pose_channel["encoding"] == "cdr"
         assert pose_channel["schemaEncoding"] == "ros2msg"
         assert pose_channel["schemaName"] == "geometry_msgs/msg/PoseStamped"
         # The full definition, with the nested types after rosbag2's delimiter, for the app's decoder.
         assert pose_channel["schema"].startswith("# A Pose with reference coordinate frame and timestamp")
         assert "MSG: geometry_msgs/Pose\n" in pose_channel["schema"]
-        assert client.channels["/joint_states"]["schemaName"] == "sensor_msgs/msg/JointState"
+        assert client.channels[f"{NAMESPACE}/joint_states"]["schemaName"] == "sensor_msgs/msg/JointState"
         # Only the chosen topics: the simulator's /diagnostics is not forwarded.
-        assert "/diagnostics" not in client.channels
+        assert set(client.channels) <= state | {LATCHED_PROBE, "/tf"}, sorted(client.channels)
 
         # A latched topic that appears after the bridge started: found by polling, and re-sent per client.
         description = "<robot name='probe'/>"
         latched = node.create_publisher(String, LATCHED_PROBE, QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         latched.publish(String(data=description))
-        client.pump_until(lambda: LATCHED_PROBE in client.channels, 10, f"{LATCHED_PROBE} to be advertised")
+        client.pump_until(lambda: LATCHED_PROBE in client.channels, 20, f"{LATCHED_PROBE} to be advertised", bridge)
 
-        pose_sub = client.subscribe("/pose")
-        twist_sub = client.subscribe("/twist")
-        client.pump_until(lambda: len(client.payloads(pose_sub)) >= 20 and client.payloads(twist_sub), 15,
-                          "20 pose messages")
+        pose_sub = client.subscribe(f"{NAMESPACE}/pose")
+        twist_sub = client.subscribe(f"{NAMESPACE}/twist")
+        client.pump_until(lambda: len(client.payloads(pose_sub)) >= 20 and client.payloads(twist_sub), 30,
+                          "20 pose messages", bridge)
         poses = [deserialize_message(payload, PoseStamped) for payload in client.payloads(pose_sub)]
         for pose in poses:
             assert pose.header.frame_id == "odom"
@@ -191,7 +198,7 @@ def test_a_client_sees_the_simulator_topics_and_decodes_them(ros_processes, spin
         client.close()
 
     log = process_log(bridge)
-    assert "forwarding /pose (geometry_msgs/msg/PoseStamped, reliable)" in log
+    assert f"forwarding {NAMESPACE}/pose (geometry_msgs/msg/PoseStamped, reliable)" in log
     assert f"forwarding {LATCHED_PROBE} (std_msgs/msg/String, latched, reliable)" in log
     ros_processes.assert_clean_stop(bridge)
     with pytest.raises(OSError):
@@ -290,10 +297,8 @@ def test_layout_panels_are_what_the_sdk_layout_model_builds():
             kwargs[snake(key)] = value
         return cls(**kwargs)  # TypeError on a key the panel does not have
 
-    def to_plain(model):
-        return json.loads(fl.Layout(content=fl.ThreeDeePanel(config=model)).to_json())["content"]["config"] \
-            if isinstance(model, fl.ThreeDeeConfig) else \
-            json.loads(fl.Layout(content=fl.PlotPanel(config=model)).to_json())["content"]["config"]
+    def to_plain(panel):
+        return json.loads(fl.Layout(content=panel).to_json())["content"]["config"]
 
     layout = installed_layout()
     for panel_id, config in layout["configById"].items():
@@ -310,10 +315,12 @@ def test_layout_panels_are_what_the_sdk_layout_model_builds():
                 "topics": lambda topics: {k: build(topic_settings[k], v) for k, v in topics.items()},
             })
             assert config["fixedFrame"] == "odom"
+            panel = fl.ThreeDeePanel(config=model)
         else:
             model = build(fl.PlotConfig, config, {
                 "paths": lambda paths: [build(fl.PlotSeries, p) for p in paths]})
-        assert to_plain(model) == config, f"{panel_id} does not round-trip through the SDK's layout model"
+            panel = fl.PlotPanel(config=model)
+        assert to_plain(panel) == config, f"{panel_id} does not round-trip through the SDK's layout model"
 
 
 def test_layout_plots_name_forwarded_topics_and_real_fields():

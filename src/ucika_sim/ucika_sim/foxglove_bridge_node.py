@@ -48,6 +48,24 @@ DEFAULT_TOPICS = [
 QUEUE_DEPTH = 10
 
 
+def read_only(description: str, **ranges) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, read_only=True, **ranges)
+
+
+#: (name, default, descriptor) of every parameter; all are read at start only.
+PARAMETERS = [
+    ("address", "127.0.0.1", read_only(
+        "address the WebSocket server binds to (127.0.0.1: this machine only; 0.0.0.0: every interface)")),
+    ("port", 8765, read_only(
+        "TCP port of the WebSocket server (0: any free port, logged at start)",
+        integer_range=[IntegerRange(from_value=0, to_value=65535, step=1)])),
+    ("topics", list(DEFAULT_TOPICS), read_only("topics to forward, relative names resolved in the node's namespace")),
+    ("graph_poll_period_s", 1.0, read_only(
+        "how often the ROS graph is searched for topics not yet forwarded [s]",
+        floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0)])),
+]
+
+
 def message_definition(type_name: str) -> tuple[str, str]:
     """``(schema encoding, full text)`` of a ROS message type, as rosbag2 puts it in an MCAP schema.
 
@@ -111,39 +129,8 @@ class FoxgloveBridgeNode(StrictParameters, Node):
 
     def __init__(self, **node_options):
         super().__init__("foxglove_bridge", **node_options)
-        self.declare(
-            "address",
-            "127.0.0.1",
-            ParameterDescriptor(
-                description="address the WebSocket server binds to (127.0.0.1: this machine only; 0.0.0.0: every interface)",
-                read_only=True,
-            ),
-        )
-        self.declare(
-            "port",
-            8765,
-            ParameterDescriptor(
-                description="TCP port of the WebSocket server (0: any free port, logged at start)",
-                integer_range=[IntegerRange(from_value=0, to_value=65535, step=1)],
-                read_only=True,
-            ),
-        )
-        self.declare(
-            "topics",
-            list(DEFAULT_TOPICS),
-            ParameterDescriptor(
-                description="topics to forward, relative names resolved in the node's namespace", read_only=True
-            ),
-        )
-        self.declare(
-            "graph_poll_period_s",
-            1.0,
-            ParameterDescriptor(
-                description="how often the ROS graph is searched for topics not yet forwarded [s]",
-                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0)],
-                read_only=True,
-            ),
-        )
+        for name, default, descriptor in PARAMETERS:
+            self.declare(name, default, descriptor)
         self.wanted = self._resolve_topics(self.get_parameter("topics").value)
         self.forwarded: dict[str, _Forwarded] = {}
         self.skipped: dict[str, str] = {}  # topic -> type it was skipped for (warned once)
