@@ -15,6 +15,7 @@ from ros_helpers import (INSTALL_DIR, REPO_ROOT, installed_executable, wait_for_
 EXECUTABLES = [
     ('ucika_sim', 'simulator', 'simulator'),
     ('ucika_sim', 'tail_driver', 'tail_driver'),
+    ('ucika_sim', 'foxglove_bridge', 'foxglove_bridge'),
     ('ucika_optimiser', 'optimiser', 'optimiser'),
     ('ucika_sim', 'ucika-evaluate', None),
     ('ucika_sim', 'ucika-figures', None),
@@ -23,6 +24,8 @@ EXECUTABLES = [
     ('ucika_optimiser', 'ucika-main', None),
 ]
 NODES = [e for e in EXECUTABLES if e[2] is not None]
+# Arguments a node needs to start beside others: the bridge's default port 8765 may be taken.
+NODE_ARGS = {'foxglove_bridge': ('--ros-args', '-p', 'port:=0')}
 PACKAGES = ['ucika_msgs', 'ucika_sim', 'ucika_optimiser']
 
 
@@ -68,7 +71,7 @@ def test_core_package_does_not_import_ros():
 @pytest.mark.parametrize('package, executable, node_name', NODES)
 def test_node_starts_like_ros2_run_and_stops_on_sigint(package, executable, node_name,
                                                       ros_node, ros_processes):
-    proc = ros_processes.run(package, executable)
+    proc = ros_processes.run(package, executable, *NODE_ARGS.get(executable, ()))
     wait_for_node(ros_node, node_name, timeout=20, proc=proc)
     ros_processes.assert_clean_stop(proc, signal.SIGINT, timeout=15)
     # Gone from the graph once stopped.
