@@ -13,8 +13,8 @@ import time
 
 import pytest
 
-from ros_helpers import process_log
-from test_foxglove_bridge import FoxgloveClient, start_bridge
+from ros_helpers import process_log, spin_until
+from test_foxglove_bridge import FoxgloveClient, in_process, start_bridge  # noqa: F401 (a fixture)
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -124,11 +124,8 @@ def test_ctrl_c_with_a_client_subscribed_is_a_clean_stop(ros_processes, ros_exec
         client.close()
 
 
-def test_a_topic_of_an_uninstalled_type_is_skipped_with_one_warning(ros_context, monkeypatch):
+def test_a_topic_of_an_uninstalled_type_is_skipped_with_one_warning(in_process, monkeypatch):
     """In-process: the type's package is made unimportable; the topic is skipped once, the others forwarded."""
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
     from std_msgs.msg import Int32, String
     from ucika_sim import foxglove_bridge_node as bridge_module
 
@@ -140,29 +137,13 @@ def test_a_topic_of_an_uninstalled_type_is_skipped_with_one_warning(ros_context,
         return real_message_class(type_name)
 
     monkeypatch.setattr(bridge_module, "message_class", without_string)
-    bridge = bridge_module.FoxgloveBridgeNode(context=ros_context, parameter_overrides=[
-        Parameter("port", value=0), Parameter("topics", value=["ghost", "counter"]),
-        Parameter("graph_poll_period_s", value=0.05)])
-    talker = Node("talker", context=ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    try:
-        executor.add_node(bridge)
-        executor.add_node(talker)
-        talker.create_publisher(String, "/ghost", 10)
-        talker.create_publisher(Int32, "/counter", 10)
-        warnings = []
-        real_skip = bridge._skip
-        monkeypatch.setattr(bridge, "_skip", lambda *args: (warnings.append(args), real_skip(*args)))
-        deadline = time.monotonic() + 20
-        while not ("/counter" in bridge.forwarded and warnings):
-            assert time.monotonic() < deadline, "the bridge found neither topic"
-            executor.spin_once(timeout_sec=0.05)
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:  # ten more graph polls
-            executor.spin_once(timeout_sec=0.05)
-        assert "/ghost" not in bridge.forwarded
-        assert len(warnings) == 1 and warnings[0][0] == "/ghost" and "not installed" in warnings[0][2]
-    finally:
-        executor.shutdown(timeout_sec=1.0)
-        talker.destroy_node()
-        bridge.destroy_node()
+    bridge, talker, executor = in_process(["ghost", "counter"])
+    warnings = []
+    real_skip = bridge._skip
+    monkeypatch.setattr(bridge, "_skip", lambda *args: (warnings.append(args), real_skip(*args)))
+    talker.create_publisher(String, "/ghost", 10)
+    talker.create_publisher(Int32, "/counter", 10)
+    assert spin_until(executor, lambda: "/counter" in bridge.forwarded and warnings, 20), "found neither topic"
+    spin_until(executor, lambda: False, 0.5)  # ten more graph polls
+    assert "/ghost" not in bridge.forwarded
+    assert len(warnings) == 1 and warnings[0][0] == "/ghost" and "not installed" in warnings[0][2]

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from ros_helpers import process_log, wait_for_node, wait_until
+from ros_helpers import process_log, spin_until, wait_for_node, wait_until
 
 pytestmark = pytest.mark.timeout(240)
 #: How long the simulator may take to come up: its kernels load from numba's cache, slowly on a busy machine.
@@ -142,7 +142,7 @@ def test_a_client_sees_the_simulator_topics_and_decodes_them(ros_processes, spin
 
     client = FoxgloveClient(port)
     try:
-        assert client.ws.subprotocol in SUBPROTOCOLS
+        assert client.ws.subprotocol == "foxglove.sdk.v1"  # the protocol's current name, as the app offers it
         client.pump_until(lambda: state <= set(client.channels),
                           SIMULATOR_START_S, "the simulator's state topics to be advertised", simulator)
         assert client.server_info is not None and client.server_info["op"] == "serverInfo"
@@ -224,6 +224,47 @@ def test_parameters_are_described_and_read_only(ros_processes, spinning):
         name="port", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=9000))]))
     assert not reply.results[0].successful
     ros_processes.assert_clean_stop(bridge)
+
+
+@pytest.fixture
+def in_process(ros_context):
+    """make(topics) -> (bridge node, talker node, executor), all in ros_context; the bridge on a free port."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from ucika_sim.foxglove_bridge_node import FoxgloveBridgeNode
+
+    executor = SingleThreadedExecutor(context=ros_context)
+    nodes = []
+
+    def make(topics):
+        bridge = FoxgloveBridgeNode(context=ros_context, parameter_overrides=[
+            Parameter("port", value=0), Parameter("topics", value=topics),
+            Parameter("graph_poll_period_s", value=0.05)])
+        talker = Node("talker", context=ros_context)
+        nodes.extend([bridge, talker])
+        executor.add_node(bridge)
+        executor.add_node(talker)
+        return bridge, talker, executor
+
+    yield make
+    executor.shutdown(timeout_sec=1.0)
+    for node in nodes:
+        node.destroy_node()
+
+
+def test_a_topic_with_only_subscribers_waits_for_its_publisher(in_process):
+    """A subscription made before the publisher existed would miss a latched publisher's history."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import String
+
+    bridge, talker, executor = in_process(["late"])
+    talker.create_subscription(String, "/late", lambda msg: None, 10)
+    spin_until(executor, lambda: False, 0.5)  # ten graph polls
+    assert "/late" not in bridge.forwarded
+    talker.create_publisher(String, "/late", QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    assert spin_until(executor, lambda: "/late" in bridge.forwarded, 20), "never forwarded once published"
+    assert bridge.forwarded["/late"].latched
 
 
 def test_subscription_qos_matches_every_offer():

@@ -175,17 +175,19 @@ class FoxgloveBridgeNode(StrictParameters, Node):
         return sorted(resolved)
 
     def _poll_graph(self) -> None:
-        types_by_topic = dict(self.get_topic_names_and_types())
+        in_graph = {name for name, _ in self.get_topic_names_and_types()}
         for topic in self.wanted:
-            if topic in self.forwarded or topic not in types_by_topic:
-                continue
-            types = types_by_topic[topic]
-            if self.skipped.get(topic) == types[0]:
-                continue
-            self._forward(topic, types)
+            if topic in in_graph and topic not in self.forwarded:
+                self._forward(topic)
 
-    def _forward(self, topic: str, types: list[str]) -> None:
+    def _forward(self, topic: str) -> None:
+        publishers = self.get_publishers_info_by_topic(topic)
+        if not publishers:
+            return  # only subscribers so far: wait for a publisher, whose QoS the subscription must match
+        types = sorted({info.topic_type for info in publishers})
         type_name = types[0]
+        if self.skipped.get(topic) == type_name:
+            return
         if len(types) > 1:
             self.get_logger().warning(f"{topic} has publishers of several types {types}; forwarding {type_name}")
         try:
@@ -197,8 +199,7 @@ class FoxgloveBridgeNode(StrictParameters, Node):
         if encoding == "unknown":
             self._skip(topic, type_name, f"no message definition of {type_name} is installed")
             return
-        offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
-        qos = subscription_qos(offered)
+        qos = subscription_qos([info.qos_profile for info in publishers if info.topic_type == type_name])
         latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         channel = foxglove.Channel(
             topic,
