@@ -44,8 +44,9 @@ DEFAULT_TOPICS = [
     "motor_state",
 ]
 
-#: Messages a subscription keeps while the executor is busy; the state topics run at 50 Hz.
-QUEUE_DEPTH = 10
+#: Messages a subscription keeps while the executor is busy: 0.5 s of a 200 Hz topic (10 lost
+#: 12% of them on a busy machine, benchmarks/bench_foxglove.py).
+QUEUE_DEPTH = 100
 
 
 def read_only(description: str, **ranges) -> ParameterDescriptor:
