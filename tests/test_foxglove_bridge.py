@@ -157,11 +157,13 @@ def test_a_client_sees_the_simulator_topics_and_decodes_them(ros_processes, spin
         # Only the chosen topics: the simulator's /diagnostics is not forwarded.
         assert set(client.channels) <= state | {LATCHED_PROBE, "/tf"}, sorted(client.channels)
 
-        # A latched topic that appears after the bridge started: found by polling, and re-sent per client.
-        description = "<robot name='probe'/>"
-        latched = node.create_publisher(String, LATCHED_PROBE, QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        latched.publish(String(data=description))
+        # A latched topic that appears after the bridge started, with two publishers: found by polling,
+        # and each publisher's message sent again to each client that subscribes.
+        latched_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        descriptions = {"<robot name='probe'/>", "<robot name='second'/>"}
+        for text in sorted(descriptions):
+            node.create_publisher(String, LATCHED_PROBE, latched_qos).publish(String(data=text))
         client.pump_until(lambda: LATCHED_PROBE in client.channels, 20, f"{LATCHED_PROBE} to be advertised", bridge)
 
         pose_sub = client.subscribe(f"{NAMESPACE}/pose")
@@ -183,15 +185,17 @@ def test_a_client_sees_the_simulator_topics_and_decodes_them(ros_processes, spin
         frame_stamps = [stamp for sid, stamp, _ in client.frames if sid == pose_sub]
         assert abs(frame_stamps[-1] * 1e-9 - time.time()) < 5, "frames carry the bridge's receive time"
 
+        def latched_texts(of, subscription):
+            return {deserialize_message(payload, String).data for payload in of.payloads(subscription)}
+
         probe_sub = client.subscribe(LATCHED_PROBE)
-        client.pump_until(lambda: client.payloads(probe_sub), 10, "the latched message")
-        assert deserialize_message(client.payloads(probe_sub)[0], String).data == description
+        client.pump_until(lambda: latched_texts(client, probe_sub) == descriptions, 20, "both latched messages")
         second = FoxgloveClient(port)
         try:
             second.pump_until(lambda: LATCHED_PROBE in second.channels, 10, "the advertisement")
             late_sub = second.subscribe(LATCHED_PROBE)
-            second.pump_until(lambda: second.payloads(late_sub), 10, "the latched message, for a later client")
-            assert deserialize_message(second.payloads(late_sub)[0], String).data == description
+            second.pump_until(lambda: latched_texts(second, late_sub) == descriptions, 20,
+                              "both latched messages, for a later client", bridge)
         finally:
             second.close()
     finally:

@@ -11,10 +11,11 @@ Topics named in ``topics`` are looked for in the ROS graph every
 ``graph_poll_period_s``, so a topic that appears later (a node started after
 the bridge) is forwarded from then on. The subscription takes the QoS its
 publishers offer: transient local (latched, like ``robot_description``) when
-they all offer it, best effort when any of them is best effort. A latched
-topic's last message is sent again whenever a client subscribes, as a late ROS
-subscriber would get it. A topic whose type is not installed here, or whose
-definition cannot be found, is skipped with one warning.
+they all offer it, best effort when any of them is best effort. When a client
+subscribes to a latched topic, a fresh subscription of the bridge takes every
+publisher's latched messages and sends them again, as a late ROS subscriber
+would get them. A topic whose type is not installed here, or whose definition
+cannot be found, is skipped with one warning.
 """
 
 from __future__ import annotations
@@ -47,6 +48,8 @@ DEFAULT_TOPICS = [
 #: Messages a subscription keeps while the executor is busy: 0.5 s of a 200 Hz topic (10 lost
 #: 12% of them on a busy machine, benchmarks/bench_foxglove.py).
 QUEUE_DEPTH = 100
+#: How long the subscription that replays a latched topic to a new client lives [s].
+LATCHED_REPLAY_S = 5.0
 
 
 def read_only(description: str, **ranges) -> ParameterDescriptor:
@@ -95,7 +98,7 @@ def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
     reliable = all(qos.reliability == ReliabilityPolicy.RELIABLE for qos in offered)
     latched = bool(offered) and all(qos.durability == DurabilityPolicy.TRANSIENT_LOCAL for qos in offered)
     return QoSProfile(
-        depth=1 if latched else QUEUE_DEPTH,
+        depth=QUEUE_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
@@ -112,17 +115,14 @@ class _SubscribeListener(foxglove.ServerListener):
 
 
 class _Forwarded:
-    """One ROS topic and the Foxglove channel it is forwarded to."""
+    """One ROS topic, how it is subscribed, and the Foxglove channel it is forwarded to."""
 
-    def __init__(self, channel: foxglove.Channel, latched: bool):
+    def __init__(self, topic: str, msg_type, qos: QoSProfile, channel: foxglove.Channel):
+        self.topic = topic
+        self.msg_type = msg_type
+        self.qos = qos
         self.channel = channel
-        self.latched = latched
-        self.last = None  # (bytes, log time in ns) of a latched topic's last message
-
-    def forward(self, data: bytes, log_time_ns: int) -> None:
-        if self.latched:
-            self.last = (data, log_time_ns)
-        self.channel.log(data, log_time=log_time_ns)
+        self.latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
 
 
 class FoxgloveBridgeNode(StrictParameters, Node):
@@ -201,24 +201,28 @@ class FoxgloveBridgeNode(StrictParameters, Node):
             self._skip(topic, type_name, f"no message definition of {type_name} is installed")
             return
         qos = subscription_qos([info.qos_profile for info in publishers if info.topic_type == type_name])
-        latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         channel = foxglove.Channel(
             topic,
             schema=foxglove.Schema(name=type_name, encoding=encoding, data=definition.encode("utf-8")),
             message_encoding="cdr",
             context=self.foxglove_context,
         )
-        forwarded = _Forwarded(channel, latched)
-        clock = self.get_clock()
-        self.create_subscription(
-            msg_type, topic, lambda data: forwarded.forward(data, clock.now().nanoseconds), qos, raw=True
-        )
+        forwarded = _Forwarded(topic, msg_type, qos, channel)
+        self._subscribe(forwarded)
         self.forwarded[topic] = forwarded
         self._by_channel_id[channel.id()] = forwarded
         self.skipped.pop(topic, None)
         self.get_logger().info(
-            f"forwarding {topic} ({type_name}, {'latched, ' if latched else ''}"
+            f"forwarding {topic} ({type_name}, {'latched, ' if forwarded.latched else ''}"
             f"{'reliable' if qos.reliability == ReliabilityPolicy.RELIABLE else 'best effort'})"
+        )
+
+    def _subscribe(self, forwarded: _Forwarded):
+        """A raw subscription whose messages go, unchanged, to the channel's subscribed clients."""
+        clock, channel = self.get_clock(), forwarded.channel
+        return self.create_subscription(
+            forwarded.msg_type, forwarded.topic,
+            lambda data: channel.log(data, log_time=clock.now().nanoseconds), forwarded.qos, raw=True,
         )
 
     def _skip(self, topic: str, type_name: str, reason: str) -> None:
@@ -235,8 +239,20 @@ class FoxgloveBridgeNode(StrictParameters, Node):
             ids, self._resend_ids = self._resend_ids, set()
         for channel_id in ids:
             forwarded = self._by_channel_id.get(channel_id)
-            if forwarded is not None and forwarded.last is not None:
-                forwarded.channel.log(forwarded.last[0], log_time=forwarded.last[1])
+            if forwarded is not None and forwarded.latched:
+                self._replay(forwarded)
+
+    def _replay(self, forwarded: _Forwarded) -> None:
+        """A fresh transient local subscription gets each publisher's latched messages, as a new ROS subscriber
+        would; the other subscribed clients get them again too, which a latched topic allows."""
+        subscription = self._subscribe(forwarded)
+        timer = None
+
+        def end():
+            self.destroy_subscription(subscription)
+            self.destroy_timer(timer)
+
+        timer = self.create_timer(LATCHED_REPLAY_S, end)
 
     def destroy_node(self):
         server = getattr(self, "server", None)
