@@ -22,10 +22,20 @@ import sys
 import time
 
 from . import processes
+from .disk import check_writable, describe
 from .replay import replay
 
 
 def main(argv=None) -> int:
+    """The main job; a failed write (read-only folder or mount, full disk) ends it with one line, exit 1."""
+    try:
+        return _main(argv)
+    except OSError as error:
+        print(f"ucika-main: disk fault: cannot write {describe(error, 'the run folder')}", file=sys.stderr)
+        return 1
+
+
+def _main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="ucika-main", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--workers", type=int, default=1, help="simulator workers to start (default 1)")
     parser.add_argument("--paper", action="store_true", help="the paper's setup: its model, eta_froude maximised")
@@ -70,7 +80,13 @@ def main(argv=None) -> int:
     name = f"pareto-{'-'.join(objectives)}" if objectives else objective
     run_folder = runs_root / f"{stamp}-{model}-{name}-seed{args.seed}"
     logs = runs_root / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
+    # Before any worker starts: a job that cannot write its run folder must not begin.
+    try:
+        check_writable(runs_root)
+        logs.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        print(f"ucika-main: cannot write the runs root {runs_root}: {describe(error, runs_root)}", file=sys.stderr)
+        return 1
     namespaces = [f"/worker{index}" for index in range(1, args.workers + 1)]
     workers = []
     optimiser = None

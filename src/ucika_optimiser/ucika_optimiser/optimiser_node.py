@@ -12,6 +12,7 @@ with ``-p resume:=<run folder>``.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import math
@@ -39,10 +40,12 @@ from ucika_sim.model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, S
 from . import report
 from . import ros_records as rr
 from .bag import BagTruncatedError, BagWriter, read_bag, recover_bag
+from .disk import check_writable, describe
 from .dispatch import WorkerPool
 from .pso import BOUNDARY_MODES, PSOSettings
 from .pareto import DEFAULT_MOPSO, ParetoSettings, is_pareto_settings, knee_index, objective_values, run_pareto
-from .run import PAPER_LOWER, PAPER_UPPER, STRATEGIES, EpisodeRecord, EvaluationStopped, RunSettings, design_key, objective_value, run_optimisation
+from .resume_check import RecordedEpisode, ResumeRefused, check_recorded
+from .run import PAPER_LOWER, PAPER_UPPER, STRATEGIES, EpisodeRecord, EvaluationStopped, RunSettings, objective_value, run_optimisation
 
 BATCH_SERVICE_TYPE = "ucika_msgs/srv/RunEpisodeBatch"
 
@@ -330,26 +333,59 @@ class OptimiserNode(Node):
         (folder / "settings.json").write_text(settings.to_json() + "\n")
         return folder
 
-    def recorded_episodes(self, bag_folder) -> dict:
-        """Episodes a previous run of this folder finished, keyed by design."""
+    def recorded_episodes(self, bag_folder) -> list:
+        """Episodes a previous run of this folder finished (RecordedEpisodes, in bag order), not yet trusted."""
         try:
             messages = list(read_bag(bag_folder, topics=[rr.EPISODES_TOPIC], decode="ros"))
         except BagTruncatedError:
             result = recover_bag(bag_folder)
             self.get_logger().warn(f"recovered the bag of the killed run: {result.message_count} messages salvaged")
             messages = list(read_bag(bag_folder, topics=[rr.EPISODES_TOPIC], decode="ros"))
-        records = (rr.record_from_outcome(message.message) for message in messages)
+        episodes = [
+            RecordedEpisode(index, rr.record_from_outcome(message.message), float(message.message.objective_value))
+            for index, message in enumerate(messages, start=1)
+        ]
         # Episodes lost to a failed worker are evaluated again: an uninterrupted run would have had them.
-        return {design_key(record.design): record for record in records if record.status != EpisodeStatus.WORKER_FAILED}
+        return [episode for episode in episodes if episode.record.status != EpisodeStatus.WORKER_FAILED]
 
     def run(self) -> int:
-        """The whole run; returns the exit code (0 done or interrupted, 1 no worker, 2 bad parameters)."""
+        """The whole run; returns the exit code (0 done or interrupted, 1 no worker or a disk fault,
+        2 bad parameters or a resume refused).
+
+        Any failed write (read-only folder or mount, full disk) ends the run with one line naming
+        the path and the cause; the bag then keeps what it flushed, for a resume.
+        """
         self.catch_interrupts()
+        self._bag = self._folder = None
+        try:
+            return self._run()
+        except OSError as error:
+            if self._bag is not None:
+                with contextlib.suppress(OSError):  # the write that failed is the one to report
+                    self._bag.close()
+            folder = self._folder
+            resumable = folder is not None and (folder / "settings.json").exists()
+            self.get_logger().error(
+                f"disk fault: cannot write {describe(error, folder)}"
+                + (f"; every episode flushed before is kept: fix the cause, then continue with -p resume:={folder}" if resumable else "")
+            )
+            return 1
+
+    def _run(self) -> int:
         try:
             folder, loaded, resuming = self.load_settings()
         except ValueError as error:
             self.get_logger().error(f"cannot start: {error}")
             return 2
+        # Before any wait for workers: a run that cannot write its folder must not start.
+        target = folder if folder is not None else pathlib.Path(self.value("runs_root"))
+        try:
+            check_writable(target)
+            if resuming and (folder / "bag").is_dir():
+                check_writable(folder / "bag")
+        except OSError as error:
+            self.get_logger().error(f"cannot start: the run folder {target} cannot be written: {describe(error, target)}")
+            return 1
         pareto = loaded if isinstance(loaded, ParetoSettings) else None
         # The episodes' settings (model, motor, episode, rules), shared by both kinds of run.
         self.settings = settings = pareto.run if pareto else loaded
@@ -364,22 +400,16 @@ class OptimiserNode(Node):
             return 1
         if not resuming:
             folder = self.make_folder(folder, loaded)
+        self._folder = folder
         bag_folder = folder / "bag"
-        recorded = self.recorded_episodes(bag_folder) if resuming and bag_folder.exists() else {}
-        budget = pareto.mopso if pareto else settings.pso
-        self.get_logger().info(
-            f"{'resuming' if resuming else 'starting'} "
-            + (f"multi-objective run ({', '.join(pareto.objectives)})" if pareto else f"{settings.objective} run")
-            + f" in {folder}: {budget.n_particles} particles x {budget.n_iterations} iterations, seed {budget.seed}, "
-            f"workers {', '.join(workers)}" + (f", {len(recorded)} episodes reused from the bag" if recorded else "")
-        )
-        bag = BagWriter(bag_folder, flush_period_s=self.value("flush_period_s"), resume=resuming and bag_folder.exists())
+        episodes = self.recorded_episodes(bag_folder) if resuming and bag_folder.exists() else []
         events = []
 
         def log_event(event):
             events.append(event)
             self.get_logger().warn(event.message)
-            bag.write(rr.EVENTS_TOPIC, rr.event_msg(event), time.time_ns())
+            if self._bag is not None:  # events of the resume check come before the bag is open
+                self._bag.write(rr.EVENTS_TOPIC, rr.event_msg(event), time.time_ns())
 
         pool = WorkerPool(
             submit=self.submit,
@@ -395,6 +425,35 @@ class OptimiserNode(Node):
             on_event=log_event,
             should_stop=lambda: not self.running(),
         )
+        recorded, checked = {}, ""
+        if episodes:
+            try:
+                check = check_recorded(episodes, loaded, pool.evaluate)
+            except ResumeRefused as error:
+                self.get_logger().error(f"cannot resume {folder}: {error}")
+                return 2
+            except EvaluationStopped as error:
+                if not self.running():
+                    return 0
+                self.get_logger().error(f"cannot resume {folder}: {error}; its recorded best must be evaluated again first")
+                return 1
+            recorded = check.recorded
+            if check.reproduced:
+                checked = f" (best episode {', '.join(str(episode.index) for episode in check.reproduced)} evaluated again: reproduced)"
+            if check.dropped:
+                listed = "; ".join(f"episode {episode.index}: {reason}" for episode, reason in check.dropped[:3])
+                self.get_logger().warn(
+                    f"{len(check.dropped)} recorded episode(s) cannot be true and are evaluated again: {listed}"
+                    + ("; ..." if len(check.dropped) > 3 else "")
+                )
+        budget = pareto.mopso if pareto else settings.pso
+        self.get_logger().info(
+            f"{'resuming' if resuming else 'starting'} "
+            + (f"multi-objective run ({', '.join(pareto.objectives)})" if pareto else f"{settings.objective} run")
+            + f" in {folder}: {budget.n_particles} particles x {budget.n_iterations} iterations, seed {budget.seed}, "
+            f"workers {', '.join(workers)}" + (f", {len(recorded)} episodes reused from the bag{checked}" if recorded else "")
+        )
+        bag = self._bag = BagWriter(bag_folder, flush_period_s=self.value("flush_period_s"), resume=resuming and bag_folder.exists())
         if not resuming:
             bag.write(rr.SETTINGS_TOPIC, String(data=loaded.to_json()), time.time_ns())
         if pareto:
