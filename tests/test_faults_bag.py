@@ -25,28 +25,18 @@ from std_msgs.msg import String
 from ucika_msgs.msg import EpisodeOutcome
 from ucika_optimiser import bag
 
+from fault_helpers import fill, mounted_tmpfs, new_tally, print_summary, remount, snapshot
+
 TIMEOUT_S = 60
 N_EPISODES = 60
 
-_tally = {'tried': 0, 'handled': 0, 'crashes': 0, 'hangs': 0, 'data lost': 0}
+_tally = new_tally()
 
 
 @pytest.fixture(scope='module', autouse=True)
 def fault_summary(request):
     yield _tally
-    line = (f"bag fault suite: {_tally['tried']} cases tried, {_tally['handled']} handled "
-            f"with a clear error, {_tally['crashes']} crashes, {_tally['hangs']} hangs, "
-            f"{_tally['data lost']} data lost")
-    plugins = request.config.pluginmanager
-    reporter = plugins.get_plugin('terminalreporter')
-    capture = plugins.get_plugin('capturemanager')
-    if reporter is None or capture is None:
-        print(line)
-        return
-    # teardown output is captured; the summary is meant to be seen on every run
-    with capture.global_and_fixture_disabled():
-        reporter.write_line('')
-        reporter.write_line(line)
+    print_summary(request, 'bag', _tally)
 
 
 @pytest.fixture(scope='module')
@@ -64,25 +54,6 @@ def good_bag(tmp_path_factory):
     killed = root / 'killed.mcap'
     killed.write_bytes(data[:len(data) * 2 // 3])
     return folder, killed
-
-
-def _snapshot(path: Path):
-    """Bytes and mtime of every file under ``path`` (or of the file itself)."""
-    if path.is_file() or path.is_symlink():
-        paths = [path]
-    elif path.is_dir():
-        paths = sorted(p for p in path.rglob('*'))
-    else:
-        return {}
-    out = {}
-    for p in paths:
-        if p.is_symlink():
-            out[p] = ('link', os.readlink(p))
-        elif p.is_file():
-            out[p] = (p.read_bytes(), p.stat().st_mtime_ns)
-        else:
-            out[p] = ('dir',)
-    return out
 
 
 def _run(args):
@@ -256,15 +227,15 @@ _case('wrong_topic', _as_is('/nope'), ['echo', '-t', '/nope'])
 def _check(case, command, expect):
     """Run the command; count and assert the outcome."""
     folder = case['bag']
-    before_sibling = _snapshot(case['sibling'])
-    before_bag = _snapshot(folder)
+    before_sibling = snapshot(case['sibling'])
+    before_bag = snapshot(folder)
     _tally['tried'] += 1
     try:
         result = _run([command[0], str(folder), *command[1:]])
     except subprocess.TimeoutExpired:
         _tally['hangs'] += 1
         pytest.fail(f'ucika-bag {command[0]} did not finish within {TIMEOUT_S} s')
-    lost = _snapshot(case['sibling']) != before_sibling or _snapshot(folder) != before_bag
+    lost = snapshot(case['sibling']) != before_sibling or snapshot(folder) != before_bag
     crashed = 'Traceback' in result.stderr or result.returncode not in (1, 2)
     lines = result.stderr.splitlines()
     clear = (result.returncode != 0 and len(lines) == 1 and lines[0].startswith('ucika-bag: ')
@@ -299,37 +270,8 @@ def test_fault(tmp_path, good_bag, maker, command, repairable):
 @pytest.fixture
 def small_tmpfs(tmp_path):
     """A 64 KiB tmpfs at tmp_path/'fs' (needs root and mount permission)."""
-    if os.geteuid() != 0:
-        pytest.skip('mounting a small tmpfs for the ENOSPC/read-only cases needs root')
-    mount_point = tmp_path / 'fs'
-    mount_point.mkdir()
-    done = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=64k', 'tmpfs',
-                           str(mount_point)], capture_output=True, text=True, check=False)
-    if done.returncode != 0:
-        pytest.skip(f'cannot mount a tmpfs here ({done.stderr.strip()}): the ENOSPC and '
-                    'read-only cases need one')
-    try:
+    with mounted_tmpfs(tmp_path / 'fs', '64k') as mount_point:
         yield mount_point
-    finally:
-        if subprocess.run(['umount', str(mount_point)], capture_output=True,
-                          check=False).returncode:
-            subprocess.run(['umount', '-l', str(mount_point)], capture_output=True, check=False)
-
-
-def _fill(mount_point: Path, leave: int):
-    """Fill the file system until at most ``leave`` bytes are free."""
-    filler = mount_point / 'filler'
-    with open(filler, 'wb', buffering=0) as f:
-        try:
-            while True:
-                st = os.statvfs(mount_point)
-                free = st.f_bavail * st.f_frsize
-                if free <= leave:
-                    break
-                f.write(b'\0' * min(4096, free - leave))
-                f.flush()
-        except OSError:
-            pass
 
 
 def _killed_bag_on(mount_point, good_bag):
@@ -345,7 +287,7 @@ def _killed_bag_on(mount_point, good_bag):
 
 def test_fault_recover_on_a_full_disk(small_tmpfs, good_bag):
     case = _killed_bag_on(small_tmpfs, good_bag)
-    _fill(small_tmpfs, leave=4096)
+    fill(small_tmpfs, leave=4096)
     line = _check(case, ['recover'], 'No space left on device')
     assert 'bag_0.mcap' in line
     # the partial rebuilt copy is not left behind, the original is untouched
@@ -354,9 +296,6 @@ def test_fault_recover_on_a_full_disk(small_tmpfs, good_bag):
 
 def test_fault_recover_on_a_read_only_disk(small_tmpfs, good_bag):
     case = _killed_bag_on(small_tmpfs, good_bag)
-    done = subprocess.run(['mount', '-o', 'remount,ro', str(small_tmpfs)],
-                          capture_output=True, text=True, check=False)
-    if done.returncode != 0:
-        pytest.skip(f'cannot remount the tmpfs read-only ({done.stderr.strip()})')
+    remount(small_tmpfs, 'ro')
     line = _check(case, ['recover'], 'Read-only file system')
     assert str(case['bag']) in line

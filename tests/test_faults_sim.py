@@ -20,31 +20,19 @@ import time
 import numpy as np
 import pytest
 
+from fault_helpers import new_tally, print_summary
 from ros_helpers import installed_executable, process_log, wait_for_node
 from test_simulator_node import HELPERS, Probe, diagnostics_status, get_parameter, set_parameter, table1_speed
 
 START_TIMEOUT_S = 60
 
-_tally = {"tried": 0, "handled": 0, "crashes": 0, "hangs": 0}
+_tally = new_tally(data_lost=False)
 
 
 @pytest.fixture(scope="module", autouse=True)
 def fault_summary(request):
     yield _tally
-    line = (
-        f"simulator fault suite: {_tally['tried']} cases tried, {_tally['handled']} handled "
-        f"with a clear error, {_tally['crashes']} crashes, {_tally['hangs']} hangs"
-    )
-    plugins = request.config.pluginmanager
-    reporter = plugins.get_plugin("terminalreporter")
-    capture = plugins.get_plugin("capturemanager")
-    if reporter is None or capture is None:
-        print(line)
-        return
-    # teardown output is captured; the summary is meant to be seen on every run
-    with capture.global_and_fixture_disabled():
-        reporter.write_line("")
-        reporter.write_line(line)
+    print_summary(request, "simulator", _tally)
 
 
 def record(clear: bool, crashed: bool = False, hung: bool = False) -> None:
