@@ -34,6 +34,17 @@ def print_summary(request, suite: str, tally: dict) -> None:
         reporter.write_line(line)
 
 
+def summary_fixture(suite: str, tally: dict):
+    """A module-scoped autouse fixture that prints the suite's summary line once its cases ran."""
+
+    @pytest.fixture(scope='module', autouse=True)
+    def fault_summary(request):
+        yield tally
+        print_summary(request, suite, tally)
+
+    return fault_summary
+
+
 @contextlib.contextmanager
 def mounted_tmpfs(mount_point: Path, size: str = '64k'):
     """A tmpfs of ``size`` at mount_point (made here); skips the test where one cannot be mounted."""

@@ -25,18 +25,14 @@ from std_msgs.msg import String
 from ucika_msgs.msg import EpisodeOutcome
 from ucika_optimiser import bag
 
-from fault_helpers import fill, mounted_tmpfs, new_tally, print_summary, remount, snapshot
+from fault_helpers import fill, mounted_tmpfs, new_tally, remount, snapshot, summary_fixture
 
 TIMEOUT_S = 60
 N_EPISODES = 60
 
 _tally = new_tally()
 
-
-@pytest.fixture(scope='module', autouse=True)
-def fault_summary(request):
-    yield _tally
-    print_summary(request, 'bag', _tally)
+fault_summary = summary_fixture('bag', _tally)
 
 
 @pytest.fixture(scope='module')

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from fault_helpers import fill, mounted_tmpfs, new_tally, print_summary, remount, snapshot
+from fault_helpers import fill, mounted_tmpfs, new_tally, remount, snapshot, summary_fixture
 from ros_helpers import installed_executable, start_installed, stop_process
 
 TIMEOUT_S = 120
@@ -35,11 +35,7 @@ EPISODE = ('-p', 'duration_s:=10.0', '-p', 'steady_start_s:=5.0', '-p', 'n_parti
 
 _tally = new_tally()
 
-
-@pytest.fixture(scope='module', autouse=True)
-def fault_summary(request):
-    yield _tally
-    print_summary(request, 'optimiser', _tally)
+fault_summary = summary_fixture('optimiser', _tally)
 
 
 @pytest.fixture(scope='module')
@@ -91,7 +87,7 @@ def judge(code, output, words, lost=False, took=None, within=None):
     assert code != 0 and len(errors) == 1, output
     assert all(word in errors[0] for word in words), errors[0]
     assert not lost, 'a file of the run folder changed'
-    print(f'handled: {errors[0]}')
+    print(f'handled' + (f' in {took:.1f} s' if took is not None else '') + f': {errors[0]}')
     return errors[0]
 
 
@@ -155,9 +151,9 @@ def test_a_resume_refuses_a_best_that_does_not_reproduce(finished_run, tmp_path,
     fields = {'objective_value': value} if forgery == 'stated_only' else {'eta_froude': value, 'objective_value': value}
     rewrite_bag(run / 'bag', index, **fields)
     before = snapshot(run)
-    code, output, _ = optimiser('-p', f'resume:={run}')
+    code, output, took = optimiser('-p', f'resume:={run}')
     metric = 'objective_value' if forgery == 'stated_only' else 'eta_froude'
-    line = judge(code, output, [f'episode {index} does not reproduce', f'{metric} recorded', str(run)], lost=snapshot(run) != before)
+    line = judge(code, output, [f'episode {index} does not reproduce', f'{metric} recorded', str(run)], lost=snapshot(run) != before, took=took)
     assert code == 2 and 'best = 5' not in output, line
 
 
@@ -243,8 +239,8 @@ def test_a_full_disk_mid_run_ends_in_one_line_and_the_run_resumes_to_the_true_re
     with mounted_tmpfs(tmp_path / 'disk', '160k') as disk:
         run = disk / 'run'
         budget = (*EPISODE, '-p', f'n_iterations:={iterations}', '-p', 'flush_period_s:=0.05', '-p', 'record_best_trajectory:=false')
-        code, output, _ = optimiser('-p', f'run_folder:={run}', *budget, worker_wait_s=60.0)
-        line = judge(code, output, ['No space left on device', str(run), f'-p resume:={run}'])
+        code, output, took = optimiser('-p', f'run_folder:={run}', *budget, worker_wait_s=60.0)
+        line = judge(code, output, ['No space left on device', str(run), f'-p resume:={run}'], took=took)
         assert code == 1, line
         remount(disk, 'size=64m')  # the space freed
         recover = subprocess.run([shutil.which('ucika-bag'), 'recover', str(run / 'bag')], capture_output=True, text=True, timeout=60)

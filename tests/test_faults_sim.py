@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from fault_helpers import new_tally, print_summary
+from fault_helpers import new_tally, summary_fixture
 from ros_helpers import installed_executable, process_log, wait_for_node
 from test_simulator_node import HELPERS, Probe, diagnostics_status, get_parameter, set_parameter, table1_speed
 
@@ -28,11 +28,7 @@ START_TIMEOUT_S = 60
 
 _tally = new_tally(data_lost=False)
 
-
-@pytest.fixture(scope="module", autouse=True)
-def fault_summary(request):
-    yield _tally
-    print_summary(request, "simulator", _tally)
+fault_summary = summary_fixture("simulator", _tally)
 
 
 def record(clear: bool, crashed: bool = False, hung: bool = False) -> None:
