@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     try:
         return _main(argv)
     except OSError as error:
-        print(f"ucika-main: disk fault: cannot write {describe(error, 'the run folder')}", file=sys.stderr)
+        print(f"ucika-main: disk fault: {describe(error, 'the run folder')}", file=sys.stderr)
         return 1
 
 

@@ -366,7 +366,7 @@ class OptimiserNode(Node):
             folder = self._folder
             resumable = folder is not None and (folder / "settings.json").exists()
             self.get_logger().error(
-                f"disk fault: cannot write {describe(error, folder)}"
+                f"disk fault: {describe(error, folder)}"
                 + (f"; every episode flushed before is kept: fix the cause, then continue with -p resume:={folder}" if resumable else "")
             )
             return 1
