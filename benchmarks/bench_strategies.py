@@ -81,14 +81,15 @@ def main(argv=None) -> int:
     parser.add_argument("--problems", nargs="+", choices=sorted(PROBLEMS), default=["paper"])
     parser.add_argument("--budgets", nargs="+", type=parse_budget, default=[parse_budget(b) for b in DEFAULT_BUDGETS],
                         metavar="NxI", help="particles x iterations (default 5x40 20x100)")
-    parser.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
+    parser.add_argument("--seeds", type=int, default=10, help="how many seeds (default 10)")
+    parser.add_argument("--first-seed", type=int, default=0, help="the first seed (default 0)")
     parser.add_argument("--all", action="store_true", help="print every seed's best value")
     args = parser.parse_args(argv)
-    seeds = range(args.seeds)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
     for problem in args.problems:
         reference = PROBLEMS[problem]()
         maximise = reference.direction == "maximise"
-        print(f"{problem} model, {reference.objective} {reference.direction}d, seeds 0..{args.seeds - 1}, "
+        print(f"{problem} model, {reference.objective} {reference.direction}d, seeds {seeds.start}..{seeds.stop - 1}, "
               "in-process evaluator, the optimiser's eligibility rules")
         print(f"{'budget':>14s} {'strategy':>8s} {'median':>8s} {'quartiles (worse, better)':>26s} {'worst':>8s} "
               f"{'no eligible':>11s} {'seeds won':>9s} {'time':>7s}")
