@@ -54,7 +54,8 @@ OBJECTIVE_UNITS = {
 #: benchmarks/bench_pareto_coverage.py, speed against cost of transport, against single-objective
 #: PSO runs of half the budget each: the front came within 1% of, or beat, 11 of the 20 optima of
 #: seeds 0-9 (7 of 10 over seeds 0-4), against 6 of 20 (6 of 10) with plain OMOPSO starts, no
-#: anchors and an archive of 20, the default before; an archive of 100 without anchors did worse.
+#: anchors and an archive of 20, the default before; an archive of 100 without anchors did worse
+#: (1 of 6 over seeds 0-2, against 3 and 4).
 DEFAULT_MOPSO = MOPSOSettings(n_particles=20, n_iterations=25, archive_size=100, anchor_share=0.5, init_attempts=100)
 
 
