@@ -3,6 +3,8 @@
     ucika-bag info BAG        # like `ros2 bag info BAG` (--json for the dict)
     ucika-bag recover BAG     # salvage a bag whose writer was killed
     ucika-bag echo BAG [-t TOPIC] [-n N]   # messages in time order
+    ucika-bag analyse BAG [--compare-with-model]   # the swim's metrics, a table and plots
+    ucika-bag export BAG --format csv|parquet DIR  # one table per topic
 
 Every failure ends in one line on stderr, ``ucika-bag: ...``, and a non-zero
 exit status: 1 for a bag that is missing, damaged or unusable, or an OS error
@@ -16,7 +18,10 @@ import os
 import re
 import sys
 
+# The only import of the project's bag code: reading, info and recovery.
 from ucika_optimiser import bag
+
+from . import bag_analyse, bag_tables
 
 EXIT_FAILED = 1
 EXIT_INTERNAL = 70   # sysexits.h EX_SOFTWARE
@@ -29,10 +34,74 @@ class _Failure(Exception):
 
 def _info(args):
     info = bag.bag_info(args.bag)
+    rates = _topic_rates(args.bag, info)
+    for topic in info['topics']:
+        topic['rate_hz'] = rates.get(topic['name'])
     if args.json:
         print(json.dumps(info, indent=2))
     else:
         print(bag.format_bag_info(info))
+        lines = [f"{name}: {'-' if rate is None else f'{rate:.6g} Hz'}" for name, rate in sorted(rates.items())]
+        print('{:<19}'.format('Topic rates:') + ('\n' + ' ' * 19).join(lines or ['']))
+    return 0
+
+
+def _topic_rates(path, info) -> dict:
+    """Mean message rate of each topic over its own first to last log time [Hz] (None below 2 messages)."""
+    spans = {}
+    for topic, _type, time_ns, _data in bag.read_bag(path, decode='raw'):
+        first, last, count = spans.get(topic, (time_ns, time_ns, 0))
+        spans[topic] = (min(first, time_ns), max(last, time_ns), count + 1)
+    rates = {t['name']: None for t in info['topics']}
+    for topic, (first, last, count) in spans.items():
+        rates[topic] = (count - 1) / ((last - first) * 1e-9) if count > 1 and last > first else None
+    return rates
+
+
+def _bag_topics(path) -> dict:
+    return {t['name']: t['type'] for t in bag.bag_info(path)['topics']}
+
+
+def _analyse(args):
+    topics = _bag_topics(args.bag)
+    try:
+        choice = bag_analyse.choose_topics(topics, args.pose_topic, args.joint_topic, args.fin_topic, args.motor_topic)
+        wanted = [t for t in (choice.pose, choice.joint, choice.fin, choice.motor) if t]
+        record = bag_analyse.collect_swim(bag.read_bag(args.bag, topics=wanted), choice, args.joint_name, args.time)
+        context = bag_analyse.load_context(args.bag, args.design)
+        estimate = bag_analyse.estimate(record, choice, context, args.steady_start, args.time_origin)
+        comparison = bag_analyse.simulate_model(context, estimate, args.model) if args.compare_with_model else None
+    except bag_analyse.AnalysisError as exc:
+        raise _Failure(f'{args.bag}: {exc}') from None
+    if args.json:
+        print(json.dumps(bag_analyse.result_dict(estimate, choice, comparison), indent=2))
+    else:
+        print(f'pose {choice.pose}, tail {choice.joint} ({args.joint_name})'
+              + (f', fin force {choice.fin}' if choice.fin else '')
+              + (f', motor {choice.motor}' if choice.motor else '')
+              + (f'; design from {context.source}' if context.source else ''))
+        print(bag_analyse.format_table(estimate, comparison))
+    if args.plots != '':
+        folder = args.plots or os.path.join(os.path.dirname(os.path.abspath(args.bag)),
+                                            os.path.basename(os.path.normpath(args.bag)) + '_analysis')
+        paths = bag_analyse.write_plots(folder, record, estimate, comparison)
+        print(f'plots: {", ".join(str(p) for p in paths)}', file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def _export(args):
+    topics = _bag_topics(args.bag)
+    unknown = [t for t in args.topic or [] if t not in topics]
+    if unknown:
+        raise _Failure(f'{args.bag}: no topic {", ".join(unknown)} in this bag '
+                       f'(its topics: {", ".join(sorted(topics)) or "none"})')
+    tables = bag_tables.topic_tables(bag.read_bag(args.bag, topics=args.topic or None))
+    try:
+        paths = bag_tables.write_tables(tables, args.dir, args.format)
+    except ValueError as exc:
+        raise _Failure(f'{args.bag}: {exc}') from None
+    for path, (topic, table) in zip(paths, tables.items()):
+        print(f'{topic}: {len(table)} rows, {len(table.columns)} columns -> {path}')
     return 0
 
 
@@ -134,6 +203,36 @@ def main(argv=None):
     p.add_argument('-t', '--topic', action='append', help='only this topic (repeatable)')
     p.add_argument('-n', type=_count, default=None, help='at most N messages (N >= 0)')
     p.set_defaults(func=_echo)
+    p = sub.add_parser('analyse', help="a swim's metrics (tail, speed, Strouhal, forces), a table and plots")
+    p.add_argument('bag')
+    p.add_argument('--pose-topic', help='body pose: PoseStamped, Odometry, ... (default: the only one, or */pose)')
+    p.add_argument('--joint-topic', help='tail joint: sensor_msgs/JointState (default: the only one, or */joint_states)')
+    p.add_argument('--joint-name', default=bag_analyse.DEFAULT_JOINT_NAME,
+                   help='the tail joint in the JointState (default tail_joint; a single joint is taken whatever its name)')
+    p.add_argument('--fin-topic', help='fin force: WrenchStamped (default: the only one, if any)')
+    p.add_argument('--motor-topic', help='motor driver state: ucika_msgs/MotorState (default: the only one, if any)')
+    p.add_argument('--time', choices=('stamp', 'log'), default='stamp',
+                   help="time base: the messages' header stamps (default) or the bag's log times")
+    p.add_argument('--steady-start', type=float, default=None,
+                   help="start of the steady window [s from the time origin] (default: the run's, else half the record)")
+    p.add_argument('--time-origin', type=float, default=None,
+                   help='time of the swim start [s, in the chosen time base] (default: the first pose)')
+    p.add_argument('--design', help="the swim's design: a run's summary.json or a JSON object of design fields "
+                                    "(default: the summary.json of the run folder holding the bag)")
+    p.add_argument('--compare-with-model', action='store_true',
+                   help="simulate the same design with the project's evaluator and show both")
+    p.add_argument('--model', choices=('paper', 'physical'), default=None,
+                   help="model for --compare-with-model (default: the run's, else paper)")
+    p.add_argument('--plots', default=None,
+                   help="folder for the PNG plots (default: BAG_analysis beside the bag; '' for none)")
+    p.add_argument('--json', action='store_true', help='print the result as JSON')
+    p.set_defaults(func=_analyse)
+    p = sub.add_parser('export', help='one table per topic (CSV or parquet), flattened field names')
+    p.add_argument('bag')
+    p.add_argument('dir', help='folder for the tables (created)')
+    p.add_argument('--format', choices=bag_tables.FORMATS, default='csv')
+    p.add_argument('-t', '--topic', action='append', help='only this topic (repeatable)')
+    p.set_defaults(func=_export)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

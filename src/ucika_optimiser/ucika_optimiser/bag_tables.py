@@ -86,11 +86,9 @@ def topic_tables(messages: Iterable) -> dict:
 
 def table_file_name(topic: str, fmt: str) -> str:
     """File name of a topic's table: ``/replay/pose`` -> ``replay.pose.csv``; never a path."""
-    stem = re.sub(r"[^A-Za-z0-9_.~-]", "_", topic.strip("/").replace("/", ".")) or "_"
-    # a name of dots only would be a relative path component (".", "..")
-    if set(stem) <= {"."}:
-        stem = stem.replace(".", "_")
-    return f"{stem}.{fmt}"
+    stem = re.sub(r"[^A-Za-z0-9_.~-]", "_", topic.strip("/").replace("/", "."))
+    # leading dots would make "." or ".." (a path component) or a hidden file
+    return f"{stem.lstrip('.') or '_'}.{fmt}"
 
 
 def write_tables(tables: dict, folder, fmt: str) -> list:

@@ -178,6 +178,8 @@ def tail_harmonic(time_s, angle_rad, fit_from_s: float | None = None) -> SineFit
     """
     time_s, angle_rad = clean_series(time_s, angle_rad, name="tail angle")
     guess = spectral_peak_hz(amplitude_spectrum(time_s, angle_rad))
+    if guess * (time_s[-1] - time_s[0]) < 2.0:
+        raise SignalError(f"tail angle: does not oscillate over the record (strongest frequency {guess:.3g} Hz, under two cycles)")
     if fit_from_s is not None and np.count_nonzero(time_s >= fit_from_s) >= MIN_SAMPLES:
         keep = time_s >= fit_from_s
         time_s, angle_rad = time_s[keep], angle_rad[keep]
@@ -279,6 +281,8 @@ def estimate_swim(
     pose_time_s, x_m, y_m = clean_series(pose_time_s, x_m, y_m, name="pose")
     origin = float(pose_time_s[0] if time_origin_s is None else time_origin_s)
     end = float(pose_time_s[-1])
+    if not (math.isfinite(origin) and origin < end):
+        raise SignalError(f"time origin {origin:g} s is not before the last pose ({end:g} s)")
     if steady_start_s is None:
         steady_start_s = 0.5 * (end - origin)
     if not (0.0 <= steady_start_s < end - origin):

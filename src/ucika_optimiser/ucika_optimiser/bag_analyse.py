@@ -1,0 +1,411 @@
+"""``ucika-bag analyse``: the swim in a bag, as the project's metrics, a table and plots.
+
+This module turns decoded bag messages into the arrays :mod:`ucika_sim.analysis`
+estimates from, finds the design a bag was recorded with, runs the evaluator
+on it for ``--compare-with-model``, and draws the plots. It never opens a bag
+itself: the caller hands it messages (so the bag code can live anywhere).
+
+Topics: the pose (``geometry_msgs/PoseStamped``, ``PoseWithCovarianceStamped``,
+``TransformStamped`` or ``nav_msgs/Odometry``, e.g. from motion capture), the
+tail joint (``sensor_msgs/JointState``, the joint picked by name), and where
+recorded the fin force (``geometry_msgs/WrenchStamped``) and the motor driver's
+state (``ucika_msgs/MotorState``). Times are the messages' header stamps
+(``--time log`` takes the bag's log times instead).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+from dataclasses import dataclass, field
+
+from ucika_sim import analysis
+from ucika_sim.design import DESIGN_FIELDS, Design, FixedConstants
+
+POSE_TYPES = (
+    "geometry_msgs/msg/PoseStamped",
+    "nav_msgs/msg/Odometry",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "geometry_msgs/msg/TransformStamped",
+)
+JOINT_TYPE = "sensor_msgs/msg/JointState"
+WRENCH_TYPE = "geometry_msgs/msg/WrenchStamped"
+MOTOR_TYPE = "ucika_msgs/msg/MotorState"
+DEFAULT_JOINT_NAME = "tail_joint"
+
+
+class AnalysisError(ValueError):
+    """The bag does not hold what an analysis needs (worded for the user)."""
+
+
+@dataclass
+class TopicChoice:
+    """Which topic of a bag plays which part (None: not recorded)."""
+
+    pose: str
+    joint: str
+    fin: str | None = None
+    motor: str | None = None
+
+
+def _pick(topics: dict, types, suffix: str, what: str, flag: str, required: bool):
+    candidates = sorted(name for name, kind in topics.items() if kind in types)
+    preferred = [name for name in candidates if name.endswith(suffix)]
+    if len(preferred) == 1:
+        return preferred[0]
+    if len(candidates) == 1:
+        return candidates[0]
+    if not required:
+        return None
+    if not candidates:
+        have = ", ".join(f"{n} [{k}]" for n, k in sorted(topics.items())) or "none"
+        raise AnalysisError(f"no {what} topic in this bag (its topics: {have}); name one with {flag}")
+    raise AnalysisError(f"several {what} topics ({', '.join(candidates)}); choose one with {flag}")
+
+
+def choose_topics(topics: dict, pose=None, joint=None, fin=None, motor=None) -> TopicChoice:
+    """The topics to analyse among ``{name: type}``: the ones given, else the only one of each type.
+
+    Where several topics have the type, the one named like the simulator's
+    (``.../pose``, ``.../joint_states``, ``.../fin_wrench``, ``.../motor_state``) is taken.
+    """
+    for name, flag in ((pose, "--pose-topic"), (joint, "--joint-topic"), (fin, "--fin-topic"), (motor, "--motor-topic")):
+        if name is not None and name not in topics:
+            raise AnalysisError(f"{flag} {name}: no such topic in this bag (its topics: {', '.join(sorted(topics)) or 'none'})")
+    return TopicChoice(
+        pose=pose or _pick(topics, POSE_TYPES, "/pose", "pose", "--pose-topic", True),
+        joint=joint or _pick(topics, (JOINT_TYPE,), "/joint_states", "JointState", "--joint-topic", True),
+        fin=fin or _pick(topics, (WRENCH_TYPE,), "/fin_wrench", "fin force", "--fin-topic", False),
+        motor=motor or _pick(topics, (MOTOR_TYPE,), "/motor_state", "motor state", "--motor-topic", False),
+    )
+
+
+def _seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _position(type_name: str, message):
+    if type_name.endswith("/Odometry") or type_name.endswith("/PoseWithCovarianceStamped"):
+        return message.pose.pose.position
+    if type_name.endswith("/TransformStamped"):
+        return message.transform.translation
+    return message.pose.position
+
+
+@dataclass
+class SwimRecord:
+    """The arrays of one recorded swim (times [s], SI units); empty arrays where not recorded."""
+
+    pose_time_s: list = field(default_factory=list)
+    x_m: list = field(default_factory=list)
+    y_m: list = field(default_factory=list)
+    joint_time_s: list = field(default_factory=list)
+    tail_angle_rad: list = field(default_factory=list)
+    tail_velocity_rad_s: list = field(default_factory=list)
+    tail_effort_nm: list = field(default_factory=list)
+    fin_time_s: list = field(default_factory=list)
+    fin_force_x_n: list = field(default_factory=list)
+    fin_force_y_n: list = field(default_factory=list)
+    motor_time_s: list = field(default_factory=list)
+    electrical_power_w: list = field(default_factory=list)
+    joint_names_seen: set = field(default_factory=set)
+
+
+def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_NAME, time_source: str = "stamp") -> SwimRecord:
+    """Arrays of the chosen topics from ``(topic, type_name, time_ns, message)`` tuples.
+
+    A JointState without the named joint is skipped, except that a message
+    with a single joint stands for the tail whatever its name. Rate and
+    effort count only where every message of the joint carried them.
+    """
+    record = SwimRecord()
+    rate_complete = effort_complete = True
+    for topic, type_name, time_ns, message in messages:
+        if time_source == "log" or not hasattr(message, "header"):
+            stamp = time_ns * 1e-9
+        else:
+            stamp = _seconds(message.header.stamp)
+        if topic == choice.pose:
+            position = _position(type_name, message)
+            record.pose_time_s.append(stamp)
+            record.x_m.append(position.x)
+            record.y_m.append(position.y)
+        elif topic == choice.joint:
+            names = list(message.name)
+            record.joint_names_seen.update(names)
+            if joint_name in names:
+                index = names.index(joint_name)
+            elif len(message.position) == 1 and len(names) <= 1:
+                index = 0
+            else:
+                continue
+            if index >= len(message.position):
+                continue
+            record.joint_time_s.append(stamp)
+            record.tail_angle_rad.append(message.position[index])
+            rate_complete &= index < len(message.velocity)
+            effort_complete &= index < len(message.effort)
+            record.tail_velocity_rad_s.append(message.velocity[index] if index < len(message.velocity) else math.nan)
+            record.tail_effort_nm.append(message.effort[index] if index < len(message.effort) else math.nan)
+        elif topic == choice.fin:
+            record.fin_time_s.append(stamp)
+            record.fin_force_x_n.append(message.wrench.force.x)
+            record.fin_force_y_n.append(message.wrench.force.y)
+        elif topic == choice.motor:
+            record.motor_time_s.append(stamp)
+            record.electrical_power_w.append(message.electrical_power_w)
+    if not (rate_complete and effort_complete):
+        record.tail_velocity_rad_s, record.tail_effort_nm = [], []
+    return record
+
+
+@dataclass
+class SwimContext:
+    """What a bag was recorded with, where known: the design, the model and the episode timing."""
+
+    design: Design | None = None
+    settings: dict | None = None  # a run's settings (RunSettings.to_dict()), None when unknown
+    source: str = ""
+
+    @property
+    def steady_start_s(self):
+        return self.settings["episode"]["steady_start_s"] if self.settings else None
+
+
+def load_context(bag_path, design_file=None) -> SwimContext:
+    """The design and settings of a swim: from ``design_file`` (a run's summary.json or a
+    ``{field: value}`` design), else from the summary.json of the run folder the bag is in
+    (``runs/<run>/replay``), else unknown."""
+    if design_file is not None:
+        path = pathlib.Path(design_file)
+    else:
+        folder = pathlib.Path(bag_path)
+        folder = folder.parent if folder.is_file() else folder
+        path = folder.parent / "summary.json"
+        if not path.is_file():
+            return SwimContext()
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise AnalysisError(f"{path}: not a readable JSON design ({error})") from None
+    if not isinstance(data, dict):
+        raise AnalysisError(f"{path}: not a JSON object")
+    fields = data.get("best_design", data) if "best_design" in data else data
+    settings = data.get("settings") if isinstance(data.get("settings"), dict) else None
+    if not isinstance(fields, dict):
+        raise AnalysisError(f"{path}: the run found no design (best_design is empty)")
+    try:
+        values = [float(fields[name]) for name in DESIGN_FIELDS[:7]]
+        design = Design(*values, *([float(fields["gear_ratio"])] if "gear_ratio" in fields else []))
+    except KeyError as missing:
+        raise AnalysisError(f"{path}: the design lacks {missing.args[0]}") from None
+    except (TypeError, ValueError) as error:
+        raise AnalysisError(f"{path}: {error}") from None
+    return SwimContext(design=design, settings=settings, source=str(path))
+
+
+def estimate(record: SwimRecord, choice: TopicChoice, context: SwimContext, steady_start_s=None, time_origin_s=None):
+    """The :class:`ucika_sim.analysis.SwimEstimate` of a record."""
+    if len(record.pose_time_s) < analysis.MIN_SAMPLES:
+        raise AnalysisError(f"{choice.pose}: {len(record.pose_time_s)} poses, need at least {analysis.MIN_SAMPLES}")
+    if len(record.joint_time_s) < analysis.MIN_SAMPLES:
+        seen = ", ".join(sorted(record.joint_names_seen)) or "none"
+        raise AnalysisError(
+            f"{choice.joint}: {len(record.joint_time_s)} samples of the tail joint (joints seen: {seen}); name it with --joint-name"
+        )
+    design = context.design
+    steady = steady_start_s if steady_start_s is not None else context.steady_start_s
+    try:
+        return analysis.estimate_swim(
+            record.pose_time_s,
+            record.x_m,
+            record.y_m,
+            record.joint_time_s,
+            record.tail_angle_rad,
+            steady_start_s=steady,
+            time_origin_s=time_origin_s,
+            peduncle_length_m=design.peduncle_length_m if design else None,
+            fin_half_chord_m=design.fin_half_chord_m if design else None,
+            body_length_m=FixedConstants().body_length_m,
+            tail_velocity_rad_s=record.tail_velocity_rad_s or None,
+            tail_effort_nm=record.tail_effort_nm or None,
+            fin_force=(record.fin_time_s, record.fin_force_x_n, record.fin_force_y_n) if record.fin_time_s else None,
+            electrical_power=(record.motor_time_s, record.electrical_power_w) if record.motor_time_s else None,
+        )
+    except analysis.SignalError as error:
+        raise AnalysisError(str(error)) from None
+
+
+#: Rows of the table: estimate field, label, unit, the evaluator's metric (or a design field).
+ROWS = (
+    ("tail_frequency_hz", "tail frequency", "Hz", "design:frequency_hz"),
+    ("tail_amplitude_rad", "tail amplitude", "rad", "tail_amplitude"),
+    ("mean_speed_mps", "mean steady speed", "m/s", "mean_speed"),
+    ("speed_body_lengths", "speed", "body lengths/s", "speed_body_lengths"),
+    ("time_to_steady_s", "time to steady", "s", "time_to_steady"),
+    ("y_offset_m", "Y offset", "m", "y_offset"),
+    ("y_fluctuation_m", "Y fluctuation (std)", "m", "y_fluctuation"),
+    ("strouhal", "Strouhal number (2 f l2 sin A / U)", "", "strouhal"),
+    ("strouhal_trailing_edge", "Strouhal number, trailing edge", "", "strouhal_trailing_edge"),
+    ("mean_fin_force_x_n", "mean fin force X (steady window)", "N", "model:mean_fin_force_x_n"),
+    ("rms_fin_force_y_n", "RMS fin force Y (steady window)", "N", "model:rms_fin_force_y_n"),
+    ("mean_tail_power_w", "mean tail power (torque x rate)", "W", "mean_motor_power"),
+    ("mean_electrical_power_w", "mean electrical power", "W", "mean_electrical_power"),
+)
+
+
+@dataclass
+class ModelComparison:
+    """The evaluator's view of the same design: metrics, and a sampled trajectory for the plots."""
+
+    values: dict  # estimate field -> model value
+    trajectory: object  # ucika_sim.batch.Trajectory
+    model_name: str
+
+
+def simulate_model(context: SwimContext, estimate_: analysis.SwimEstimate, model: str | None = None) -> ModelComparison:
+    """Run the project's evaluator on the bag's design, timed like the bag's swim."""
+    from ucika_sim.batch import evaluate_batch, simulate_trajectory
+    from ucika_sim.episode import EpisodeSettings
+    from ucika_sim.model_options import PRESETS, STAND_IN_MOTOR, ModelOptions, MotorParameters
+
+    if context.design is None:
+        raise AnalysisError("--compare-with-model needs the design: give --design FILE (a run's summary.json or a JSON design)")
+    settings = context.settings or {}
+    try:
+        if model is not None:
+            options, motor = PRESETS[model], STAND_IN_MOTOR
+        elif settings:
+            options = ModelOptions(**settings.get("model", {}))
+            motor = MotorParameters(**{key: float(value) for key, value in settings.get("motor", {}).items()})
+        else:
+            options, motor = PRESETS["paper"], STAND_IN_MOTOR
+        episode = settings.get("episode", {})
+        timing = EpisodeSettings(
+            duration_s=episode.get("duration_s", estimate_.record_s),
+            steady_start_s=episode.get("steady_start_s", estimate_.window_start_s),
+            initial_speed_mps=episode.get("initial_speed_mps", EpisodeSettings().initial_speed_mps),
+        )
+    except (TypeError, ValueError) as error:
+        raise AnalysisError(f"{context.source or 'the design'}: {error}") from None
+    metrics = evaluate_batch([context.design], timing, options=options, motor=motor).episode(0)
+    if not metrics.ok:
+        raise AnalysisError(f"the model's episode of this design failed: {metrics.status} {metrics.message}")
+    trajectory = simulate_trajectory(context.design, timing, sample_period_s=0.005, options=options, motor=motor)
+    start, end = estimate_.window_start_s, min(estimate_.window_end_s, timing.duration_s)
+    values = {}
+    for name, _label, _unit, source in ROWS:
+        if source.startswith("design:"):
+            values[name] = float(getattr(context.design, source.split(":", 1)[1]))
+        elif source == "model:mean_fin_force_x_n":
+            values[name] = analysis.window_mean(trajectory.time_s, trajectory.forces.fin_force_x_n, start, end)
+        elif source == "model:rms_fin_force_y_n":
+            values[name] = math.sqrt(analysis.window_mean(trajectory.time_s, trajectory.forces.fin_force_y_n**2, start, end))
+        else:
+            values[name] = float(getattr(metrics, source))
+    return ModelComparison(values, trajectory, "paper" if options.is_paper else "physical")
+
+
+def _number(value: float) -> str:
+    return "-" if value is None or not math.isfinite(value) else f"{value:.6g}"
+
+
+def format_table(estimate_: analysis.SwimEstimate, comparison: ModelComparison | None = None) -> str:
+    """The estimate as an aligned text table, with the model's values and the difference when given."""
+    values = estimate_.to_dict()
+    header = ["metric", "unit", "bag"] + ([f"model ({comparison.model_name})", "difference"] if comparison else [])
+    rows = []
+    for name, label, unit, _source in ROWS:
+        row = [label, unit, _number(values[name])]
+        if comparison:
+            model = comparison.values.get(name, math.nan)
+            bag_value = values[name]
+            diff = (bag_value - model) / abs(model) * 100 if math.isfinite(model) and model != 0 and math.isfinite(bag_value) else math.nan
+            row += [_number(model), "-" if not math.isfinite(diff) else f"{diff:+.2f}%"]
+        rows.append(row)
+    widths = [max(len(r[k]) for r in rows + [header]) for k in range(len(header))]
+    lines = ["  ".join(cell.ljust(widths[k]) if k < 2 else cell.rjust(widths[k]) for k, cell in enumerate(r)) for r in [header] + rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append(
+        f"steady window {estimate_.window_start_s:.3f} to {estimate_.window_end_s:.3f} s of {estimate_.record_s:.3f} s recorded"
+    )
+    return "\n".join(lines)
+
+
+def write_plots(folder, record: SwimRecord, estimate_: analysis.SwimEstimate, comparison: ModelComparison | None = None) -> list:
+    """trajectory.png, speed.png, tail_angle.png and spectra.png in ``folder``; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = pathlib.Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    pose_t, x, y = analysis.clean_series(record.pose_time_s, record.x_m, record.y_m, name="pose")
+    joint_t, theta = analysis.clean_series(record.joint_time_s, record.tail_angle_rad, name="tail angle")
+    origin = pose_t[0]
+    model = comparison.trajectory if comparison else None
+    paths = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        path = folder / name
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(x, y, label="bag")
+    if model is not None:
+        ax.plot(model.x_m, model.y_m, "--", label="model")
+    ax.set(xlabel="X [m]", ylabel="Y [m]", title="trajectory")
+    ax.legend()
+    save(fig, "trajectory.png")
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    t, speed = analysis.speed_series(pose_t, x)
+    ax.plot(t - origin, speed, lw=0.6, alpha=0.5, label="bag, instantaneous")
+    ends, cycle_speed = analysis.cycle_average_speed(pose_t, x, estimate_.tail_frequency_hz)
+    ax.plot(ends - origin, cycle_speed, "o-", ms=3, label="bag, per tail cycle")
+    if model is not None:
+        ax.plot(model.time_s, model.vx_mps, "--", lw=0.8, label="model")
+    ax.axhline(estimate_.mean_speed_mps, color="k", lw=0.8, label=f"steady mean {estimate_.mean_speed_mps:.4g} m/s")
+    ax.axvspan(estimate_.window_start_s, estimate_.window_end_s, color="0.9", zorder=0)
+    ax.set(xlabel="time [s]", ylabel="forward speed [m/s]", title="speed")
+    ax.legend(fontsize="small")
+    save(fig, "speed.png")
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(joint_t - origin, theta, lw=0.8, label="bag")
+    if model is not None:
+        ax.plot(model.time_s, model.tail[0], "--", lw=0.8, label="model")
+    ax.set(xlabel="time [s]", ylabel="tail angle [rad]", title="tail angle")
+    ax.legend()
+    save(fig, "tail_angle.png")
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    spectrum = analysis.amplitude_spectrum(joint_t, theta)
+    ax.plot(spectrum.frequency_hz, spectrum.amplitude, label="tail angle [rad]")
+    speed_spectrum = analysis.amplitude_spectrum(t, speed)
+    ax.plot(speed_spectrum.frequency_hz, speed_spectrum.amplitude, label="forward speed [m/s]")
+    ax.axvline(estimate_.tail_frequency_hz, color="k", lw=0.6, ls=":", label=f"tail {estimate_.tail_frequency_hz:.4g} Hz")
+    ax.set(xlabel="frequency [Hz]", ylabel="amplitude", title="spectra", xlim=(0, min(spectrum.frequency_hz[-1], 6 * estimate_.tail_frequency_hz)))
+    ax.set_yscale("log")
+    ax.legend(fontsize="small")
+    save(fig, "spectra.png")
+    return paths
+
+
+def result_dict(estimate_: analysis.SwimEstimate, choice: TopicChoice, comparison: ModelComparison | None) -> dict:
+    """The analysis as JSON-ready data (NaN as null)."""
+
+    def clean(value):
+        return value if not isinstance(value, float) or math.isfinite(value) else None
+
+    data = {"topics": vars(choice), "bag": {k: clean(v) for k, v in estimate_.to_dict().items()}}
+    if comparison:
+        data["model"] = {k: clean(v) for k, v in comparison.values.items()}
+        data["model_name"] = comparison.model_name
+    return data
+
