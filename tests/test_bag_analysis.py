@@ -282,3 +282,41 @@ def test_export_file_names_stay_inside_the_folder():
         name = bag_tables.table_file_name(topic, "csv")
         assert os.sep not in name and name not in ("..csv", "...csv") and not name.startswith("..")
     assert bag_tables.table_file_name("/replay/pose", "parquet") == "replay.pose.parquet"
+
+
+# ------------------------------------------------------------------ a replay's bag
+
+
+@pytest.mark.timeout(400)
+def test_analyse_of_a_replay_bag_matches_the_episodes_metrics(tmp_path):
+    """A run folder's best design replayed live and recorded (as the main job does), then analysed."""
+    from ros_helpers import installed_executable
+    from ucika_optimiser.run import RunSettings
+
+    settings = RunSettings(objective="speed", episode=EpisodeSettings(duration_s=8.0, steady_start_s=4.0), model=PHYSICAL)
+    metrics = evaluate_batch([TABLE1], settings.episode, options=settings.model, motor=settings.motor).episode(0)
+    run_folder = tmp_path / "run"
+    run_folder.mkdir()
+    summary = {"best_design": TABLE1.as_dict(), "best_metrics": {"mean_speed": metrics.mean_speed}, "settings": settings.to_dict()}
+    (run_folder / "summary.json").write_text(json.dumps(summary))
+    replay = subprocess.run([str(installed_executable("ucika_optimiser", "ucika-replay")), str(run_folder)],
+                            capture_output=True, text=True, timeout=300)
+    assert replay.returncode == 0, replay.stdout + replay.stderr
+    analysed = subprocess.run([str(installed_executable("ucika_optimiser", "ucika-bag")), "analyse", str(run_folder / "replay"),
+                               "--compare-with-model", "--json"], capture_output=True, text=True, timeout=120)
+    assert analysed.returncode == 0, analysed.stderr
+    result = json.loads(analysed.stdout)
+    assert result["topics"]["pose"] == "/replay/pose" and result["topics"]["fin"] == "/replay/fin_wrench"
+    bag, model = result["bag"], result["model"]
+    assert result["model_name"] == "physical" and model["mean_speed_mps"] == pytest.approx(metrics.mean_speed, rel=1e-9)
+    assert bag["mean_speed_mps"] == pytest.approx(metrics.mean_speed, rel=0.01)
+    assert bag["tail_frequency_hz"] == pytest.approx(TABLE1.frequency_hz, rel=0.01)
+    assert bag["tail_amplitude_rad"] == pytest.approx(metrics.tail_amplitude, rel=0.02)
+    assert bag["strouhal"] == pytest.approx(metrics.strouhal, rel=0.02)
+    # the live tail follows the driver's sampled command, the episode's the exact harmonic:
+    # their powers differ by several per cent (7.6% measured), the speeds by far less
+    assert bag["mean_tail_power_w"] == pytest.approx(metrics.mean_motor_power, rel=0.15)
+    assert bag["mean_fin_force_x_n"] == pytest.approx(model["mean_fin_force_x_n"], rel=0.15)
+    for name in ("trajectory", "speed", "tail_angle", "spectra"):
+        assert (run_folder / "replay_analysis" / f"{name}.png").is_file()
+    print(json.dumps(result, indent=1))

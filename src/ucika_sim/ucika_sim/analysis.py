@@ -210,6 +210,15 @@ def window_mean(time_s, values, start_s: float, end_s: float) -> float:
     return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(t)) / (end_s - start_s))
 
 
+def _overlap_mean(time_s, values, start_s: float, end_s: float) -> float:
+    """:func:`window_mean` over the part of the window a signal covers (topics of one swim start
+    and stop a sample apart); NaN if it covers less than half of it."""
+    start, end = max(start_s, time_s[0]), min(end_s, time_s[-1])
+    if end - start < 0.5 * (end_s - start_s):
+        return math.nan
+    return window_mean(time_s, values, start, end)
+
+
 @dataclass(frozen=True)
 class SwimEstimate:
     """What a recording says about a swim (SI units; NaN where it was not recorded)."""
@@ -310,15 +319,15 @@ def estimate_swim(
     tail_power = nan
     if tail_velocity_rad_s is not None and tail_effort_nm is not None:
         t, rate, effort = clean_series(joint_time_s, tail_velocity_rad_s, tail_effort_nm, name="tail rate and torque")
-        tail_power = window_mean(t, rate * effort, start, end)
+        tail_power = _overlap_mean(t, rate * effort, start, end)
     fin_x = fin_y_rms = nan
     if fin_force is not None:
         t, fx, fy = clean_series(*fin_force, name="fin force")
-        fin_x = window_mean(t, fx, start, end)
-        fin_y_rms = math.sqrt(window_mean(t, fy**2, start, end))
+        fin_x = _overlap_mean(t, fx, start, end)
+        fin_y_rms = math.sqrt(_overlap_mean(t, fy**2, start, end))
     electrical = nan
     if electrical_power is not None:
-        electrical = window_mean(*clean_series(*electrical_power, name="electrical power"), start, end)
+        electrical = _overlap_mean(*clean_series(*electrical_power, name="electrical power"), start, end)
 
     return SwimEstimate(
         tail_frequency_hz=frequency,
