@@ -18,12 +18,14 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ucika_msgs</exec_depend>
   <exec_depend>ucika_sim</exec_depend>
-  <!-- mcap and mcap-ros2-support have no rosdep keys: they come from pip (requirements.txt). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
+  <!-- From pip (requirements.txt), not rosdep: mcap, mcap-ros2-support, pyarrow and cma
+       have no rosdep key; rosdistro's python3-numba has rules for Ubuntu bionic and focal
+       only, none for Jazzy's noble. -->
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-pandas</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

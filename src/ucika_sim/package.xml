@@ -19,7 +19,8 @@
   <exec_depend>ucika_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
+  <!-- numba comes from pip (requirements.txt), not rosdep: rosdistro's python3-numba
+       has rules for Ubuntu bionic and focal only, none for Jazzy's noble. -->
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
 
