@@ -10,7 +10,8 @@ Topics: the pose (``geometry_msgs/PoseStamped``, ``PoseWithCovarianceStamped``,
 tail joint (``sensor_msgs/JointState``, the joint picked by name), and where
 recorded the fin force (``geometry_msgs/WrenchStamped``) and the motor driver's
 state (``ucika_msgs/MotorState``). Times are the messages' header stamps
-(``--time log`` takes the bag's log times instead).
+(``--time log`` takes the bag's log times instead; so does a message whose
+stamp is zero).
 """
 
 from __future__ import annotations
@@ -122,10 +123,9 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
     record = SwimRecord()
     rate_complete = effort_complete = True
     for topic, type_name, time_ns, message in messages:
-        if time_source == "log" or not hasattr(message, "header"):
+        stamp = _seconds(message.header.stamp) if time_source == "stamp" and hasattr(message, "header") else 0.0
+        if stamp == 0.0:  # no header, or a driver that leaves the stamp unset: when it was logged
             stamp = time_ns * 1e-9
-        else:
-            stamp = _seconds(message.header.stamp)
         if topic == choice.pose:
             position = _position(type_name, message)
             record.pose_time_s.append(stamp)
