@@ -18,15 +18,16 @@ def cli(argv, capsys):
     return code, out, err
 
 
-def write_swim(folder, n=400, joint=True, bad_every=0, unstamped_joint=False):
-    """A swimming body at 0.1 m/s with a 1.5 Hz tail; every ``bad_every``-th pose is NaN or inf."""
+def write_swim(folder, n=400, joint=True, bad_every=0, unstamped_joint=False, start_ns=1_000_000_000, stray_stamp=None):
+    """A swimming body at 0.1 m/s with a 1.5 Hz tail; every ``bad_every``-th pose is NaN or inf;
+    ``stray_stamp``: the 10th joint state is stamped with this (sec, nanosec)."""
     with BagWriter(folder) as bag:
         bag.add_topic("/pose", PoseStamped)
         if joint:
             bag.add_topic("/joint_states", JointState)
         for k in range(n):
             t = 0.01 * k
-            ns = int(round(t * 1e9)) + 1_000_000_000
+            ns = int(round(t * 1e9)) + start_ns
             pose = PoseStamped()
             pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(ns, 1_000_000_000)
             pose.pose.position.x = 0.1 * t
@@ -37,6 +38,8 @@ def write_swim(folder, n=400, joint=True, bad_every=0, unstamped_joint=False):
                 state = JointState(name=["tail_joint"], position=[0.3 * math.sin(2 * math.pi * 1.5 * t)])
                 if not unstamped_joint:
                     state.header.stamp = pose.header.stamp
+                if stray_stamp and k == 10:
+                    state.header.stamp.sec, state.header.stamp.nanosec = stray_stamp
                 bag.write("/joint_states", state, ns)
 
 
@@ -64,6 +67,21 @@ def test_unset_joint_stamps_fall_back_to_the_log_time(tmp_path, capsys):
     code, out, err = cli(["analyse", str(tmp_path / "b"), "--json", "--plots", ""], capsys)
     assert code == 0, err
     assert json.loads(out)["bag"]["tail_amplitude_rad"] == pytest.approx(0.3, rel=1e-6)
+
+
+def test_a_swim_stamped_from_zero_keeps_its_first_sample(tmp_path, capsys):
+    # simulated time starts at 0: a zero stamp there is a time, not an unset stamp
+    write_swim(tmp_path / "b", start_ns=0)
+    code, out, err = cli(["analyse", str(tmp_path / "b"), "--json", "--plots", ""], capsys)
+    assert code == 0, err
+    estimate = json.loads(out)["bag"]
+    assert estimate["record_s"] == pytest.approx(3.99) and estimate["tail_frequency_hz"] == pytest.approx(1.5, rel=1e-6)
+
+
+def test_a_stray_stamp_is_one_line_not_a_huge_allocation(tmp_path, capsys):
+    write_swim(tmp_path / "b", stray_stamp=(1_700_000_000, 0))
+    code, _, err = cli(["analyse", str(tmp_path / "b"), "--plots", ""], capsys)
+    assert code == 1 and one_line(err) and "tail angle: samples too unevenly spaced" in err, err
 
 
 @pytest.mark.parametrize("content, words", [

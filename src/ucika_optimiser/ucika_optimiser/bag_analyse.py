@@ -10,8 +10,8 @@ Topics: the pose (``geometry_msgs/PoseStamped``, ``PoseWithCovarianceStamped``,
 tail joint (``sensor_msgs/JointState``, the joint picked by name), and where
 recorded the fin force (``geometry_msgs/WrenchStamped``) and the motor driver's
 state (``ucika_msgs/MotorState``). Times are the messages' header stamps
-(``--time log`` takes the bag's log times instead; so does a message whose
-stamp is zero).
+(``--time log`` takes the bag's log times instead; so does a topic whose
+stamps are all zero).
 """
 
 from __future__ import annotations
@@ -121,14 +121,19 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
     effort count only where every message of the joint carried them.
     """
     record = SwimRecord()
+    logged = {name: [] for name in ("pose_time_s", "joint_time_s", "fin_time_s", "motor_time_s")}
     rate_complete = effort_complete = True
     for topic, type_name, time_ns, message in messages:
-        stamp = _seconds(message.header.stamp) if time_source == "stamp" and hasattr(message, "header") else 0.0
-        if stamp == 0.0:  # no header, or a driver that leaves the stamp unset: when it was logged
-            stamp = time_ns * 1e-9
+        use_stamp = time_source == "stamp" and hasattr(message, "header")
+        stamp = _seconds(message.header.stamp) if use_stamp else time_ns * 1e-9
+
+        def add_time(name):
+            getattr(record, name).append(stamp)
+            logged[name].append(time_ns * 1e-9)
+
         if topic == choice.pose:
             position = _position(type_name, message)
-            record.pose_time_s.append(stamp)
+            add_time("pose_time_s")
             record.x_m.append(position.x)
             record.y_m.append(position.y)
         elif topic == choice.joint:
@@ -142,19 +147,23 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
                 continue
             if index >= len(message.position):
                 continue
-            record.joint_time_s.append(stamp)
+            add_time("joint_time_s")
             record.tail_angle_rad.append(message.position[index])
             rate_complete &= index < len(message.velocity)
             effort_complete &= index < len(message.effort)
             record.tail_velocity_rad_s.append(message.velocity[index] if index < len(message.velocity) else math.nan)
             record.tail_effort_nm.append(message.effort[index] if index < len(message.effort) else math.nan)
         elif topic == choice.fin:
-            record.fin_time_s.append(stamp)
+            add_time("fin_time_s")
             record.fin_force_x_n.append(message.wrench.force.x)
             record.fin_force_y_n.append(message.wrench.force.y)
         elif topic == choice.motor:
-            record.motor_time_s.append(stamp)
+            add_time("motor_time_s")
             record.electrical_power_w.append(message.electrical_power_w)
+    for name, log_times in logged.items():
+        # a driver that never sets the stamp (all zero): when each message was logged
+        if not any(getattr(record, name)):
+            setattr(record, name, log_times)
     if not (rate_complete and effort_complete):
         record.tail_velocity_rad_s, record.tail_effort_nm = [], []
     return record

@@ -30,6 +30,9 @@ from .metrics import time_to_steady
 
 #: Fewest samples a signal needs for a spectrum or a fit.
 MIN_SAMPLES = 8
+#: Most uniform-grid points per sample a spectrum may resample onto (a lone
+#: far-off time stamp would otherwise ask for a grid of billions of points).
+MAX_GRID_RATIO = 16
 #: Zero-padding factor of the spectrum (bin width 1 / (ZERO_PADDING * record length)).
 ZERO_PADDING = 8
 
@@ -91,15 +94,20 @@ class Spectrum:
     amplitude: np.ndarray  # (k,), in the signal's unit
 
 
-def amplitude_spectrum(time_s, values, zero_padding: int = ZERO_PADDING) -> Spectrum:
+def amplitude_spectrum(time_s, values, zero_padding: int = ZERO_PADDING, name: str = "signal") -> Spectrum:
     """Hann-windowed amplitude spectrum of a (possibly unevenly) sampled signal.
 
     The samples are linearly interpolated onto a uniform grid of their median
     spacing, the mean is removed, and the record is zero-padded to
     ``zero_padding`` times its length.
     """
-    time_s, values = clean_series(time_s, values)
+    time_s, values = clean_series(time_s, values, name=name)
     step = float(np.median(np.diff(time_s)))
+    if (time_s[-1] - time_s[0]) / step > MAX_GRID_RATIO * len(time_s):
+        raise SignalError(
+            f"{name}: samples too unevenly spaced for a spectrum (median step {step:.3g} s over {time_s[-1] - time_s[0]:.6g} s,"
+            f" {len(time_s)} samples)"
+        )
     grid = np.arange(time_s[0], time_s[-1] + 0.5 * step, step)
     uniform = np.interp(grid, time_s, values)
     uniform -= uniform.mean()
@@ -177,7 +185,7 @@ def tail_harmonic(time_s, angle_rad, fit_from_s: float | None = None) -> SineFit
     does not bias the amplitude.
     """
     time_s, angle_rad = clean_series(time_s, angle_rad, name="tail angle")
-    guess = spectral_peak_hz(amplitude_spectrum(time_s, angle_rad))
+    guess = spectral_peak_hz(amplitude_spectrum(time_s, angle_rad, name="tail angle"))
     if guess * (time_s[-1] - time_s[0]) < 2.0:
         raise SignalError(f"tail angle: does not oscillate over the record (strongest frequency {guess:.3g} Hz, under two cycles)")
     if fit_from_s is not None and np.count_nonzero(time_s >= fit_from_s) >= MIN_SAMPLES:
