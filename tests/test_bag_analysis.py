@@ -36,6 +36,9 @@ def test_sine_fit_finds_frequency_and_amplitude_between_spectral_bins():
     assert fit.frequency_hz == pytest.approx(1.2345, rel=2e-4)
     assert fit.amplitude == pytest.approx(0.31, rel=5e-3)
     assert fit.offset == pytest.approx(0.02, abs=2e-3)
+    assert fit.phase_rad == pytest.approx(0.7, abs=0.01)
+    shifted = analysis.fit_sine(t + 100.0, angle, fit.frequency_hz)  # the same signal 100 s later
+    assert math.remainder(shifted.phase_rad - (0.7 - 2 * np.pi * fit.frequency_hz * 100.0), 2 * np.pi) == pytest.approx(0, abs=0.01)
     assert fit.rms_residual == pytest.approx(0.02, rel=0.1)
 
 
@@ -88,6 +91,16 @@ def test_estimates_from_a_simulated_swim_equal_the_evaluators_metrics(model):
     assert estimate.window_end_s == pytest.approx(30.0)
     cycles = (estimate.window_end_s - estimate.window_start_s) * estimate.tail_frequency_hz
     assert cycles == pytest.approx(round(cycles), abs=1e-9) and estimate.window_start_s >= 15.0
+
+
+def test_time_to_steady_counts_from_the_origin_when_recording_started_later():
+    trajectory, metrics = swim(PHYSICAL)
+    t = trajectory.time_s
+    late = t >= 2.0  # the pose recorder came up 2 s into the swim; the joint was there all along
+    estimate = analysis.estimate_swim(t[late], trajectory.x_m[late], trajectory.y_m[late], t, trajectory.tail[0],
+                                      steady_start_s=15.0, time_origin_s=0.0)
+    assert estimate.time_to_steady_s == pytest.approx(metrics.time_to_steady, abs=1e-3)
+    assert estimate.mean_speed_mps == pytest.approx(metrics.mean_speed, rel=1e-6)
 
 
 def test_estimator_refuses_what_it_cannot_analyse():

@@ -166,8 +166,8 @@ def fit_sine(time_s, values, frequency_guess_hz: float) -> SineFit:
     low, high = max(frequency_guess_hz - 1.0 / span, 0.5 * frequency_guess_hz), frequency_guess_hz + 1.0 / span
     result = least_squares(residual, [offset, s, c, frequency_guess_hz], bounds=([-np.inf] * 3 + [low], [np.inf] * 3 + [high]), x_scale="jac")
     offset, s, c, frequency = result.x
-    phase_at_midpoint = math.atan2(c, s)
-    phase = phase_at_midpoint - 2 * np.pi * frequency * (-0.5 * (time_s[0] + time_s[-1]))
+    # s sin(w t') + c cos(w t') = A sin(w t' + atan2(c, s)) with t' = t - midpoint
+    phase = math.atan2(c, s) - 2 * np.pi * frequency * 0.5 * (time_s[0] + time_s[-1])
     return SineFit(
         frequency_hz=float(frequency),
         amplitude=float(math.hypot(s, c)),
@@ -310,8 +310,10 @@ def estimate_swim(
     mean_speed = (np.interp(end, pose_time_s, x_m) - np.interp(start, pose_time_s, x_m)) / (end - start)
 
     cycle_times = origin + np.arange(int(math.floor((pose_time_s[-1] - origin) * frequency)) + 1) / frequency
-    cycle_x = np.interp(cycle_times[cycle_times >= pose_time_s[0]], pose_time_s, x_m)
-    steady_time = float(time_to_steady(cycle_x[None, :], np.array([frequency]))[0])
+    recorded = cycle_times >= pose_time_s[0]
+    cycle_x = np.interp(cycle_times[recorded], pose_time_s, x_m)
+    # cycles before the first pose are not seen; count the steady time from the origin all the same
+    steady_time = float(time_to_steady(cycle_x[None, :], np.array([frequency]))[0]) + np.count_nonzero(~recorded) / frequency
 
     y_offset = window_mean(pose_time_s, y_m, start, end)
     y_square = window_mean(pose_time_s, y_m**2, start, end)
