@@ -21,7 +21,7 @@ import sys
 # The only import of the project's bag code: reading, info and recovery.
 from ucika_optimiser import bag
 
-from . import bag_analyse, bag_tables
+from . import bag_analyse, bag_plots, bag_tables
 
 EXIT_FAILED = 1
 EXIT_INTERNAL = 70   # sysexits.h EX_SOFTWARE
@@ -84,7 +84,7 @@ def _analyse(args):
     if args.plots != '':
         folder = args.plots or os.path.join(os.path.dirname(os.path.abspath(args.bag)),
                                             os.path.basename(os.path.normpath(args.bag)) + '_analysis')
-        paths = bag_analyse.write_plots(folder, record, estimate, comparison)
+        paths = bag_plots.write_plots(folder, record, estimate, comparison)
         print(f'plots: {", ".join(str(p) for p in paths)}', file=sys.stderr if args.json else sys.stdout)
     return 0
 
