@@ -121,27 +121,32 @@ def simulator(ros2):
     assert code == 0, output
 
 
+def param(ros2, verb, node, *argv):
+    """``ros2 param VERB`` without the daemon; the node's discovery may take more than the default 1 s on a busy machine."""
+    return ros2("param", verb, "--no-daemon", "--timeout", "20", node, *argv)
+
+
 def test_param_describe_shows_the_range_and_set_refuses_with_the_reason(ros2, simulator):
-    described = ros2("param", "describe", "--no-daemon", simulator, "publish_rate_hz")
+    described = param(ros2, "describe", simulator, "publish_rate_hz")
     assert described.returncode == 0, described.stderr
     text = described.stdout
     assert "Type: double" in text and "Min value: 1.0" in text and "Max value: 1000.0" in text
 
-    refused = ros2("param", "set", "--no-daemon", simulator, "publish_rate_hz", "5000.0")
+    refused = param(ros2, "set", simulator, "publish_rate_hz", "5000.0")
     assert "Setting parameter failed" in refused.stderr and "publish_rate_hz" in refused.stderr
     assert re.search(r"1(\.0)?\b.*1000", refused.stderr), refused.stderr  # the reason names the range
-    wrong_type = ros2("param", "set", "--no-daemon", simulator, "publish_rate_hz", "fast")
+    wrong_type = param(ros2, "set", simulator, "publish_rate_hz", "fast")
     assert "Setting parameter failed" in wrong_type.stderr and wrong_type.stderr.count("\n") == 1
-    read_only = ros2("param", "set", "--no-daemon", simulator, "clock_mode", "simulated")
+    read_only = param(ros2, "set", simulator, "clock_mode", "simulated")
     assert "Setting parameter failed" in read_only.stderr and "read" in read_only.stderr.lower()
-    after = ros2("param", "get", "--no-daemon", simulator, "publish_rate_hz")
+    after = param(ros2, "get", simulator, "publish_rate_hz")
     assert "Double value is: 50.0" in after.stdout, after.stdout
 
     # an integer for a double parameter is taken, as ros2 param users type it
-    taken = ros2("param", "set", "--no-daemon", simulator, "publish_rate_hz", "20")
+    taken = param(ros2, "set", simulator, "publish_rate_hz", "20")
     assert "Set parameter successful" in taken.stdout, taken.stdout + taken.stderr
-    assert "Double value is: 20.0" in ros2("param", "get", "--no-daemon", simulator, "publish_rate_hz").stdout
-    ros2("param", "set", "--no-daemon", simulator, "publish_rate_hz", "50.0")
+    assert "Double value is: 20.0" in param(ros2, "get", simulator, "publish_rate_hz").stdout
+    param(ros2, "set", simulator, "publish_rate_hz", "50.0")
 
 
 def test_topic_hz_measures_the_pose_rate(ros2, simulator):
