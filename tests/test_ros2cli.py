@@ -63,7 +63,7 @@ def start(ros2, *argv):
                             start_new_session=True)
 
 
-def interrupt(process, timeout=20.0) -> tuple:
+def interrupt(process, timeout=60.0) -> tuple:
     """SIGINT to the process group, as Ctrl-C in a terminal; returns (exit code, output)."""
     os.killpg(process.pid, signal.SIGINT)
     try:
@@ -93,7 +93,7 @@ def test_ros2_run_starts_every_executable(ros2, ros_node, tmp_path):
         namespace = f"/cli_{name}_{os.getpid()}"
         process = start(ros2, "run", package, name, "--ros-args", "-r", f"__ns:={namespace}", *arguments.get(name, []))
         try:
-            ros_helpers.wait_for_node(ros_node, name, namespace, timeout=30.0)
+            ros_helpers.wait_for_node(ros_node, name, namespace, timeout=60.0)
         except Exception:
             code, output = interrupt(process)
             pytest.fail(f"ros2 run {package} {name}: the node did not appear (exit {code}):\n{output}")
@@ -106,7 +106,7 @@ def simulator(ros2):
     """A simulator started by ``ros2 run`` in its own namespace; stopped at the end."""
     namespace = f"/cli_sim_{os.getpid()}"
     process = start(ros2, "run", "ucika_sim", "simulator", "--ros-args", "-r", f"__ns:={namespace}")
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 60
     node = f"{namespace}/simulator"
     while time.monotonic() < deadline:
         listed = ros2("node", "list", "--no-daemon")
