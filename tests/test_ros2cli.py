@@ -25,7 +25,8 @@ REPO = Path(__file__).resolve().parents[1]
 ROS2CLI_ARCHIVE = REPO.parent / "shared" / "ros2cli" / "ros2cli-jazzy.tgz"
 PACKAGES = ("rosidl_runtime_py", "ros2cli", "ros2pkg", "ros2run", "ros2topic", "ros2param", "ros2node",
             "ros2service", "ros2interface")
-NODES = {("ucika_sim", "simulator"), ("ucika_sim", "tail_driver"), ("ucika_optimiser", "optimiser")}
+NODES = {("ucika_sim", "simulator"), ("ucika_sim", "tail_driver"), ("ucika_sim", "foxglove_bridge"),
+         ("ucika_optimiser", "optimiser")}
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -88,7 +89,8 @@ def test_ros2_run_starts_every_executable(ros2, ros_node, tmp_path):
     for package, name in sorted(found - NODES):
         result = ros2("run", package, name, "--help")
         assert result.returncode == 0 and "usage:" in result.stdout, (name, result.stdout, result.stderr)
-    arguments = {"optimiser": ["-p", f"runs_root:={tmp_path}", "-p", "worker_wait_s:=120.0"]}
+    arguments = {"optimiser": ["-p", f"runs_root:={tmp_path}", "-p", "worker_wait_s:=120.0"],
+                 "foxglove_bridge": ["-p", "port:=0"]}  # any free port
     for package, name in sorted(NODES):
         namespace = f"/cli_{name}_{os.getpid()}"
         process = start(ros2, "run", package, name, "--ros-args", "-r", f"__ns:={namespace}", *arguments.get(name, []))
