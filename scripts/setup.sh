@@ -6,6 +6,8 @@
 #   3. colcon build of src/* into build/, install/, log/; a package is rebuilt
 #      (from clean) only when the hash of its src/<pkg> files, of the lock files
 #      or of the workspace path changed (stamps in install/.ucika-stamps/).
+#      A stand-in of interfaces/* (standard interfaces the wheels lack) is built
+#      the same way, but only where no real package of its name is installed.
 # A second run with nothing changed touches nothing and prints "nothing to do".
 # Environment: PYTHON (default python3, must be 3.11), UCIKA_JOBS (default nproc).
 set -Eeuo pipefail
@@ -74,18 +76,46 @@ STEP="source scripts/env.sh"
 source "$ROOT/scripts/env.sh"
 
 STEP="hash sources"
+declare -A SRC=()
 pkg_key() {
     {
-        find "src/$1" -type f ! -path '*/__pycache__/*' ! -name '*.py[cod]' \
+        find "${SRC[$1]}" -type f ! -path '*/__pycache__/*' ! -name '*.py[cod]' \
             ! -path '*/.pytest_cache/*' ! -path '*.egg-info/*' -print0 \
             | LC_ALL=C sort -z | xargs -0 -r sha256sum
         echo "$PIP_KEY"
     } | sha256sum | cut -d' ' -f1
 }
 
+# A prefix outside this workspace (the wheels' venv, /opt/ros/...) that has package $1.
+installed_elsewhere() {
+    local prefix
+    local IFS=:
+    for prefix in ${AMENT_PREFIX_PATH:-}; do
+        case "$prefix" in "$ROOT/install" | "$ROOT/install/"*) continue ;; esac
+        [ -f "$prefix/share/ament_index/resource_index/packages/$1" ] && return 0
+    done
+    return 1
+}
+
 PKGS=()
-for xml in src/*/package.xml; do PKGS+=("$(basename "$(dirname "$xml")")"); done
+EXTRA_BASE_PATHS=()
+for xml in src/*/package.xml; do
+    pkg="$(basename "$(dirname "$xml")")"
+    PKGS+=("$pkg")
+    SRC[$pkg]="src/$pkg"
+done
 [ "${#PKGS[@]}" -gt 0 ] || { echo "setup.sh: no packages under src/" >&2; false; }
+STEP="find missing standard interfaces"
+for xml in interfaces/*/package.xml; do
+    [ -e "$xml" ] || continue
+    pkg="$(basename "$(dirname "$xml")")"
+    if installed_elsewhere "$pkg"; then
+        continue   # the real package is installed: never shadow it
+    fi
+    PKGS+=("$pkg")
+    SRC[$pkg]="interfaces/$pkg"
+    EXTRA_BASE_PATHS+=("interfaces/$pkg")
+done
 
 CHANGED=()
 declare -A KEYS=()
@@ -97,14 +127,15 @@ for pkg in "${PKGS[@]}"; do
     fi
 done
 
-# Packages that left src/ leave the install space too.
+# Packages that left src/ leave the install space too, and so does a stand-in
+# once the real package is installed.
 STEP="remove stale packages"
 if [ -d "$STAMPS" ]; then
     for stamp in "$STAMPS"/*; do
         [ -e "$stamp" ] || continue
         pkg="$(basename "$stamp")"
-        if [ ! -f "src/$pkg/package.xml" ]; then
-            log "removing $pkg (no longer in src/)"
+        if [ -z "${SRC[$pkg]:-}" ]; then
+            log "removing $pkg (no longer in src/, or installed elsewhere)"
             rm -rf "build/$pkg" "install/$pkg" "$stamp"
         fi
     done
@@ -119,7 +150,7 @@ else
         rm -rf "build/$pkg" "install/$pkg" "$STAMPS/$pkg"
     done
     MAKEFLAGS="-j$JOBS" colcon build \
-        --base-paths src --build-base build --install-base install \
+        --base-paths src "${EXTRA_BASE_PATHS[@]}" --build-base build --install-base install \
         --packages-select "${CHANGED[@]}" \
         --parallel-workers "$JOBS" \
         --cmake-args -DBUILD_TESTING=OFF

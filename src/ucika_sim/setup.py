@@ -12,6 +12,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/meshes', sorted(glob('meshes/*.stl'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -25,6 +26,7 @@ setup(
             'tail_driver = ucika_sim.tail_driver_node:main',
             'ucika-evaluate = ucika_sim.evaluate_cli:main',
             'ucika-figures = ucika_sim.figures_cli:main',
+            'ucika-urdf = ucika_sim.urdf_cli:main',
         ],
     },
 )

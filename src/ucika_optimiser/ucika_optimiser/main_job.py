@@ -81,6 +81,8 @@ def main(argv=None) -> int:
             workers.append(
                 processes.start(
                     "ucika_sim", "simulator", "--ros-args", "-r", f"__ns:={namespace}",
+                    # Workers only serve episodes: their idle live fish must not draw itself on the replay's /tf.
+                    "-p", "publish_tf:=false", "-p", "marker_rate_hz:=0.0",
                     log_path=logs / f"{stamp}{namespace.replace('/', '-')}.log",
                 )
             )

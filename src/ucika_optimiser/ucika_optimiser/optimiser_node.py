@@ -27,9 +27,12 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
 from ucika_msgs.msg import OptimiserProgress, ParetoFront, SwarmState
 from ucika_msgs.srv import RunEpisode, RunEpisodeBatch
+from visualization_msgs.msg import MarkerArray
 from ucika_sim import ros_conversions as conv
+from ucika_sim import visual_topics as vt
 from ucika_sim.node_runner import run_node
 from ucika_sim.design import DESIGN_BOUNDS, DESIGN_FIELDS, TABLE1
 from ucika_sim.episode import EpisodeSettings
@@ -45,6 +48,14 @@ from .pareto import DEFAULT_MOPSO, ParetoSettings, is_pareto_settings, knee_inde
 from .run import PAPER_LOWER, PAPER_UPPER, STRATEGIES, EpisodeRecord, EvaluationStopped, RunSettings, design_key, objective_value, run_optimisation
 
 BATCH_SERVICE_TYPE = "ucika_msgs/srv/RunEpisodeBatch"
+
+
+def declare_visual_topics(bag):
+    """The best design's TF, URDF and marker topics, offered as the simulator offers them (the latched ones transient local)."""
+    bag.add_topic(rr.TF_TOPIC, TFMessage, qos=vt.TF_QOS)
+    bag.add_topic(rr.TF_STATIC_TOPIC, TFMessage, qos=vt.LATCHED_QOS)
+    bag.add_topic(rr.BEST_DESCRIPTION_TOPIC, String, qos=vt.LATCHED_QOS)
+    bag.add_topic(rr.BEST_MARKERS_TOPIC, MarkerArray, qos=vt.MARKER_QOS)
 
 
 def _descriptor(description, low=None, high=None, integer=False, **kwargs):
@@ -447,7 +458,8 @@ class OptimiserNode(Node):
             table1_trajectory = self.trajectory(TABLE1.as_array(), pool)
             if best_trajectory is not None:
                 base = time.time_ns()
-                for t, messages in rr.trajectory_messages(best_trajectory):
+                declare_visual_topics(bag)
+                for t, messages in rr.trajectory_messages(best_trajectory, design=result.best_design, options=settings.model):
                     for topic, message in messages:
                         bag.write(topic, message, base + int(round(t * 1e9)))
         bag.close()
@@ -533,7 +545,8 @@ class OptimiserNode(Node):
             knee_trajectory = self.trajectory(result.front_designs[knee], pool)
             if knee_trajectory is not None:
                 base = time.time_ns()
-                for t, messages in rr.trajectory_messages(knee_trajectory):
+                declare_visual_topics(bag)
+                for t, messages in rr.trajectory_messages(knee_trajectory, design=result.front_designs[knee], options=settings.model):
                     for topic, message in messages:
                         bag.write(topic, message, base + int(round(t * 1e9)))
         bag.close()

@@ -25,8 +25,12 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
 from ucika_msgs.msg import TailCommand
+from ucika_sim import visual_topics as vt
 from ucika_sim.design import DESIGN_FIELDS
+from visualization_msgs.msg import MarkerArray
 
 from . import processes
 from .bag import BagWriter
@@ -38,8 +42,15 @@ TOPICS = {
     "joint_states": JointState,
     "fin_wrench": WrenchStamped,
     "tail_command": TailCommand,
+    vt.DESCRIPTION_TOPIC: String,
+    vt.MARKERS_TOPIC: MarkerArray,
+    vt.TF_TOPIC: TFMessage,
+    vt.TF_STATIC_TOPIC: TFMessage,
 }
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: Latched topics are subscribed (and recorded as offered) transient local, so their one message is kept
+#: whether the recorder or the simulator comes first.
+QOS_OF = {vt.DESCRIPTION_TOPIC: vt.LATCHED_QOS, vt.TF_STATIC_TOPIC: vt.LATCHED_QOS}
 
 
 class Recorder(Node):
@@ -51,9 +62,10 @@ class Recorder(Node):
         self.last_stamp_s = 0.0
         self.samples = []  # (stamp_s, x) of the poses
         for name, msg_type in TOPICS.items():
-            topic = f"{namespace}/{name}"
-            bag.add_topic(topic, msg_type, qos=QOS)
-            self.create_subscription(msg_type, topic, self._recorder(topic, msg_type), QOS, raw=True)
+            topic = name if name.startswith("/") else f"{namespace}/{name}"  # /tf and /tf_static are global
+            qos = QOS_OF.get(name, QOS)
+            bag.add_topic(topic, msg_type, qos=qos)
+            self.create_subscription(msg_type, topic, self._recorder(topic, msg_type), qos, raw=True)
 
     def _recorder(self, topic, msg_type):
         def record(raw: bytes):

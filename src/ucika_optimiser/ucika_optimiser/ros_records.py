@@ -9,10 +9,15 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 from ucika_msgs.msg import EpisodeOutcome, OptimiserProgress, ParetoFront, SwarmState
 from ucika_sim import ros_conversions as conv
+from ucika_sim.design import Design, FixedConstants
+from ucika_sim.fish_geometry import FishGeometry, fin_trailing_edge_xy
 from ucika_sim.metrics import METRIC_NAMES
+from ucika_sim.model_options import ModelOptions
+from ucika_sim.ros_visuals import Frames, MovingTransforms, fish_markers, static_transforms
+from ucika_sim.urdf import LinkNames, robot_urdf
 
 from .dispatch import WorkerEvent
 from .run import EpisodeRecord, IterationReport, RunSettings
@@ -27,6 +32,16 @@ BEST_POSE_TOPIC = "/best/pose"
 BEST_TWIST_TOPIC = "/best/twist"
 BEST_JOINT_TOPIC = "/best/joint_states"
 BEST_WRENCH_TOPIC = "/best/fin_wrench"
+#: The best design drawn: its TF tree on the standard topics (the bag holds one fish), its URDF and markers.
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+BEST_DESCRIPTION_TOPIC = "/best/robot_description"
+BEST_MARKERS_TOPIC = "/best/markers"
+#: Markers of the best trajectory every this many seconds, with a trail this long sampled at most at
+#: this rate: a few hundred kB for a 30 s episode.
+BEST_MARKER_PERIOD_S = 0.2
+BEST_TRAIL_S = 2.0
+BEST_TRAIL_SAMPLE_PERIOD_S = 0.04
 
 
 def record_from_outcome(outcome: EpisodeOutcome, worker: str = "") -> EpisodeRecord:
@@ -97,8 +112,17 @@ def _header(stamp):
     return Header(stamp=stamp)
 
 
-def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", joint_name="tail_joint"):
-    """Per sample of an EpisodeTrajectory: (time_s, [(topic, message), ...]) for the run bag."""
+def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", joint_name="tail_joint", design=None, options=None):
+    """Per sample of an EpisodeTrajectory: (time_s, [(topic, message), ...]) for the run bag.
+
+    With ``design`` (a Design or a row of it), the fish drawn too: ``/tf`` each
+    sample, ``/tf_static`` and ``/best/robot_description`` first, and
+    ``/best/markers`` every BEST_MARKER_PERIOD_S (:func:`trajectory_visuals`).
+    """
+    visuals = {}
+    if design is not None:
+        names = LinkNames(base=base_frame, tail_joint=joint_name)
+        visuals = dict(trajectory_visuals(trajectory, design, options or ModelOptions(), names, odom_frame))
     for k, t in enumerate(trajectory.time_s):
         stamp = conv.seconds_to_time(t)
         pose = PoseStamped()
@@ -113,7 +137,35 @@ def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", j
         wrench = WrenchStamped()
         wrench.header.stamp, wrench.header.frame_id = stamp, base_frame
         wrench.wrench.force.x, wrench.wrench.force.y = trajectory.fin_force_x_n[k], trajectory.fin_force_y_n[k]
-        yield t, [(BEST_POSE_TOPIC, pose), (BEST_TWIST_TOPIC, twist), (BEST_JOINT_TOPIC, joint), (BEST_WRENCH_TOPIC, wrench)]
+        yield t, [(BEST_POSE_TOPIC, pose), (BEST_TWIST_TOPIC, twist), (BEST_JOINT_TOPIC, joint), (BEST_WRENCH_TOPIC, wrench)] + visuals.get(k, [])
+
+
+def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(), names: LinkNames = LinkNames(), odom_frame="odom"):
+    """(sample index, [(topic, message), ...]) of the fish's TF and markers along an EpisodeTrajectory."""
+    design = design if isinstance(design, Design) else Design.from_array(design)
+    geometry = FishGeometry.from_design(design, FixedConstants(), options.peduncle_height_m)
+    frames = Frames.of(names, odom_frame)
+    time_s = np.asarray(trajectory.time_s, dtype=float)
+    x, y = np.asarray(trajectory.x_m, dtype=float), np.asarray(trajectory.y_m, dtype=float)
+    theta = np.asarray(trajectory.tail_angle_rad, dtype=float)
+    force = np.stack([np.asarray(trajectory.fin_force_x_n, dtype=float), np.asarray(trajectory.fin_force_y_n, dtype=float)], axis=-1)
+    tips = fin_trailing_edge_xy(geometry, x, y, theta)
+    period = time_s[1] - time_s[0] if len(time_s) > 1 else BEST_TRAIL_SAMPLE_PERIOD_S
+    trail_stride = max(1, int(round(BEST_TRAIL_SAMPLE_PERIOD_S / period)))
+    next_marker_s = -np.inf
+    for k, t in enumerate(time_s):
+        stamp = conv.seconds_to_time(t)
+        messages = []
+        if k == 0:
+            messages += [(TF_STATIC_TOPIC, static_transforms(geometry, frames, stamp)), (BEST_DESCRIPTION_TOPIC, String(data=robot_urdf(geometry, names)))]
+        messages.append((TF_TOPIC, MovingTransforms(geometry, frames).update(stamp, x[k], y[k], theta[k])))
+        if t >= next_marker_s - 1e-9:
+            next_marker_s = t + BEST_MARKER_PERIOD_S
+            recent = np.flatnonzero((time_s >= t - BEST_TRAIL_S) & (time_s <= t))[::-1][::trail_stride][::-1]
+            trail = tips[recent] if len(recent) >= 2 else None
+            markers = fish_markers(geometry, frames, stamp, theta[k], force[k], trail, options.fin_force_at_mid_chord)
+            messages.append((BEST_MARKERS_TOPIC, markers))
+        yield k, messages
 
 
 FRONT_TOPIC = "/optimiser/front"

@@ -12,7 +12,8 @@ import argparse
 import sys
 
 from .batch import DEFAULT_STEPS_PER_CYCLE, MAX_STEPS_PER_CYCLE, evaluate_batch
-from .design import TABLE1, Design, DesignError
+from .design import DesignError
+from .design_arguments import add_design_arguments, design_from_arguments
 from .episode import EpisodeSettings
 from .model_options import PRESETS
 from .reference import evaluate_physical_reference, evaluate_reference
@@ -23,15 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="ucika-evaluate",
         description="Simulate one UC-Ika 1 episode and print its metrics as one JSON object.",
     )
-    table = TABLE1
-    parser.add_argument("--A", type=float, default=table.amplitude_rad, help="tail amplitude [rad] (Table 1: pi/60)")
-    parser.add_argument("--f", type=float, default=table.frequency_hz, help="tail frequency [Hz] (Table 1: 1.502)")
-    parser.add_argument("--a", type=float, default=table.body_vertical_semi_axis_m, help="body vertical semi-axis [m]")
-    parser.add_argument("--b", type=float, default=table.body_horizontal_semi_axis_m, help="body horizontal semi-axis [m]")
-    parser.add_argument("--l2", type=float, default=table.peduncle_length_m, help="tail peduncle length [m]")
-    parser.add_argument("--L", type=float, default=table.fin_span_m, help="caudal fin span [m]")
-    parser.add_argument("--CC", type=float, default=table.fin_half_chord_m, help="caudal fin half chord [m]")
-    parser.add_argument("--gear-ratio", type=float, default=table.gear_ratio, help="tail gear ratio N_g (motor-driven tail; default 30)")
+    add_design_arguments(parser)
     parser.add_argument(
         "--model", choices=tuple(PRESETS), default="paper", help="paper (default) or physical (losses, motor-driven tail, stand-in motor)"
     )
@@ -55,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        design = Design.from_symbols(args.A, args.f, args.a, args.b, args.l2, args.L, args.CC, args.gear_ratio)
+        design = design_from_arguments(args)
         settings = EpisodeSettings(duration_s=args.duration, steady_start_s=args.steady_start)
         if not 4 <= args.steps_per_cycle <= MAX_STEPS_PER_CYCLE:
             raise ValueError(f"--steps-per-cycle = {args.steps_per_cycle} is invalid: must be in [4, {MAX_STEPS_PER_CYCLE}]")

@@ -18,6 +18,7 @@ validated as a whole (bounds, span > chord) before it is taken.
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import math
 import os
@@ -37,17 +38,24 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
+from tf2_msgs.msg import TFMessage
 from ucika_msgs.msg import EpisodeOutcome, MotorState, TailCommand
 from ucika_msgs.srv import RunEpisode, RunEpisodeBatch
+from visualization_msgs.msg import MarkerArray
 
 from . import ros_conversions as conv
 from .batch import DEFAULT_STEPS_PER_CYCLE, MAX_STEPS_PER_CYCLE, evaluate_batch, simulate_trajectory
 from .design import CONSTANT_BOUNDS, DESCRIPTIONS, DESIGN_BOUNDS, DESIGN_FIELDS, TABLE1, Design, DesignError, FixedConstants
 from .episode import EpisodeSettings
+from .fish_geometry import FishGeometry, fin_trailing_edge_xy
 from .node_runner import NodeStartupError, run_node
 from .parameters import StrictParameters
 from .live import DEFAULT_MAX_BODY_SPEED_MPS, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
+from .ros_visuals import Frames, MovingTransforms, fish_markers, static_transforms
+from .urdf import LinkNames, robot_urdf
+from . import visual_topics as vt
 from .model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, TAIL_MODELS, ModelOptions, MotorParameters
 from .stamp_grid import StampGrid
 
@@ -75,6 +83,9 @@ OPTION_DESCRIPTIONS = {
 
 #: State topics: reliable, a short queue; subscribers that fall behind want the latest state.
 STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Samples per second of the fin tip's trail: about 17 a cycle of the fastest tail in the bounds
+#: is smooth enough to draw, and keeps a marker message small whatever the publish rate.
+TRAIL_SAMPLE_RATE_HZ = 25.0
 #: Tail commands: reliable so that no command of a lock-stepped run is lost.
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: /clock as rclpy's time source subscribes to it (best effort, depth 1) accepts a reliable publisher.
@@ -180,6 +191,16 @@ class SimulatorNode(StrictParameters, Node):
             self.joint_pub = None
             self.motor_pub = None
             self.create_subscription(JointState, "measured_joint_states", self._on_joint_state, COMMAND_QOS)
+
+        # The fish for RViz and Foxglove: its TF tree, its URDF and markers.
+        self.tf_pub = self.create_publisher(TFMessage, vt.TF_TOPIC, vt.TF_QOS)
+        self.tf_static_pub = self.create_publisher(TFMessage, vt.TF_STATIC_TOPIC, vt.LATCHED_QOS)
+        self.description_pub = self.create_publisher(String, vt.DESCRIPTION_TOPIC, vt.LATCHED_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, vt.MARKERS_TOPIC, vt.MARKER_QOS)
+        self.geometry = None
+        self.trail = collections.deque()  # (t, x, y) of the fin tip, in odom
+        self._next_marker_s = -math.inf
+        self._make_visuals()
 
         self.create_service(SetBool, "pause", self._on_pause)
         self.create_service(Trigger, "reset", self._on_reset)
@@ -328,6 +349,20 @@ class SimulatorNode(StrictParameters, Node):
         )
         self.declare("initial_speed_mps", 0.05, float_descriptor("dx1 at start and after reset [m/s]", -10.0, 10.0))
         self.declare("odom_frame", "odom", ParameterDescriptor(description="world-fixed frame (REP 105)"))
+        self.declare(
+            "publish_tf",
+            True,
+            ParameterDescriptor(
+                description="publish the fish's TF tree: odom -> base_link -> tail_link on /tf at the publish rate, "
+                "tail_link -> fin_link on /tf_static"
+            ),
+        )
+        self.declare(
+            "marker_rate_hz",
+            10.0,
+            float_descriptor("rate of the fish's visualization markers on markers [Hz] (of simulated time in simulated mode); 0 = off", 0.0, 100.0),
+        )
+        self.declare("trail_duration_s", 5.0, float_descriptor("length of the fin tip's trail drawn in the markers [s]; 0 = none", 0.0, 60.0))
         self.declare("base_frame", "base_link", ParameterDescriptor(description="body frame (REP 105)"))
         self.declare(
             "episode_steps_per_cycle",
@@ -412,6 +447,10 @@ class SimulatorNode(StrictParameters, Node):
             self._make_loop_timer()
         if names & {"odom_frame", "base_frame", "tail_joint_name"}:
             self._make_state_messages()
+        if names & set(DESIGN_FIELDS + CONSTANT_FIELDS + OPTION_FIELDS + ("odom_frame", "base_frame", "tail_joint_name", "publish_tf")):
+            self._make_visuals(force="publish_tf" in names or bool(names & {"odom_frame", "base_frame", "tail_joint_name"}))
+        if "marker_rate_hz" in names:
+            self._next_marker_s = -math.inf
 
     def _tail_limits(self) -> TailLimits:
         return TailLimits(
@@ -562,6 +601,42 @@ class SimulatorNode(StrictParameters, Node):
         self.wrench_msg.header.frame_id = base_frame
         self.joint_msg = JointState(name=[self.get_parameter("tail_joint_name").value])
 
+    def _make_visuals(self, force: bool = False):
+        """Geometry, frames and TF messages of the current design; publishes the URDF and the static
+        transforms again when the drawn geometry changed (or ``force``)."""
+        geometry = FishGeometry.from_design(self.design, self.constants, self.options.peduncle_height_m)
+        if geometry == self.geometry and not force:
+            return
+        self.geometry = geometry
+        self.publish_tf = self.get_parameter("publish_tf").value
+        names = LinkNames(base=self.get_parameter("base_frame").value, tail_joint=self.get_parameter("tail_joint_name").value)
+        self.frames = Frames.of(names, self.get_parameter("odom_frame").value)
+        self.moving_transforms = MovingTransforms(geometry, self.frames)
+        self.description_pub.publish(String(data=robot_urdf(geometry, names)))
+        if self.publish_tf:
+            self.tf_static_pub.publish(static_transforms(geometry, self.frames, conv.seconds_to_time(self._now())))
+
+    def _publish_visuals(self, now_s: float, stamp, x: float, y: float, theta: float, force_xy):
+        """/tf every tick; markers at marker_rate_hz, with the fin tip's trail sampled every tick."""
+        if self.publish_tf:
+            self.tf_pub.publish(self.moving_transforms.update(stamp, x, y, theta))
+        rate = self.get_parameter("marker_rate_hz").value
+        if rate <= 0:
+            return
+        trail_s = self.get_parameter("trail_duration_s").value
+        trail = self.trail
+        if trail_s > 0 and (not trail or now_s >= trail[-1][0] + 1.0 / TRAIL_SAMPLE_RATE_HZ - 1e-9):
+            trail.append((now_s, *fin_trailing_edge_xy(self.geometry, x, y, theta)))
+        while trail and (trail[0][0] < now_s - trail_s or trail[0][0] > now_s):  # too old, or time went back (a reset clock)
+            trail.popleft()
+        # Due on a grid of simulated/ROS time; a clock that jumped back starts the grid again.
+        if now_s < self._next_marker_s - 1.0 / rate or now_s >= self._next_marker_s:
+            self._next_marker_s = (math.floor(now_s * rate + 1e-9) + 1) / rate
+            points = np.array([point[1:] for point in trail]) if len(trail) >= 2 else None
+            self.marker_pub.publish(
+                fish_markers(self.geometry, self.frames, stamp, theta, force_xy, points, self.options.fin_force_at_mid_chord)
+            )
+
     def _publish_state(self, now_s: float):
         stamp = conv.seconds_to_time(now_s)
         tail = self.current_tail if self.current_tail is not None else np.array([now_s, 0.0, 0.0, 0.0])
@@ -590,6 +665,7 @@ class SimulatorNode(StrictParameters, Node):
         lever_y = -self.design.peduncle_length_m * math.sin(theta)
         wrench.wrench.torque.z = lever_x * force_y - lever_y * force_x
         self.wrench_pub.publish(wrench)
+        self._publish_visuals(now_s, stamp, x, y, float(theta), (force_x, force_y))
 
         if self.joint_pub is not None:
             joint = self.joint_msg

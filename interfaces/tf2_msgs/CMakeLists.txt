@@ -1,0 +1,17 @@
+# TFMessage of ROS 2 Jazzy's tf2_msgs, with the identical definition (so the
+# identical RIHS01 type hash), for ROS installs that lack the package (the
+# PyPI wheels). scripts/setup.sh builds it only there; see interfaces/README.md.
+cmake_minimum_required(VERSION 3.8)
+project(tf2_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(geometry_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/TFMessage.msg"
+  DEPENDENCIES geometry_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()
