@@ -86,17 +86,6 @@ pkg_key() {
     } | sha256sum | cut -d' ' -f1
 }
 
-# A prefix outside this workspace (the wheels' venv, /opt/ros/...) that has package $1.
-installed_elsewhere() {
-    local prefix
-    local IFS=:
-    for prefix in ${AMENT_PREFIX_PATH:-}; do
-        case "$prefix" in "$ROOT/install" | "$ROOT/install/"*) continue ;; esac
-        [ -f "$prefix/share/ament_index/resource_index/packages/$1" ] && return 0
-    done
-    return 1
-}
-
 PKGS=()
 EXTRA_BASE_PATHS=()
 for xml in src/*/package.xml; do
@@ -105,13 +94,9 @@ for xml in src/*/package.xml; do
     SRC[$pkg]="src/$pkg"
 done
 [ "${#PKGS[@]}" -gt 0 ] || { echo "setup.sh: no packages under src/" >&2; false; }
-STEP="find missing standard interfaces"
-for xml in interfaces/*/package.xml; do
-    [ -e "$xml" ] || continue
-    pkg="$(basename "$(dirname "$xml")")"
-    if installed_elsewhere "$pkg"; then
-        continue   # the real package is installed: never shadow it
-    fi
+STEP="find missing standard interfaces (scripts/stand_ins.sh)"
+STAND_INS="$(bash scripts/stand_ins.sh "$ROOT")"
+for pkg in $STAND_INS; do
     PKGS+=("$pkg")
     SRC[$pkg]="interfaces/$pkg"
     EXTRA_BASE_PATHS+=("interfaces/$pkg")

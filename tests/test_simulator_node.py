@@ -411,3 +411,95 @@ def test_a_long_batch_does_not_stop_live_publishing(probe, ros_processes):
     assert [o.status for o in outcomes] == [0] * 40
     speeds = [o.mean_speed_mps for o in outcomes]
     assert speeds == pytest.approx([float(expected["mean_speed"][0])] * 40, rel=1e-9)
+
+
+#: tf2_msgs/msg/TFMessage's type hash in ROS 2 Jazzy (what robot_state_publisher's /tf carries).
+OFFICIAL_TF_MESSAGE_HASH = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
+
+
+def latched_qos():
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def transforms_by_child(messages):
+    """{child frame: [(stamp_s, transform), ...]} of TFMessages."""
+    found = {}
+    for message in messages:
+        for transform in message.transforms:
+            found.setdefault(transform.child_frame_id, []).append((stamp_s(transform), transform))
+    return found
+
+
+@pytest.mark.timeout(120)
+def test_the_fish_is_drawn_live_from_the_state_it_publishes(probe, ros_processes):
+    """TF follows pose and joint_states stamp for stamp; the URDF and markers follow the design, also when it changes."""
+    import xml.etree.ElementTree as ET
+
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    from tf2_msgs.msg import TFMessage
+    from ucika_sim.fish_geometry import yaw_of_quaternion
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    start(ros_processes, probe, "ucika_sim", "simulator", "simulator", "--ros-args", "-p", "publish_rate_hz:=100.0")
+    start(ros_processes, probe, "ucika_sim", "tail_driver", "tail_driver")
+    # Subscribed after the simulator started: the latched topics still deliver their message.
+    static = probe.listen(TFMessage, "/tf_static", qos=latched_qos())
+    descriptions = probe.listen(String, "/robot_description", qos=latched_qos())
+    tf = probe.listen(TFMessage, "/tf")
+    poses = probe.listen(PoseStamped, "/pose")
+    joints = probe.listen(JointState, "/joint_states")
+    markers = probe.listen(MarkerArray, "/markers")
+    probe.spin_until(lambda: len(tf) > 0, 60, "the first /tf message")
+    probe.spin_for(3.0)
+
+    [publisher] = probe.node.get_publishers_info_by_topic("/tf")
+    assert str(publisher.topic_type_hash) == OFFICIAL_TF_MESSAGE_HASH
+    assert static and static[-1].transforms[0].header.frame_id == "tail_link"
+    fin = static[-1].transforms[0]
+    assert fin.child_frame_id == "fin_link" and fin.transform.translation.x == pytest.approx(-0.140)
+
+    moving = transforms_by_child(tf)
+    bodies, tails = dict(moving["base_link"]), dict(moving["tail_link"])
+    pose_at = {stamp_s(msg): msg.pose.position for msg in poses}
+    angle_at = {stamp_s(msg): msg.position[0] for msg in joints}
+    common = sorted(set(bodies) & set(pose_at) & set(angle_at) & set(tails))
+    assert len(common) >= 150, len(common)  # about 100 Hz for 3 s, a few lost on a busy machine
+    for stamp in common:
+        body, tail = bodies[stamp].transform, tails[stamp].transform
+        assert bodies[stamp].header.frame_id == "odom" and tails[stamp].header.frame_id == "base_link"
+        assert (body.translation.x, body.translation.y) == (pose_at[stamp].x, pose_at[stamp].y)
+        assert tail.translation.x == pytest.approx(-0.130)  # the tail joint is at the rear of the body, l1/2
+        rotation = (tail.rotation.x, tail.rotation.y, tail.rotation.z, tail.rotation.w)
+        assert yaw_of_quaternion(rotation) == pytest.approx(angle_at[stamp], abs=1e-12)
+    angles = np.array([angle_at[stamp] for stamp in common])
+    assert angles.max() - angles.min() > 0.05  # the tail moved: the check above compared real motion
+
+    marker_stamps = np.array([stamp_s(array.markers[0]) for array in markers])
+    assert np.median(np.diff(marker_stamps)) == pytest.approx(0.1, rel=0.01)  # marker_rate_hz default 10
+    parts = {marker.id: marker for marker in markers[-1].markers}
+    body = parts[0]
+    assert body.type == Marker.SPHERE and body.header.frame_id == "base_link"
+    assert (body.scale.x, body.scale.y, body.scale.z) == pytest.approx((0.260, 0.100, 0.168))
+    assert parts[2].header.frame_id == "fin_link" and parts[2].scale.z == pytest.approx(0.26)
+    assert parts[3].type == Marker.ARROW and parts[4].type == Marker.LINE_STRIP and len(parts[4].points) >= 10
+
+    def fin_span(description):
+        box = ET.fromstring(description.data).find("link[@name='fin_link']/visual/geometry/box")
+        return float(box.get("size").split()[2])
+
+    assert fin_span(descriptions[-1]) == pytest.approx(0.26)
+    count = len(descriptions)
+    assert set_parameter(probe, "fin_span_m", 0.30).successful
+    probe.spin_until(lambda: len(descriptions) > count, 5, "a new robot_description")
+    assert fin_span(descriptions[-1]) == pytest.approx(0.30)
+    probe.spin_until(lambda: markers[-1].markers[2].scale.z == pytest.approx(0.30), 5, "markers of the new fin")
+
+    assert set_parameter(probe, "publish_tf", False).successful
+    probe.spin_for(0.5)
+    count = len(tf)
+    probe.spin_for(1.0)
+    assert len(tf) == count  # publish_tf:=false stops /tf
