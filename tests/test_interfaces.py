@@ -3,6 +3,9 @@
 These are transport tests of the interfaces (a trivial service callback), not
 of the physics.
 """
+import json
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -228,3 +231,43 @@ def test_run_episode_batch_round_trip(make_node, ros_executor):
     assert [o.status for o in response.outcomes] == [
         EpisodeOutcome.STATUS_OK, EpisodeOutcome.STATUS_OK, EpisodeOutcome.STATUS_INVALID_DESIGN]
     assert response.outcomes[2].message == 'amplitude_rad out of bounds'
+
+
+#: tf2_msgs/msg/TFMessage's type hash in ROS 2 Jazzy (the hash robot_state_publisher's /tf carries).
+OFFICIAL_TF_MESSAGE_HASH = 'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087'
+
+
+def stand_ins_needed(env=None):
+    from ros_helpers import REPO_ROOT
+
+    result = subprocess.run(['bash', str(REPO_ROOT / 'scripts' / 'stand_ins.sh'), str(REPO_ROOT)],
+                            capture_output=True, text=True, timeout=30, env=env, check=True)
+    return result.stdout.split()
+
+
+def test_tf2_msgs_has_the_official_type_hash_and_a_stand_in_only_where_it_is_missing():
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+    from ros_helpers import INSTALL_DIR
+    from tf2_msgs.msg import TFMessage
+
+    share = Path(get_package_share_directory('tf2_msgs'))
+    hashes = json.loads((share / 'msg' / 'TFMessage.json').read_text())['type_hashes']
+    assert hashes[0] == {'type_name': 'tf2_msgs/msg/TFMessage', 'hash_string': OFFICIAL_TF_MESSAGE_HASH}
+    assert TFMessage.get_fields_and_field_types() == {'transforms': 'sequence<geometry_msgs/TransformStamped>'}
+    needed = 'tf2_msgs' in stand_ins_needed()
+    assert needed == (INSTALL_DIR / 'tf2_msgs').is_dir()  # built exactly where no real one is installed
+    assert needed == (Path(get_package_prefix('tf2_msgs')) == INSTALL_DIR / 'tf2_msgs')
+    # visualization_msgs comes with the wheels' common interfaces: no stand-in.
+    assert not Path(get_package_prefix('visualization_msgs')).is_relative_to(INSTALL_DIR)
+
+
+def test_a_real_tf2_msgs_anywhere_on_the_prefix_path_means_no_stand_in(tmp_path):
+    from ros_helpers import INSTALL_DIR
+
+    empty, real = tmp_path / 'empty', tmp_path / 'real'
+    empty.mkdir()
+    (real / 'share' / 'ament_index' / 'resource_index' / 'packages').mkdir(parents=True)
+    (real / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'tf2_msgs').touch()
+    own = INSTALL_DIR / 'tf2_msgs'  # the workspace's own stand-in never counts as the real one
+    assert stand_ins_needed(dict(os.environ, AMENT_PREFIX_PATH=f'{own}:{empty}')) == ['tf2_msgs']
+    assert stand_ins_needed(dict(os.environ, AMENT_PREFIX_PATH=f'{own}:{empty}:{real}')) == []

@@ -630,8 +630,9 @@ class SimulatorNode(StrictParameters, Node):
         while trail and (trail[0][0] < now_s - trail_s or trail[0][0] > now_s):  # too old, or time went back (a reset clock)
             trail.popleft()
         # Due on a grid of simulated/ROS time; a clock that jumped back starts the grid again.
-        if now_s < self._next_marker_s - 1.0 / rate or now_s >= self._next_marker_s:
-            self._next_marker_s = (math.floor(now_s * rate + 1e-9) + 1) / rate
+        # (1e-9 s of slack: simulated time is a sum of steps and lands a rounding error short of the grid.)
+        if now_s < self._next_marker_s - 1.0 / rate or now_s >= self._next_marker_s - 1e-9:
+            self._next_marker_s = (math.floor(now_s * rate + 1e-6) + 1) / rate
             points = np.array([point[1:] for point in trail]) if len(trail) >= 2 else None
             self.marker_pub.publish(
                 fish_markers(self.geometry, self.frames, stamp, theta, force_xy, points, self.options.fin_force_at_mid_chord)
