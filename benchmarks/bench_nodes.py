@@ -12,7 +12,9 @@ domain, and prints:
 3. the wall time of a RunEpisode call for a 30 s episode against evaluating
    the same design in-process, and the overhead;
 4. the /pose rate at 50 Hz while 4 clients call run_episode_batch (64
-   designs of 30 s each) back to back, and its longest gap.
+   designs of 30 s each) back to back, and its longest gap;
+5. with ``--only-visuals``: the lock-stepped real-time factor at 200 Hz with
+   the fish drawn (TF every state, markers) and without, side by side.
 """
 
 from __future__ import annotations
@@ -80,7 +82,7 @@ def measure_rate(node, rate_hz, seconds):
     return rate, stamp_jitter, arrival_jitter
 
 
-def measure_real_time_factor(node, simulated_s):
+def measure_real_time_factor(node, simulated_s, *simulator_args):
     import rclpy
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -90,7 +92,9 @@ def measure_real_time_factor(node, simulated_s):
     def on_pose(msg):
         latest[0] = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
-    simulator = processes.start("ucika_sim", "simulator", "--ros-args", "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true")
+    simulator = processes.start(
+        "ucika_sim", "simulator", "--ros-args", "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true", *simulator_args
+    )
     subscription = node.create_subscription(PoseStamped, "/pose", on_pose, QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
     time.sleep(3.0)  # let the simulator load its kernels before the clock starts
     driver = processes.start("ucika_sim", "tail_driver", "--ros-args", "-p", "use_sim_time:=true")
@@ -209,10 +213,23 @@ def report_rate_under_load(node, seconds):
     )
 
 
+def report_visuals_cost(node, simulated_s, rounds=3):
+    """Lock-stepped real-time factor at the replay's 200 Hz with the fish drawn (/tf every state, markers at 10 Hz) and
+    without (publish_tf:=false, marker_rate_hz:=0), runs alternated so that both see the same machine."""
+    rate = ("-p", "publish_rate_hz:=200.0")
+    factors = {"drawn": [], "not drawn": []}
+    for _ in range(rounds):
+        factors["drawn"].append(measure_real_time_factor(node, simulated_s, *rate))
+        factors["not drawn"].append(measure_real_time_factor(node, simulated_s, *rate, "-p", "publish_tf:=false", "-p", "marker_rate_hz:=0.0"))
+    for name, values in factors.items():
+        print(f"lock-stepped at 200 Hz, fish {name}: real-time factor median {statistics.median(values):.2f} (runs: {', '.join(f'{v:.2f}' for v in values)})")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=10.0, help="measurement window per rate")
     parser.add_argument("--only-load", action="store_true", help="measure only the live rate under episode load (4.)")
+    parser.add_argument("--only-visuals", action="store_true", help="measure only the cost of drawing the fish (TF, markers) in a lock-stepped swim")
     args = parser.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", "42")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -224,6 +241,9 @@ def main():
     try:
         if args.only_load:
             report_rate_under_load(node, args.seconds)
+            return 0
+        if args.only_visuals:
+            report_visuals_cost(node, simulated_s=20.0)
             return 0
         floor = sleep_floor(0.02, args.seconds)
         print(f"machine floor: a time.sleep(20 ms) loop wakes late by p50/p99 {floor[0]:.3f}/{floor[1]:.3f} ms")
