@@ -120,11 +120,11 @@ def test_quaternions_of_tail_angles_round_trip():
 
 def test_tf_and_markers_follow_the_geometry():
     from ucika_sim.ros_conversions import seconds_to_time
-    from ucika_sim.ros_visuals import BODY_ID, FIN_ID, FORCE_ID, TRAIL_ID, Frames, MovingTransforms, fish_markers, static_transforms
+    from ucika_sim.ros_visuals import BODY_ID, FIN_ID, FORCE_ID, TRAIL_ID, MovingTransforms, fish_markers, static_transforms
     from visualization_msgs.msg import Marker
 
     geometry = FishGeometry.from_design(OTHER)
-    frames = Frames()
+    frames = LinkNames()
     stamp = seconds_to_time(1.25)
     [fin] = static_transforms(geometry, frames).transforms
     assert (fin.header.frame_id, fin.child_frame_id, fin.transform.translation.x) == ("tail_link", "fin_link", -OTHER.peduncle_length_m)

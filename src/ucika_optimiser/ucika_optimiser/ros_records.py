@@ -16,7 +16,7 @@ from ucika_sim.design import Design, FixedConstants
 from ucika_sim.fish_geometry import FishGeometry, fin_trailing_edge_xy
 from ucika_sim.metrics import METRIC_NAMES
 from ucika_sim.model_options import ModelOptions
-from ucika_sim.ros_visuals import Frames, MovingTransforms, fish_markers, static_transforms
+from ucika_sim.ros_visuals import MovingTransforms, fish_markers, static_transforms
 from ucika_sim.urdf import LinkNames, robot_urdf
 
 from .dispatch import WorkerEvent
@@ -121,8 +121,8 @@ def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", j
     """
     visuals = {}
     if design is not None:
-        names = LinkNames(base=base_frame, tail_joint=joint_name)
-        visuals = dict(trajectory_visuals(trajectory, design, options or ModelOptions(), names, odom_frame))
+        names = LinkNames(odom=odom_frame, base=base_frame, tail_joint=joint_name)
+        visuals = dict(trajectory_visuals(trajectory, design, options or ModelOptions(), names))
     for k, t in enumerate(trajectory.time_s):
         stamp = conv.seconds_to_time(t)
         pose = PoseStamped()
@@ -140,11 +140,11 @@ def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", j
         yield t, [(BEST_POSE_TOPIC, pose), (BEST_TWIST_TOPIC, twist), (BEST_JOINT_TOPIC, joint), (BEST_WRENCH_TOPIC, wrench)] + visuals.get(k, [])
 
 
-def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(), names: LinkNames = LinkNames(), odom_frame="odom"):
+def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(), names: LinkNames = LinkNames()):
     """(sample index, [(topic, message), ...]) of the fish's TF and markers along an EpisodeTrajectory."""
     design = design if isinstance(design, Design) else Design.from_array(design)
     geometry = FishGeometry.from_design(design, FixedConstants(), options.peduncle_height_m)
-    frames = Frames.of(names, odom_frame)
+    frames = names
     time_s = np.asarray(trajectory.time_s, dtype=float)
     x, y = np.asarray(trajectory.x_m, dtype=float), np.asarray(trajectory.y_m, dtype=float)
     theta = np.asarray(trajectory.tail_angle_rad, dtype=float)

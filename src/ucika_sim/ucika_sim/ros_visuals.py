@@ -11,8 +11,6 @@ Part of the ROS shell: imports generated message classes, never rclpy.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, TransformStamped
@@ -31,20 +29,6 @@ FORCE_ARROW_M_PER_N = 1.0
 TRAIL_WIDTH_M = 0.003
 
 
-@dataclass(frozen=True)
-class Frames:
-    """The four frames of the fish's TF tree."""
-
-    odom: str = "odom"
-    base: str = "base_link"
-    tail: str = "tail_link"
-    fin: str = "fin_link"
-
-    @classmethod
-    def of(cls, names: LinkNames, odom: str = "odom") -> "Frames":
-        return cls(odom=odom, base=names.base, tail=names.tail, fin=names.fin)
-
-
 def _transform(stamp: Time, parent: str, child: str, xyz, quaternion=(0.0, 0.0, 0.0, 1.0)) -> TransformStamped:
     transform = TransformStamped(child_frame_id=child)
     transform.header.stamp, transform.header.frame_id = stamp, parent
@@ -54,7 +38,7 @@ def _transform(stamp: Time, parent: str, child: str, xyz, quaternion=(0.0, 0.0, 
     return transform
 
 
-def static_transforms(geometry: FishGeometry, frames: Frames, stamp: Time = Time()) -> TFMessage:
+def static_transforms(geometry: FishGeometry, frames: LinkNames, stamp: Time = Time()) -> TFMessage:
     """``/tf_static``: the fin fixed at the end of the peduncle."""
     return TFMessage(transforms=[_transform(stamp, frames.tail, frames.fin, geometry.fin_joint_xyz)])
 
@@ -62,7 +46,7 @@ def static_transforms(geometry: FishGeometry, frames: Frames, stamp: Time = Time
 class MovingTransforms:
     """``/tf`` messages of one fish, built once and updated in place (a tick publishes one)."""
 
-    def __init__(self, geometry: FishGeometry, frames: Frames):
+    def __init__(self, geometry: FishGeometry, frames: LinkNames):
         self.message = TFMessage(
             transforms=[
                 _transform(Time(), frames.odom, frames.base, (0.0, 0.0, 0.0)),
@@ -90,7 +74,7 @@ def _marker(stamp: Time, frame: str, marker_id: int, marker_type: int, scale, rg
 
 def fish_markers(
     geometry: FishGeometry,
-    frames: Frames,
+    frames: LinkNames,
     stamp: Time,
     tail_angle_rad: float,
     fin_force_xy_n=None,

@@ -53,7 +53,7 @@ from .fish_geometry import FishGeometry, fin_trailing_edge_xy
 from .node_runner import NodeStartupError, run_node
 from .parameters import StrictParameters
 from .live import DEFAULT_MAX_BODY_SPEED_MPS, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
-from .ros_visuals import Frames, MovingTransforms, fish_markers, static_transforms
+from .ros_visuals import MovingTransforms, fish_markers, static_transforms
 from .urdf import LinkNames, robot_urdf
 from . import visual_topics as vt
 from .model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, TAIL_MODELS, ModelOptions, MotorParameters
@@ -609,8 +609,12 @@ class SimulatorNode(StrictParameters, Node):
             return
         self.geometry = geometry
         self.publish_tf = self.get_parameter("publish_tf").value
-        names = LinkNames(base=self.get_parameter("base_frame").value, tail_joint=self.get_parameter("tail_joint_name").value)
-        self.frames = Frames.of(names, self.get_parameter("odom_frame").value)
+        names = LinkNames(
+            odom=self.get_parameter("odom_frame").value,
+            base=self.get_parameter("base_frame").value,
+            tail_joint=self.get_parameter("tail_joint_name").value,
+        )
+        self.frames = names
         self.moving_transforms = MovingTransforms(geometry, self.frames)
         self.description_pub.publish(String(data=robot_urdf(geometry, names)))
         if self.publish_tf:

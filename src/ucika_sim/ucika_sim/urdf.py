@@ -30,8 +30,9 @@ TAIL_JOINT_EFFORT_NM = 10.0
 
 @dataclass(frozen=True)
 class LinkNames:
-    """Frame and joint names of the fish (the simulator's parameters set the first and the joint)."""
+    """Frame and joint names of the fish; ``odom``, the world frame of its TF tree, is not in the URDF."""
 
+    odom: str = "odom"
     base: str = "base_link"
     tail: str = "tail_link"
     fin: str = "fin_link"
