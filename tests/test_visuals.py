@@ -1,6 +1,7 @@
 """The fish as drawn: geometry, the URDF, the body mesh, TF and marker messages, and ucika-urdf (no ROS graph)."""
 
 import subprocess
+import sys
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -162,3 +163,12 @@ def test_ucika_urdf_writes_the_design_it_is_given(tmp_path):
     assert not (tmp_path / "bad.urdf").exists()
     unwritable = subprocess.run(["ucika-urdf", "-o", str(tmp_path / "no" / "such" / "dir.urdf")], capture_output=True, text=True, timeout=60)
     assert unwritable.returncode == 1 and unwritable.stderr.startswith("ucika-urdf: error: cannot write")
+
+
+def test_the_urdf_needs_no_ros():
+    code = (
+        "import sys, ucika_sim.urdf, ucika_sim.fish_geometry, ucika_sim.sphere_mesh, ucika_sim.urdf_cli; "
+        "assert not any(name.split('.')[0] in ('rclpy', 'tf2_msgs', 'visualization_msgs') for name in sys.modules), 'ROS imported'"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
