@@ -82,7 +82,7 @@ def measure_rate(node, rate_hz, seconds):
     return rate, stamp_jitter, arrival_jitter
 
 
-def measure_real_time_factor(node, simulated_s, *simulator_args):
+def measure_real_time_factor(node, simulated_s, *simulator_args, driver_rate_hz=100.0):
     import rclpy
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -97,7 +97,7 @@ def measure_real_time_factor(node, simulated_s, *simulator_args):
     )
     subscription = node.create_subscription(PoseStamped, "/pose", on_pose, QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
     time.sleep(3.0)  # let the simulator load its kernels before the clock starts
-    driver = processes.start("ucika_sim", "tail_driver", "--ros-args", "-p", "use_sim_time:=true")
+    driver = processes.start("ucika_sim", "tail_driver", "--ros-args", "-p", "use_sim_time:=true", "-p", f"publish_rate_hz:={driver_rate_hz!r}")
     try:
         while latest[0] < 1.0:
             rclpy.spin_once(node, timeout_sec=0.01)
@@ -214,13 +214,15 @@ def report_rate_under_load(node, seconds):
 
 
 def report_visuals_cost(node, simulated_s, rounds=3):
-    """Lock-stepped real-time factor at the replay's 200 Hz with the fish drawn (/tf every state, markers at 10 Hz) and
+    """Lock-stepped real-time factor at the replay's rates (simulator 200 Hz, tail driver 400 Hz) with the fish drawn (/tf every state, markers at 10 Hz) and
     without (publish_tf:=false, marker_rate_hz:=0), runs alternated so that both see the same machine."""
     rate = ("-p", "publish_rate_hz:=200.0")
     factors = {"drawn": [], "not drawn": []}
     for _ in range(rounds):
-        factors["drawn"].append(measure_real_time_factor(node, simulated_s, *rate))
-        factors["not drawn"].append(measure_real_time_factor(node, simulated_s, *rate, "-p", "publish_tf:=false", "-p", "marker_rate_hz:=0.0"))
+        factors["drawn"].append(measure_real_time_factor(node, simulated_s, *rate, driver_rate_hz=400.0))
+        factors["not drawn"].append(
+            measure_real_time_factor(node, simulated_s, *rate, "-p", "publish_tf:=false", "-p", "marker_rate_hz:=0.0", driver_rate_hz=400.0)
+        )
     for name, values in factors.items():
         print(f"lock-stepped at 200 Hz, fish {name}: real-time factor median {statistics.median(values):.2f} (runs: {', '.join(f'{v:.2f}' for v in values)})")
 

@@ -2,7 +2,8 @@
 
 Starts a ``simulator`` and a ``tail_driver`` for the best design (from the
 run's summary.json) in their own namespace, as ``ros2 run`` would, and records
-their topics into ``RUN_FOLDER/replay`` (an MCAP bag; ``replay_2`` and so on for later replays) until the episode's
+their topics (the fish drawn too: ``/tf``, ``/tf_static``, ``robot_description``,
+``markers``) into ``RUN_FOLDER/replay`` (an MCAP bag; ``replay_2`` and so on for later replays) until the episode's
 duration has passed on the simulator's clock. By default the pair runs on
 simulated time, lock-stepped and as fast as possible; ``--real-time`` swims
 in real time instead. The exact bytes of every message are recorded

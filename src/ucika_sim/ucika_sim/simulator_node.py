@@ -602,26 +602,25 @@ class SimulatorNode(StrictParameters, Node):
         self.joint_msg = JointState(name=[self.get_parameter("tail_joint_name").value])
 
     def _make_visuals(self, force: bool = False):
-        """Geometry, frames and TF messages of the current design; publishes the URDF and the static
-        transforms again when the drawn geometry changed (or ``force``)."""
+        """Geometry, frame names and TF messages of the current design; publishes the URDF and the
+        static transform again when the drawn geometry changed (or ``force``: names or publish_tf did)."""
         geometry = FishGeometry.from_design(self.design, self.constants, self.options.peduncle_height_m)
         if geometry == self.geometry and not force:
             return
         self.geometry = geometry
         self.publish_tf = self.get_parameter("publish_tf").value
-        names = LinkNames(
+        self.frames = LinkNames(
             odom=self.get_parameter("odom_frame").value,
             base=self.get_parameter("base_frame").value,
             tail_joint=self.get_parameter("tail_joint_name").value,
         )
-        self.frames = names
         self.moving_transforms = MovingTransforms(geometry, self.frames)
-        self.description_pub.publish(String(data=robot_urdf(geometry, names)))
+        self.description_pub.publish(String(data=robot_urdf(geometry, self.frames)))
         if self.publish_tf:
             self.tf_static_pub.publish(static_transforms(geometry, self.frames, conv.seconds_to_time(self._now())))
 
     def _publish_visuals(self, now_s: float, stamp, x: float, y: float, theta: float, force_xy):
-        """/tf every tick; markers at marker_rate_hz, with the fin tip's trail sampled every tick."""
+        """/tf every tick; markers at marker_rate_hz, with the fin tip's trail sampled at TRAIL_SAMPLE_RATE_HZ."""
         if self.publish_tf:
             self.tf_pub.publish(self.moving_transforms.update(stamp, x, y, theta))
         rate = self.get_parameter("marker_rate_hz").value
