@@ -172,3 +172,22 @@ def test_the_urdf_needs_no_ros():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
+
+
+def test_markers_updated_in_place_follow_each_instant():
+    from ucika_sim.ros_conversions import seconds_to_time
+    from ucika_sim.ros_visuals import FORCE_ID, TRAIL_ID, FishMarkers, trail_point
+
+    geometry = FishGeometry.from_design(TABLE1)
+    markers = FishMarkers(geometry, LinkNames(), force_at_mid_chord=True)
+    first = markers.update(seconds_to_time(1.0), 0.1, (0.2, 0.0), [trail_point(0, 0), trail_point(0.1, 0.01)])
+    assert {m.header.stamp.sec for m in first.markers} == {1} and len(first.markers) == 5
+    second = markers.update(seconds_to_time(2.0), -0.1, (0.0, -0.3), [trail_point(0, 0), trail_point(0.1, 0.01), trail_point(0.2, 0.0)])
+    parts = {m.id: m for m in second.markers}
+    assert {m.header.stamp.sec for m in second.markers} == {2}
+    start, end = parts[FORCE_ID].points
+    # at mid-chord l2 + CC behind the tail joint, turned by -0.1 rad
+    assert (start.x, start.y) == pytest.approx(tuple(tail_point_xy(geometry, 0, 0, -0.1, 0.14 + 0.07)))
+    assert (end.x - start.x, end.y - start.y) == pytest.approx((0.0, -0.3))
+    assert len(parts[TRAIL_ID].points) == 3
+    assert {m.id for m in markers.update(seconds_to_time(3.0), 0.0).markers} == {0, 1, 2}

@@ -11,6 +11,8 @@ Part of the ROS shell: imports generated message classes, never rclpy.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, TransformStamped
@@ -18,7 +20,7 @@ from std_msgs.msg import ColorRGBA
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .fish_geometry import FishGeometry, fin_force_origin_xy, yaw_quaternion
+from .fish_geometry import FishGeometry, fin_force_origin_xy
 from .urdf import LinkNames
 
 MARKER_NAMESPACE = "ucika"
@@ -58,18 +60,69 @@ class MovingTransforms:
         body, tail = self.message.transforms
         body.header.stamp = tail.header.stamp = stamp
         body.transform.translation.x, body.transform.translation.y = float(x_m), float(y_m)
-        _, _, tail.transform.rotation.z, tail.transform.rotation.w = (float(v) for v in yaw_quaternion(tail_angle_rad))
+        # A scalar per tick: math, not numpy's yaw_quaternion, which costs more than the rest of the update.
+        half = 0.5 * float(tail_angle_rad)
+        tail.transform.rotation.z, tail.transform.rotation.w = math.sin(half), math.cos(half)
         return self.message
 
 
-def _marker(stamp: Time, frame: str, marker_id: int, marker_type: int, scale, rgba, xyz=(0.0, 0.0, 0.0)) -> Marker:
+def _marker(frame: str, marker_id: int, marker_type: int, scale, rgba, xyz=(0.0, 0.0, 0.0)) -> Marker:
     marker = Marker(ns=MARKER_NAMESPACE, id=marker_id, type=marker_type, action=Marker.ADD, lifetime=Duration())
-    marker.header.stamp, marker.header.frame_id = stamp, frame
+    marker.header.frame_id = frame
     marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = (float(v) for v in xyz)
     marker.pose.orientation.w = 1.0
     marker.scale.x, marker.scale.y, marker.scale.z = (float(v) for v in scale)
     marker.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
     return marker
+
+
+def trail_point(x_m: float, y_m: float) -> Point:
+    """A point of the fin tip's trail in ``odom`` (made once per sample: building Points is what markers cost)."""
+    return Point(x=float(x_m), y=float(y_m))
+
+
+class FishMarkers:
+    """The fish as markers, built once per geometry and updated in place.
+
+    Body, peduncle and fin are fixed in their frames (``frame_locked``: they
+    move with the TF tree between marker messages); the fin force arrow and
+    the fin tip's trail change with every message.
+    """
+
+    def __init__(self, geometry: FishGeometry, frames: LinkNames, force_at_mid_chord: bool = False):
+        self.geometry = geometry
+        self.force_at_mid_chord = force_at_mid_chord
+        body = _marker(frames.base, BODY_ID, Marker.SPHERE, [2 * s for s in geometry.body_semi_axes_m], (0.95, 0.55, 0.15, 1.0))
+        peduncle = _marker(
+            frames.tail, PEDUNCLE_ID, Marker.CUBE, geometry.peduncle_size_xyz, (0.3, 0.3, 0.35, 1.0), (-geometry.peduncle_length_m / 2, 0, 0)
+        )
+        fin = _marker(frames.fin, FIN_ID, Marker.CUBE, geometry.fin_size_xyz, (0.2, 0.5, 0.9, 0.85), geometry.fin_centre_xyz)
+        for part in (body, peduncle, fin):
+            part.frame_locked = True
+        self.parts = [body, peduncle, fin]
+        self.arrow = _marker(frames.base, FORCE_ID, Marker.ARROW, (0.006, 0.012, 0.015), (0.9, 0.1, 0.1, 1.0))
+        self.arrow.points = [Point(), Point()]
+        self.trail = _marker(frames.odom, TRAIL_ID, Marker.LINE_STRIP, (TRAIL_WIDTH_M, 0.0, 0.0), (0.2, 0.8, 0.9, 0.8))
+        self.message = MarkerArray()
+
+    def update(self, stamp: Time, tail_angle_rad: float, fin_force_xy_n=None, trail_points=None) -> MarkerArray:
+        """The markers at ``stamp``: ``fin_force_xy_n`` the fin force on the body in ``base_link`` [N] (an arrow
+        from where it acts) or None; ``trail_points`` the fin tip's recent positions (:func:`trail_point`) or None."""
+        markers = list(self.parts)
+        if fin_force_xy_n is not None:
+            start = fin_force_origin_xy(self.geometry, tail_angle_rad, self.force_at_mid_chord)
+            tail, head = self.arrow.points
+            tail.x, tail.y = float(start[0]), float(start[1])
+            head.x = tail.x + FORCE_ARROW_M_PER_N * float(fin_force_xy_n[0])
+            head.y = tail.y + FORCE_ARROW_M_PER_N * float(fin_force_xy_n[1])
+            markers.append(self.arrow)
+        if trail_points is not None and len(trail_points) >= 2:
+            self.trail.points = list(trail_points)
+            markers.append(self.trail)
+        for marker in markers:
+            marker.header.stamp = stamp
+        self.message.markers = markers
+        return self.message
 
 
 def fish_markers(
@@ -81,28 +134,6 @@ def fish_markers(
     trail_xy_m=None,
     force_at_mid_chord: bool = False,
 ) -> MarkerArray:
-    """The fish as markers at one instant.
-
-    ``fin_force_xy_n``: the fin force on the body in ``base_link`` [N] (an
-    arrow from where it acts), or None; ``trail_xy_m``: the fin tip's recent
-    positions in ``odom``, shape (n, 2) [m], or None.
-    """
-    body = _marker(stamp, frames.base, BODY_ID, Marker.SPHERE, [2 * s for s in geometry.body_semi_axes_m], (0.95, 0.55, 0.15, 1.0))
-    peduncle = _marker(
-        stamp, frames.tail, PEDUNCLE_ID, Marker.CUBE, geometry.peduncle_size_xyz, (0.3, 0.3, 0.35, 1.0), (-geometry.peduncle_length_m / 2, 0, 0)
-    )
-    fin = _marker(stamp, frames.fin, FIN_ID, Marker.CUBE, geometry.fin_size_xyz, (0.2, 0.5, 0.9, 0.85), geometry.fin_centre_xyz)
-    for part in (body, peduncle, fin):
-        part.frame_locked = True  # they move with their frames between marker messages
-    markers = [body, peduncle, fin]
-    if fin_force_xy_n is not None:
-        start = fin_force_origin_xy(geometry, tail_angle_rad, force_at_mid_chord)
-        end = start + FORCE_ARROW_M_PER_N * np.asarray(fin_force_xy_n, dtype=float)
-        arrow = _marker(stamp, frames.base, FORCE_ID, Marker.ARROW, (0.006, 0.012, 0.015), (0.9, 0.1, 0.1, 1.0))
-        arrow.points = [Point(x=float(start[0]), y=float(start[1])), Point(x=float(end[0]), y=float(end[1]))]
-        markers.append(arrow)
-    if trail_xy_m is not None and len(trail_xy_m) >= 2:
-        trail = _marker(stamp, frames.odom, TRAIL_ID, Marker.LINE_STRIP, (TRAIL_WIDTH_M, 0.0, 0.0), (0.2, 0.8, 0.9, 0.8))
-        trail.points = [Point(x=float(x), y=float(y)) for x, y in np.asarray(trail_xy_m, dtype=float)]
-        markers.append(trail)
-    return MarkerArray(markers=markers)
+    """The fish as markers at one instant, a new message (``trail_xy_m``: shape (n, 2) [m] in ``odom``, or None)."""
+    points = None if trail_xy_m is None else [trail_point(x, y) for x, y in np.asarray(trail_xy_m, dtype=float)]
+    return FishMarkers(geometry, frames, force_at_mid_chord).update(stamp, tail_angle_rad, fin_force_xy_n, points)

@@ -53,7 +53,7 @@ from .fish_geometry import FishGeometry, fin_trailing_edge_xy
 from .node_runner import NodeStartupError, run_node
 from .parameters import StrictParameters
 from .live import DEFAULT_MAX_BODY_SPEED_MPS, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
-from .ros_visuals import MovingTransforms, fish_markers, static_transforms
+from .ros_visuals import FishMarkers, MovingTransforms, static_transforms, trail_point
 from .urdf import LinkNames, robot_urdf
 from . import visual_topics as vt
 from .model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, TAIL_MODELS, ModelOptions, MotorParameters
@@ -197,8 +197,8 @@ class SimulatorNode(StrictParameters, Node):
         self.tf_static_pub = self.create_publisher(TFMessage, vt.TF_STATIC_TOPIC, vt.LATCHED_QOS)
         self.description_pub = self.create_publisher(String, vt.DESCRIPTION_TOPIC, vt.LATCHED_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, vt.MARKERS_TOPIC, vt.MARKER_QOS)
-        self.geometry = None
-        self.trail = collections.deque()  # (t, x, y) of the fin tip, in odom
+        self._visuals_key = None
+        self.trail = collections.deque()  # (t, Point) of the fin tip, in odom
         self._next_marker_s = -math.inf
         self._make_visuals()
 
@@ -605,8 +605,10 @@ class SimulatorNode(StrictParameters, Node):
         """Geometry, frame names and TF messages of the current design; publishes the URDF and the
         static transform again when the drawn geometry changed (or ``force``: names or publish_tf did)."""
         geometry = FishGeometry.from_design(self.design, self.constants, self.options.peduncle_height_m)
-        if geometry == self.geometry and not force:
+        key = (geometry, self.options.fin_force_at_mid_chord)  # the latter places the force arrow
+        if key == self._visuals_key and not force:
             return
+        self._visuals_key = key
         self.geometry = geometry
         self.publish_tf = self.get_parameter("publish_tf").value
         self.frames = LinkNames(
@@ -615,6 +617,7 @@ class SimulatorNode(StrictParameters, Node):
             tail_joint=self.get_parameter("tail_joint_name").value,
         )
         self.moving_transforms = MovingTransforms(geometry, self.frames)
+        self.fish_markers = FishMarkers(geometry, self.frames, self.options.fin_force_at_mid_chord)
         self.description_pub.publish(String(data=robot_urdf(geometry, self.frames)))
         if self.publish_tf:
             self.tf_static_pub.publish(static_transforms(geometry, self.frames, conv.seconds_to_time(self._now())))
@@ -629,17 +632,14 @@ class SimulatorNode(StrictParameters, Node):
         trail_s = self.get_parameter("trail_duration_s").value
         trail = self.trail
         if trail_s > 0 and (not trail or now_s >= trail[-1][0] + 1.0 / TRAIL_SAMPLE_RATE_HZ - 1e-9):
-            trail.append((now_s, *fin_trailing_edge_xy(self.geometry, x, y, theta)))
+            trail.append((now_s, trail_point(*fin_trailing_edge_xy(self.geometry, x, y, theta))))
         while trail and (trail[0][0] < now_s - trail_s or trail[0][0] > now_s):  # too old, or time went back (a reset clock)
             trail.popleft()
         # Due on a grid of simulated/ROS time; a clock that jumped back starts the grid again.
         # (1e-9 s of slack: simulated time is a sum of steps and lands a rounding error short of the grid.)
         if now_s < self._next_marker_s - 1.0 / rate or now_s >= self._next_marker_s - 1e-9:
             self._next_marker_s = (math.floor(now_s * rate + 1e-6) + 1) / rate
-            points = np.array([point[1:] for point in trail]) if len(trail) >= 2 else None
-            self.marker_pub.publish(
-                fish_markers(self.geometry, self.frames, stamp, theta, force_xy, points, self.options.fin_force_at_mid_chord)
-            )
+            self.marker_pub.publish(self.fish_markers.update(stamp, theta, force_xy, [point for _, point in trail]))
 
     def _publish_state(self, now_s: float):
         stamp = conv.seconds_to_time(now_s)
