@@ -82,7 +82,15 @@ def measure_rate(node, rate_hz, seconds):
     return rate, stamp_jitter, arrival_jitter
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process, all its threads [s] (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as stat:
+        fields = stat.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def measure_real_time_factor(node, simulated_s, *simulator_args, driver_rate_hz=100.0):
+    """(real-time factor, simulator CPU seconds per simulated second) of a lock-stepped swim."""
     import rclpy
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -101,10 +109,11 @@ def measure_real_time_factor(node, simulated_s, *simulator_args, driver_rate_hz=
     try:
         while latest[0] < 1.0:
             rclpy.spin_once(node, timeout_sec=0.01)
-        wall0, sim0 = time.monotonic(), latest[0]
+        wall0, sim0, cpu0 = time.monotonic(), latest[0], cpu_seconds(simulator.pid)
         while latest[0] < sim0 + simulated_s:
             rclpy.spin_once(node, timeout_sec=0.01)
-        return (latest[0] - sim0) / (time.monotonic() - wall0)
+        simulated = latest[0] - sim0
+        return simulated / (time.monotonic() - wall0), (cpu_seconds(simulator.pid) - cpu0) / simulated
     finally:
         node.destroy_subscription(subscription)
         stop(simulator, driver)
@@ -217,14 +226,21 @@ def report_visuals_cost(node, simulated_s, rounds=3):
     """Lock-stepped real-time factor at the replay's rates (simulator 200 Hz, tail driver 400 Hz) with the fish drawn (/tf every state, markers at 10 Hz) and
     without (publish_tf:=false, marker_rate_hz:=0), runs alternated so that both see the same machine."""
     rate = ("-p", "publish_rate_hz:=200.0")
-    factors = {"drawn": [], "not drawn": []}
+    runs = {"drawn": [], "not drawn": []}
     for _ in range(rounds):
-        factors["drawn"].append(measure_real_time_factor(node, simulated_s, *rate, driver_rate_hz=400.0))
-        factors["not drawn"].append(
+        runs["drawn"].append(measure_real_time_factor(node, simulated_s, *rate, driver_rate_hz=400.0))
+        runs["not drawn"].append(
             measure_real_time_factor(node, simulated_s, *rate, "-p", "publish_tf:=false", "-p", "marker_rate_hz:=0.0", driver_rate_hz=400.0)
         )
-    for name, values in factors.items():
-        print(f"lock-stepped at 200 Hz, fish {name}: real-time factor median {statistics.median(values):.2f} (runs: {', '.join(f'{v:.2f}' for v in values)})")
+    # The simulator's CPU time per simulated second is what drawing costs; the wall-clock factor also
+    # carries whatever else the machine runs.
+    for name, values in runs.items():
+        factors, cpus = zip(*values)
+        print(
+            f"lock-stepped at 200 Hz, fish {name}: simulator CPU median {statistics.median(cpus) * 1000:.0f} ms per simulated s "
+            f"(runs: {', '.join(f'{c * 1000:.0f}' for c in cpus)}); real-time factor median {statistics.median(factors):.2f} "
+            f"(runs: {', '.join(f'{f:.2f}' for f in factors)})"
+        )
 
 
 def main():
@@ -255,7 +271,7 @@ def main():
                 f"/pose at {rate_hz:.0f} Hz: achieved {rate:.3f} Hz ({(rate / rate_hz - 1) * 100:+.3f}%); jitter p50/p99 "
                 f"{stamp_jitter[0]:.3f}/{stamp_jitter[1]:.3f} ms (stamps), {arrival_jitter[0]:.3f}/{arrival_jitter[1]:.3f} ms (arrival)"
             )
-        factor = measure_real_time_factor(node, simulated_s=30.0)
+        factor, _ = measure_real_time_factor(node, simulated_s=30.0)
         print(f"as fast as possible, lock-stepped with the tail driver (50 Hz steps): real-time factor {factor:.1f}")
         call, local, empty = measure_episode_overhead(node, repeats=50)
         print(

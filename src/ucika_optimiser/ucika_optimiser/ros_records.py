@@ -144,7 +144,6 @@ def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(
     """(sample index, [(topic, message), ...]) of the fish's TF and markers along an EpisodeTrajectory."""
     design = design if isinstance(design, Design) else Design.from_array(design)
     geometry = FishGeometry.from_design(design, FixedConstants(), options.peduncle_height_m)
-    frames = names
     time_s = np.asarray(trajectory.time_s, dtype=float)
     x, y = np.asarray(trajectory.x_m, dtype=float), np.asarray(trajectory.y_m, dtype=float)
     theta = np.asarray(trajectory.tail_angle_rad, dtype=float)
@@ -157,13 +156,13 @@ def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(
         stamp = conv.seconds_to_time(t)
         messages = []
         if k == 0:
-            messages += [(TF_STATIC_TOPIC, static_transforms(geometry, frames, stamp)), (BEST_DESCRIPTION_TOPIC, String(data=robot_urdf(geometry, names)))]
-        messages.append((TF_TOPIC, MovingTransforms(geometry, frames).update(stamp, x[k], y[k], theta[k])))
+            messages += [(TF_STATIC_TOPIC, static_transforms(geometry, names, stamp)), (BEST_DESCRIPTION_TOPIC, String(data=robot_urdf(geometry, names)))]
+        messages.append((TF_TOPIC, MovingTransforms(geometry, names).update(stamp, x[k], y[k], theta[k])))
         if t >= next_marker_s - 1e-9:
             next_marker_s = t + BEST_MARKER_PERIOD_S
             recent = np.flatnonzero((time_s >= t - BEST_TRAIL_S) & (time_s <= t))[::-1][::trail_stride][::-1]
             trail = tips[recent] if len(recent) >= 2 else None
-            markers = fish_markers(geometry, frames, stamp, theta[k], force[k], trail, options.fin_force_at_mid_chord)
+            markers = fish_markers(geometry, names, stamp, theta[k], force[k], trail, options.fin_force_at_mid_chord)
             messages.append((BEST_MARKERS_TOPIC, markers))
         yield k, messages
 
