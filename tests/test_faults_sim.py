@@ -362,6 +362,8 @@ STARTUP_REFUSALS = [
     (["-p", "frequency_hz:=fast"], "frequency_hz = 'fast' has the wrong type: string given, double expected"),
     (["-p", "fin_span_m:=0.1"], "fin_span_m = 0.1 is invalid"),
     (["-p", "max_body_speed_mps:=0.01"], "max_body_speed_mps = 0.01 is invalid"),
+    (["-p", "marker_rate_hz:=1e6"], "marker_rate_hz = 1000000.0 is invalid: out of range [0, 100]"),
+    (["-p", "publish_tf:=maybe"], "publish_tf = 'maybe' has the wrong type: string given, bool expected"),
 ]
 
 
@@ -431,3 +433,26 @@ def test_evaluate_refuses_unbounded_steps_per_cycle(value):
     clear = one_line(result.stderr) and "--steps-per-cycle" in result.stderr and "[4, 4096]" in result.stderr
     record(clear, crashed=crashed)
     assert not crashed and clear, result.stderr
+
+
+URDF_REFUSALS = [
+    (["--L", "0.1"], 2, "fin_span_m"),
+    (["--peduncle-height", "5"], 2, "--peduncle-height"),
+    (["--base-frame", "base link"], 2, "--base-frame"),
+    (["-o", "/proc/no/such/folder/fish.urdf"], 1, "cannot write"),
+]
+
+
+@pytest.mark.parametrize("args, code, words", URDF_REFUSALS, ids=[a[0] for a, _, _ in URDF_REFUSALS])
+def test_ucika_urdf_refuses_bad_input_in_one_line(args, code, words, tmp_path):
+    argv = [shutil.which("ucika-urdf"), *(["-o", str(tmp_path / "fish.urdf")] if "-o" not in args else []), *args]
+    try:
+        result = subprocess.run(argv, capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        record(False, hung=True)
+        raise
+    crashed = "Traceback" in result.stderr or result.returncode != code
+    clear = one_line(result.stderr) and result.stderr.startswith("ucika-urdf: error:") and words in result.stderr
+    record(clear and not (tmp_path / "fish.urdf").exists(), crashed=crashed)
+    assert not crashed and clear, result.stderr
+    assert not (tmp_path / "fish.urdf").exists()  # nothing half-written

@@ -80,9 +80,9 @@ def test_paper_budget_through_ros_writes_a_complete_run_folder(probe, ros_proces
     assert counts["/optimiser/episodes"] == 200
     assert counts["/optimiser/swarm"] == counts["/optimiser/progress"] == 40
     assert counts["/best/pose"] == counts["/best/joint_states"] == counts["/best/fin_wrench"] == 1501
-    # The best design drawn too: its TF each sample, its URDF once, markers every 0.2 s.
+    # The best design drawn too: its TF each sample, its URDF once, markers every 0.5 s.
     assert counts["/tf"] == 1501 and counts["/tf_static"] == counts["/best/robot_description"] == 1
-    assert counts["/best/markers"] == 151
+    assert counts["/best/markers"] == 61
     metadata = (run / "bag" / "metadata.yaml").read_text()
     assert "storage_identifier: mcap" in metadata and "message_count: " in metadata
 

@@ -126,7 +126,7 @@ def test_a_run_bag_draws_the_best_trajectory(tmp_path):
     assert len(messages["/tf"]) == len(messages["/best/pose"]) == samples == 1501
     check_transforms_follow_the_state(messages, "/best/pose", "/best/joint_states", minimum=samples)
     check_description_and_markers(messages, channels, "/best/robot_description", "/best/markers")
-    assert len(messages["/best/markers"]) == 151  # every 0.2 s of the 30 s
+    assert len(messages["/best/markers"]) == 61  # every 0.5 s of the 30 s
     trail = messages["/best/markers"][-1].markers[-1]
     assert trail.header.frame_id == "odom" and 40 <= len(trail.points) <= 60  # 2 s of the fin tip, at 25 Hz
     size = sum(path.stat().st_size for path in (tmp_path / "bag").glob("*.mcap"))

@@ -37,9 +37,9 @@ TF_TOPIC = "/tf"
 TF_STATIC_TOPIC = "/tf_static"
 BEST_DESCRIPTION_TOPIC = "/best/robot_description"
 BEST_MARKERS_TOPIC = "/best/markers"
-#: Markers of the best trajectory every this many seconds, with a trail this long sampled at most at
-#: this rate: a few hundred kB for a 30 s episode.
-BEST_MARKER_PERIOD_S = 0.2
+#: Markers of the best trajectory every this many seconds (body, tail and fin follow the TF between
+#: them), with a trail this long sampled at most at this rate: with the TF, about 0.55 MB for 30 s.
+BEST_MARKER_PERIOD_S = 0.5
 BEST_TRAIL_S = 2.0
 BEST_TRAIL_SAMPLE_PERIOD_S = 0.04
 
