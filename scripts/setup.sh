@@ -6,6 +6,8 @@
 #   3. colcon build of src/* into build/, install/, log/; a package is rebuilt
 #      (from clean) only when the hash of its src/<pkg> files, of the lock files
 #      or of the workspace path changed (stamps in install/.ucika-stamps/).
+#      A stand-in of interfaces/* (standard interfaces the wheels lack) is built
+#      the same way, but only where no real package of its name is installed.
 # A second run with nothing changed touches nothing and prints "nothing to do".
 # Environment: PYTHON (default python3, must be 3.11), UCIKA_JOBS (default nproc).
 set -Eeuo pipefail
@@ -74,9 +76,10 @@ STEP="source scripts/env.sh"
 source "$ROOT/scripts/env.sh"
 
 STEP="hash sources"
+declare -A SRC=()
 pkg_key() {
     {
-        find "src/$1" -type f ! -path '*/__pycache__/*' ! -name '*.py[cod]' \
+        find "${SRC[$1]}" -type f ! -path '*/__pycache__/*' ! -name '*.py[cod]' \
             ! -path '*/.pytest_cache/*' ! -path '*.egg-info/*' -print0 \
             | LC_ALL=C sort -z | xargs -0 -r sha256sum
         echo "$PIP_KEY"
@@ -84,8 +87,20 @@ pkg_key() {
 }
 
 PKGS=()
-for xml in src/*/package.xml; do PKGS+=("$(basename "$(dirname "$xml")")"); done
+EXTRA_BASE_PATHS=()
+for xml in src/*/package.xml; do
+    pkg="$(basename "$(dirname "$xml")")"
+    PKGS+=("$pkg")
+    SRC[$pkg]="src/$pkg"
+done
 [ "${#PKGS[@]}" -gt 0 ] || { echo "setup.sh: no packages under src/" >&2; false; }
+STEP="find missing standard interfaces (scripts/stand_ins.sh)"
+STAND_INS="$(bash scripts/stand_ins.sh "$ROOT")"
+for pkg in $STAND_INS; do
+    PKGS+=("$pkg")
+    SRC[$pkg]="interfaces/$pkg"
+    EXTRA_BASE_PATHS+=("interfaces/$pkg")
+done
 
 CHANGED=()
 declare -A KEYS=()
@@ -97,14 +112,15 @@ for pkg in "${PKGS[@]}"; do
     fi
 done
 
-# Packages that left src/ leave the install space too.
+# Packages that left src/ leave the install space too, and so does a stand-in
+# once the real package is installed.
 STEP="remove stale packages"
 if [ -d "$STAMPS" ]; then
     for stamp in "$STAMPS"/*; do
         [ -e "$stamp" ] || continue
         pkg="$(basename "$stamp")"
-        if [ ! -f "src/$pkg/package.xml" ]; then
-            log "removing $pkg (no longer in src/)"
+        if [ -z "${SRC[$pkg]:-}" ]; then
+            log "removing $pkg (no longer in src/, or installed elsewhere)"
             rm -rf "build/$pkg" "install/$pkg" "$stamp"
         fi
     done
@@ -119,7 +135,7 @@ else
         rm -rf "build/$pkg" "install/$pkg" "$STAMPS/$pkg"
     done
     MAKEFLAGS="-j$JOBS" colcon build \
-        --base-paths src --build-base build --install-base install \
+        --base-paths src "${EXTRA_BASE_PATHS[@]}" --build-base build --install-base install \
         --packages-select "${CHANGED[@]}" \
         --parallel-workers "$JOBS" \
         --cmake-args -DBUILD_TESTING=OFF

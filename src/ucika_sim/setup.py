@@ -12,6 +12,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/meshes', sorted(glob('meshes/*.stl'))),
         ('share/' + package_name + '/foxglove', sorted(glob('foxglove/*.json'))),
     ],
     install_requires=['setuptools'],
@@ -27,6 +28,7 @@ setup(
             'foxglove_bridge = ucika_sim.foxglove_bridge_node:main',
             'ucika-evaluate = ucika_sim.evaluate_cli:main',
             'ucika-figures = ucika_sim.figures_cli:main',
+            'ucika-urdf = ucika_sim.urdf_cli:main',
         ],
     },
 )
