@@ -45,7 +45,7 @@ def is_mutually_non_dominated(f):
     ('inertia', (0.5, 0.1)), ('cognitive', (1.0,)), ('social', (-1.0, 1.0)),
     ('velocity_clamp', 0.0), ('mutation', 'gaussian'), ('mutation_probability', 1.5),
     ('epsilon', -0.1), ('epsilon', (0.1, 0.1, 0.1)), ('constriction', 1),
-    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'),
+    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchor_share', -0.1), ('anchor_share', 1.5), ('init_attempts', -1),
 ])
 def test_invalid_settings_name_the_field(field, bad):
     with pytest.raises(ValueError, match=f'MOPSOSettings.{field}'):
@@ -114,6 +114,25 @@ def test_initial_positions_start_the_first_particles():
     assert np.array_equal(seeded.ask()[2:], plain.ask()[2:])
     with pytest.raises(ValueError, match='k <= 20'):
         MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(), initial_positions=np.zeros((21, 10)))
+
+
+def test_init_attempts_redraw_infeasible_initial_positions_but_keep_given_ones():
+    def violation(x):  # feasible only where x0 < 0.1: nine in ten random positions break it
+        return np.maximum(0.0, x[:, 0] - 0.1)
+
+    given = np.full((1, 10), 0.9)
+    plain = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(), constraint=violation,
+                                initial_positions=given)
+    redrawn = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(init_attempts=100),
+                                  constraint=violation, initial_positions=given)
+    x0, x1 = plain.ask(), redrawn.ask()
+    assert np.count_nonzero(violation(x0) > 0) > 10  # OMOPSO's uniform start
+    assert np.array_equal(x1[0], given[0]) and np.all(violation(x1[1:]) == 0)
+    feasible = violation(x0) == 0
+    assert np.array_equal(x1[feasible], x0[feasible])  # feasible draws are kept
+    again = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(init_attempts=100),
+                                constraint=violation, initial_positions=given)
+    assert np.array_equal(again.ask(), x1)
 
 
 # ------------------------------------------------------------------ archive
@@ -201,6 +220,48 @@ def test_particles_restarted_at_their_leader_always_mutate_a_variable():
         others = x[np.arange(len(x)) % 3 != 1]
         assert np.all(np.count_nonzero(others[:, None, :] != archive[None, :, :],
                                        axis=2).min(axis=1) > 1)  # flown, not restarted
+
+
+def test_anchors_follow_and_remember_the_best_in_their_objective():
+    """The last 2 x 3 particles anchor f1, f2, f1, f2, f1, f2: their leader is the archive's
+    best member in that objective, their personal best the best position they met in it
+    (a position as good replaces it, as in OMOPSO)."""
+    s = small(anchor_share=0.3)
+    assert s.anchors == 3
+    swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
+    objective = np.array([-1] * 14 + [0, 1] * 3)
+    met = {}  # particle -> every (f, x) it evaluated
+    for _ in range(10):
+        x = swarm.ask()
+        f = ZDT1(x)
+        for i in range(20):
+            met.setdefault(i, []).append((f[i], x[i]))
+        swarm.tell(f)
+        leaders, archive = swarm.snapshot()['leaders'], swarm.archive_objectives
+        for i in range(14, 20):
+            j = objective[i]
+            assert leaders[i] == np.argmin(archive[:, j])
+            # ties replace, as in OMOPSO: the last of the best
+            best_f, best_x = min(reversed(met[i]), key=lambda pair: pair[0][j])
+            assert np.array_equal(swarm.personal_best_positions[i], best_x)
+    # the others keep OMOPSO's rules: some personal best is not the best of its first objective
+    assert any(swarm.personal_best_objectives[i][0] > min(f[0] for f, _ in met[i]) for i in range(14))
+
+
+def test_anchors_fly_without_turbulence():
+    """Each anchor is told the best value of its objective, so it is its own leader and personal
+    best with no velocity yet: it stays, while every particle in a turbulence group moves."""
+    s = MOPSOSettings(n_particles=8, n_iterations=3, archive_size=10, anchor_share=0.25,
+                      mutation_probability=1.0)
+    swarm = MultiObjectiveSwarm(np.zeros(3), np.ones(3), s)
+    x0 = swarm.ask()
+    f = np.array([[1.0, 5.0]] * 6 + [[0.0, 9.0], [9.0, 0.0]])  # particle 6 best in f1, 7 in f2
+    swarm.tell(f)
+    x1 = swarm.ask()
+    leaders = swarm.snapshot()['leaders'][6:]
+    assert np.array_equal(swarm.archive_positions[leaders], x0[6:])
+    assert np.array_equal(x1[6:], x0[6:])
+    assert np.all(np.any(x1[:6] != x0[:6], axis=1)[np.arange(6) % 3 != 2])
 
 
 def test_the_published_omopso_configuration():
@@ -316,21 +377,25 @@ def test_same_seed_gives_bit_identical_runs(mutation):
     assert not np.array_equal(xa[0], xc[0]) and not np.array_equal(xa[-1], xc[-1])
 
 
-def test_replay_reproduces_the_archive_and_continues_identically():
+@pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5, 'init_attempts': 50}])
+def test_replay_reproduces_the_archive_and_continues_identically(changes):
     rng = np.random.default_rng(5)
     noise = 0.01 * rng.normal(size=(30, 20, 2))  # objectives need not be a function of x
 
     def objectives(x, k):
         return ZDT1(x) + noise[k]
 
-    s = small()
-    original = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
+    def violation(x):
+        return np.maximum(0.0, x[:, 0] + x[:, 1] - 1.2)
+
+    s = small(**changes)
+    original = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s, constraint=violation)
     asked, told = [], []
     for k in range(12):
         asked.append(original.ask())
         told.append(objectives(asked[-1], k))
         original.tell(told[-1])
-    resumed = MultiObjectiveSwarm.replay(ZDT1.lower, ZDT1.upper, s, told,
+    resumed = MultiObjectiveSwarm.replay(ZDT1.lower, ZDT1.upper, s, told, constraint=violation,
                                          positions_sequence=asked)
     assert np.array_equal(resumed.archive_positions, original.archive_positions)
     assert np.array_equal(resumed.archive_objectives, original.archive_objectives)
@@ -343,7 +408,7 @@ def test_replay_reproduces_the_archive_and_continues_identically():
     assert np.array_equal(resumed.archive_objectives, original.archive_objectives)
     with pytest.raises(ValueError, match='iteration 0'):
         MultiObjectiveSwarm.replay(ZDT1.lower, ZDT1.upper, s.replace(seed=9), told,
-                                   positions_sequence=asked)
+                                   constraint=violation, positions_sequence=asked)
 
 
 # ------------------------------------------------- against NSGA-II (pymoo)

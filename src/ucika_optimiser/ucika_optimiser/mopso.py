@@ -61,6 +61,22 @@ available as an option:
   four times further from the front than NSGA-II's population.
 * Personal best: replaced by the new position unless the personal best
   dominates it [1].
+* Anchors (``anchor_share``, default 0; not in OMOPSO): the last
+  ``anchors * M`` particles (``anchors = floor(anchor_share * n) // M``) are
+  split among the objectives, and each searches its objective
+  alone, like the one-swarm-per-objective scheme of VEPSO (Parsopoulos and
+  Vrahatis [9]) inside the multi-objective swarm: its leader is the archive
+  member best in that objective, its personal best is replaced only by a
+  position better in that objective (Deb's rules on that objective), and it
+  flies without turbulence, with the single-objective flight of
+  ``ucika_optimiser.pso``'s defaults (the paper's PSO: per-dimension
+  ``r1, r2``, ``w`` falling linearly from 0.9 to 0.4 over the run,
+  ``c1 = c2 = 1.49``, speed clamped to 20% of the range; ``ANCHOR_*``):
+  OMOPSO's flight, with its low inertia and one ``r`` per particle, let a
+  few anchors collapse onto their leader. What it finds enters the archive like any other
+  evaluation. The crowding tournament spreads the leaders over the whole
+  front, so a front's ends are refined less than by a run aimed at one of
+  them; anchors put part of the same budget on the ends.
 
 Constraints and failures follow Deb's rules [7], as in ``ucika_optimiser.pso``:
 a feasible point with finite objectives beats any infeasible one; among
@@ -81,13 +97,23 @@ velocity is a displacement per iteration); objectives in their own units;
 ``n`` particles, ``d`` variables, ``M`` objectives (2 or more; tested with
 2 and 3).
 
+Initial positions: uniform in the box; with a constraint and
+``init_attempts`` (default 0; not in OMOPSO), a random initial position that
+breaks it is drawn again, up to ``init_attempts`` times, as in
+``ucika_optimiser.pso``: where most of the box is infeasible (seven in eight
+of the fish's designs break the amplitude limit or span > chord) a swarm
+that starts uniformly spends its first iterations finding the feasible part.
+
 Determinism: a single ``numpy.random.Generator(PCG64(seed))``; draws, in
-order, initial positions ``(n, d)``, then per move: ``(n, 5)`` for
+order, initial positions ``(n, d)`` (then ``(k, d)`` for the k initial
+positions re-drawn, per attempt), then per move: ``(n, 5)`` for
 ``W, C1, C2, r1, r2``, ``(n, 2)`` for the tournaments, and (unless mutation is
-"none") three ``(n, d)`` matrices for the mutation. The number of draws never
-depends on the values told, so the same seed and values reproduce
-bit-identical runs, and a killed run is resumed by replaying the recorded
-objectives (``MultiObjectiveSwarm.replay``). Initial velocities are zero [6].
+"none") three ``(n, d)`` matrices for the mutation (with mutation "none" and
+anchors, two for the anchors' ``r1, r2``). The number of draws never depends
+on the values told (the re-draws only on the constraint at the start), so
+the same seed and values reproduce bit-identical runs, and a killed run is
+resumed by replaying the recorded objectives (``MultiObjectiveSwarm.replay``).
+Initial velocities are zero [6].
 
 References
 ----------
@@ -116,6 +142,9 @@ References
     pp. 311-338, 2000.
 [8] E. Zitzler, M. Laumanns and L. Thiele, "SPEA2: Improving the strength
     Pareto evolutionary algorithm", TIK-Report 103, ETH Zurich, 2001.
+[9] K. E. Parsopoulos and M. N. Vrahatis, "Particle swarm optimization
+    method in multiobjective problems", Proceedings of the 2002 ACM
+    Symposium on Applied Computing (SAC 2002), pp. 603-607, 2002.
 
 Defaults (``MOPSOSettings()``), chosen with benchmarks/bench_mopso.py on
 ZDT1-3 and DTLZ2 at 5 000 and 25 000 evaluations against pymoo's NSGA-II:
@@ -151,6 +180,11 @@ __all__ = [
 DIRECTIONS = ('maximise', 'minimise')
 MUTATIONS = ('omopso', 'polynomial', 'none')
 TRUNCATIONS = ('crowding', 'nearest')
+#: The anchors' flight, ucika_optimiser.pso's defaults (the paper's PSO): inertia falling
+#: linearly from 0.9 to 0.4 over the run, c1 = c2 = 1.49, speed clamped to 20% of the range.
+ANCHOR_INERTIA = (0.9, 0.4)
+ANCHOR_ACCELERATION = 1.49
+ANCHOR_VELOCITY_CLAMP = 0.2
 
 # Ranking classes (lower is better), as in ucika_optimiser.pso.
 _FEASIBLE, _INFEASIBLE, _FAILED = 0, 1, 2
@@ -201,6 +235,12 @@ class MOPSOSettings:
             coordinate hit a wall, in [-1, 1] (-1 in jMetal's OMOPSO).
         epsilon: None, or the epsilon of epsilon-dominance for archive
             admission, in objective units, a number or one per objective (>= 0).
+        anchor_share: the share of the particles that anchor the objectives,
+            ``floor(anchor_share * n) // M`` per objective, the last ones (see
+            "Anchors" in the module docstring); 0 (the default, OMOPSO) for none.
+        init_attempts: re-draws of a random initial position that breaks the
+            constraint (the least violating draw is kept); 0 (the default,
+            OMOPSO) keeps the first draw.
         seed: of the PCG64 generator.
     """
 
@@ -223,6 +263,8 @@ class MOPSOSettings:
     archive_truncation: str = 'nearest'
     wall_velocity_factor: float = 0.0
     epsilon: Optional[float | tuple] = None
+    anchor_share: float = 0.0
+    init_attempts: int = 0
     seed: int = 0
 
     def __post_init__(self):
@@ -232,6 +274,10 @@ class MOPSOSettings:
         for field in ('n_particles', 'n_iterations', 'archive_size', 'polynomial_period'):
             if not _is_int(getattr(self, field)) or getattr(self, field) < 1:
                 fail(field, 'must be an integer >= 1')
+        if not _is_int(self.init_attempts) or self.init_attempts < 0:
+            fail('init_attempts', 'must be an integer >= 0')
+        if not _is_real(self.anchor_share) or not 0.0 <= self.anchor_share <= 1.0:
+            fail('anchor_share', 'must be a number in [0, 1]')
         if not _is_int(self.seed) or self.seed < 0:
             fail('seed', 'must be a non-negative integer')
         try:
@@ -298,6 +344,11 @@ class MOPSOSettings:
     @property
     def n_objectives(self) -> int:
         return len(self.directions)
+
+    @property
+    def anchors(self) -> int:
+        """Anchors per objective."""
+        return int(self.anchor_share * self.n_particles + 1e-9) // self.n_objectives
 
     def replace(self, **changes) -> 'MOPSOSettings':
         """A copy with some fields changed (validated again)."""
@@ -449,6 +500,7 @@ class MultiObjectiveSwarm:
         self._x = self._lower + self._rng.random((n, d)) * self._range
         given = self._validated_initial_positions(initial_positions, n, d)
         self._x[:given.shape[0]] = given
+        self._resample_infeasible(given.shape[0])
         self._v = np.zeros((n, d))
 
         self._pbest_x = self._x.copy()
@@ -459,6 +511,10 @@ class MultiObjectiveSwarm:
         self._archive_score = np.empty((0, m))
         self._archive_crowding = np.empty(0)
         self._leaders = np.full(n, -1)
+        # objective each particle anchors, -1 for the rest
+        self._anchor_objective = np.full(n, -1)
+        first_anchor = n - settings.anchors * m
+        self._anchor_objective[first_anchor:] = np.arange(n - first_anchor) % m
         self._iteration = 0
         self._last: Optional[dict] = None
 
@@ -475,6 +531,26 @@ class MultiObjectiveSwarm:
         if not np.all(np.isfinite(given)):
             raise ValueError('initial_positions must be finite')
         return np.clip(given, self._lower, self._upper)
+
+    def _resample_infeasible(self, given: int) -> None:
+        """Re-draw the random initial positions that break the constraint, at most
+        ``init_attempts`` times each, keeping the least violating draw (as ucika_optimiser.pso)."""
+        if self._constraint is None or self._settings.init_attempts == 0:
+            return
+        n, d = self._x.shape
+        violation = self._violations(self._x)
+        violation[:given] = 0.0  # given positions are kept, feasible or not
+        for _ in range(self._settings.init_attempts):
+            bad = np.flatnonzero(violation > 0)
+            if bad.size == 0:
+                break
+            trial = self._lower + self._rng.random((bad.size, d)) * self._range
+            candidate = self._x.copy()
+            candidate[bad] = trial
+            trial_violation = self._violations(candidate)[bad]
+            better = trial_violation < violation[bad]
+            self._x[bad[better]] = trial[better]
+            violation[bad[better]] = trial_violation[better]
 
     def _violations(self, x: np.ndarray) -> np.ndarray:
         if self._constraint is None:
@@ -579,6 +655,14 @@ class MultiObjectiveSwarm:
         # OMOPSO: the new position replaces the personal best unless dominated by it.
         keep = self._dominates(self._pbest_class, self._pbest_violation, self._pbest_score,
                                cls, violation, score)
+        anchored = self._anchor_objective >= 0
+        if anchored.any():  # an anchor keeps the better one in its own objective
+            j = self._anchor_objective[anchored]
+            rows = np.flatnonzero(anchored)
+            keep[anchored] = self._dominates(
+                self._pbest_class[anchored], self._pbest_violation[anchored],
+                self._pbest_score[rows, j][:, None], cls[anchored], violation[anchored],
+                score[rows, j][:, None])
         replace = ~keep
         self._pbest_x[replace] = x[replace]
         self._pbest_score[replace] = score[replace]
@@ -704,13 +788,27 @@ class MultiObjectiveSwarm:
         pair = np.minimum((draws * size).astype(np.int64), size - 1)
         a, b = pair[:, 0], pair[:, 1]
         crowd = self._archive_crowding
-        return np.where(crowd[b] > crowd[a], b, a)
+        leaders = np.where(crowd[b] > crowd[a], b, a)
+        anchored = self._anchor_objective >= 0
+        # an anchor follows the archive's best member in its objective
+        best = np.argmin(self._archive_score, axis=0)
+        leaders[anchored] = best[self._anchor_objective[anchored]]
+        return leaders
 
     def _move(self) -> None:
         s, x, v = self._settings, self._x, self._v
         n, d = x.shape
         coefficients = self._rng.random((n, 5))
         tournament = self._rng.random((n, 2))
+        # the mutation's three (n, d) draws; an anchor never mutates, so its rows of the last
+        # two serve as its per-dimension r1, r2
+        if s.mutation != 'none':
+            draws = [self._rng.random((n, d)) for _ in range(3)]
+        elif s.anchors:
+            draws = [None] + [self._rng.random((n, d)) for _ in range(2)]
+        else:
+            draws = None
+        v_old = v
 
         def spread(pair, u):
             return pair[0] + (pair[1] - pair[0]) * u
@@ -737,6 +835,9 @@ class MultiObjectiveSwarm:
             v = chi * v
         if self._vmax is not None:
             v = np.clip(v, -self._vmax, self._vmax)
+        anchored = (self._anchor_objective >= 0)[:, None]
+        if s.anchors:
+            v = np.where(anchored, self._anchor_velocity(x, v_old, guide, draws[1], draws[2]), v)
         x = x + v
         out = (x < self._lower) | (x > self._upper)
         x = np.clip(x, self._lower, self._upper)
@@ -746,32 +847,42 @@ class MultiObjectiveSwarm:
             x = np.where(restart, guide, x)
             v = np.where(restart, 0.0, v)
         if s.mutation != 'none':
-            x = self._mutate(x)
+            x = self._mutate(x, *draws)
         self._x, self._v = x, v
+
+    def _anchor_velocity(self, x, v, guide, r1, r2) -> np.ndarray:
+        """The single-objective flight of ucika_optimiser.pso's defaults (see "Anchors"), shape (n, d)."""
+        start, end = ANCHOR_INERTIA
+        updates = self._settings.n_iterations - 1  # this move follows tell number self._iteration
+        w = start if updates <= 1 else start + (end - start) * (self._iteration - 1) / (updates - 1)
+        v = (w * v + ANCHOR_ACCELERATION * r1 * (self._pbest_x - x)
+             + ANCHOR_ACCELERATION * r2 * (guide - x))
+        vmax = ANCHOR_VELOCITY_CLAMP * self._range
+        return np.clip(v, -vmax, vmax)
 
     def _restart_group(self, n: int) -> np.ndarray:
         """Particles that turbulence_at_leader moves onto their leader, shape (n,) bool:
         the non-uniform third for "omopso", the polynomial group otherwise."""
         if self._settings.mutation == 'omopso':
-            return np.arange(n) % 3 == 1
+            return (np.arange(n) % 3 == 1) & (self._anchor_objective < 0)
         return self._mutation_group(n)
 
     def _mutation_group(self, n: int) -> np.ndarray:
         """Particles subject to turbulence, shape (n,) bool."""
         index = np.arange(n)
+        free = self._anchor_objective < 0  # anchors only fly
         if self._settings.mutation == 'omopso':
-            return index % 3 != 2
+            return (index % 3 != 2) & free
         if self._settings.mutation == 'polynomial':
-            return index % self._settings.polynomial_period == 0
+            return (index % self._settings.polynomial_period == 0) & free
         return np.zeros(n, dtype=bool)
 
-    def _mutate(self, x: np.ndarray) -> np.ndarray:
+    def _mutate(self, x: np.ndarray, draw: np.ndarray, u: np.ndarray,
+                side: np.ndarray) -> np.ndarray:
+        """Turbulence of positions x (n, d), from three (n, d) uniform draws."""
         s = self._settings
         n, d = x.shape
-        draw = self._rng.random((n, d))
         hit = draw < self._mutation_probability
-        u = self._rng.random((n, d))
-        side = self._rng.random((n, d))
         index = np.arange(n)[:, None]
         lo, hi, span = self._lower, self._upper, self._range
         if s.mutation == 'omopso':
