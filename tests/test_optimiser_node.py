@@ -255,7 +255,11 @@ def test_a_pareto_run_through_ros_publishes_and_records_its_front(probe, ros_pro
     assert recorded[-1].objective_names == ["speed", "cost_of_transport"] and recorded[-1].directions == ["maximise", "minimise"]
     designs, values = front_from_msg(recorded[-1])
     assert np.array_equal(designs, expected.front_designs) and np.array_equal(values, expected.front_values)
-    probe.spin_until(lambda: len(published) >= 8, 10, "8 fronts published")
+    # Discovery may match the subscription after the first iterations on a loaded machine:
+    # what arrives must be the run's fronts in order, ending with the last one.
+    probe.spin_until(lambda: published and published[-1].iteration == 8, 20, "the last front published")
+    iterations = [m.iteration for m in published]
+    assert iterations == sorted(set(iterations)) and set(iterations) <= set(range(1, 9))
     assert published[-1].rows == len(front)
     assert len(episodes_in(run / "bag")) == 80
     summary = json.loads((run / "summary.json").read_text())
