@@ -22,7 +22,7 @@ import numpy as np
 from . import episode as ep
 from .batch import _hermite, hermite_weights
 from .metrics import EpisodeStatus
-from .model import N_SWITCHES, consistent_modes, harmonic_tail, motor_drive
+from .model import N_SWITCHES, consistent_modes, harmonic_tail, motor_drive, servo_linear_part
 
 _OK = int(EpisodeStatus.OK)
 _DIVERGED = int(EpisodeStatus.DIVERGED)
@@ -31,8 +31,13 @@ _NON_FINITE = int(EpisodeStatus.NON_FINITE)
 #: Most mode changes located within one nominal step; past it (a chattering
 #: switch, e.g. a rotor stuck at zero speed) the rest of the step is taken as it is.
 MAX_EVENTS_PER_STEP = 8
-#: Largest omega_n dt of the servo's natural frequency that a step may take.
+#: Entries of one step's matrices (:func:`exponential_coefficients`): nine 2x2.
+N_PACK = 36
+#: Linear parts whose nominal-step matrices are kept (5 occur: unsaturated, voltage-limited,
+#: each driving or back-driven, and current-limited).
+CACHE_ROWS = 8
 SERVO_STEP_LIMIT = 0.08
+LINEAR_ON = True
 #: Columns of the per-episode extras array.
 EXTRA_NAMES = ("peak_current_a", "mode_changes", "unlocated_mode_changes")
 N_EXTRAS = len(EXTRA_NAMES)
@@ -46,26 +51,185 @@ def _note_stage(modes, switches, stage_flags):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _rk4(t0, h, s0, k1, c, modes, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
-    """One RK4 step with frozen modes; stage_flags[k] is set where a stage saw switch k flipped,
-    switches_mid gets the switches at the second (mid-step) stage."""
+def _mul(a, b):
+    """Product of two 2x2 matrices stored row by row as 4-tuples."""
+    return (a[0] * b[0] + a[1] * b[2], a[0] * b[1] + a[1] * b[3], a[2] * b[0] + a[3] * b[2], a[2] * b[1] + a[3] * b[3])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _lin(p, a, q, b, r, c):
+    """p a + q b + r c for 2x2 matrices a, b, c (4-tuples)."""
+    return (
+        p * a[0] + q * b[0] + r * c[0],
+        p * a[1] + q * b[1] + r * c[1],
+        p * a[2] + q * b[2] + r * c[2],
+        p * a[3] + q * b[3] + r * c[3],
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _phi_functions(z):
+    """phi_0..phi_3 of a 2x2 matrix z (4-tuple) and of z / 2, phi_k(z) = sum_j z^j / (j + k)!.
+
+    Taylor series on z / 2^s (norm <= 1/2, 13 terms: 1e-16), then s doublings
+    phi_k(2z) = 2^-k (phi_0(z) phi_k(z) + sum_{j=1..k} phi_j(z) / (k - j)!)
+    (Skaflestad & Wright 2009); the last but one doubling gives phi_k(z / 2).
+    """
+    norm = max(abs(z[0]) + abs(z[1]), abs(z[2]) + abs(z[3]))
+    s = 1
+    while norm > 0.5 * 2.0**s:
+        s += 1
+    scale = 0.5**s
+    zs = (z[0] * scale, z[1] * scale, z[2] * scale, z[3] * scale)
+    identity = (1.0, 0.0, 0.0, 1.0)
+    n_terms = 13
+    factorial = 1.0
+    for j in range(1, n_terms + 3):
+        factorial *= j
+    p3 = (1.0 / factorial, 0.0, 0.0, 1.0 / factorial)
+    for j in range(n_terms - 1, 0, -1):
+        factorial /= j + 3
+        p3 = _lin(1.0 / factorial, identity, 1.0, _mul(zs, p3), 0.0, identity)
+    p2 = _lin(0.5, identity, 1.0, _mul(zs, p3), 0.0, identity)
+    p1 = _lin(1.0, identity, 1.0, _mul(zs, p2), 0.0, identity)
+    p0 = _lin(1.0, identity, 1.0, _mul(zs, p1), 0.0, identity)
+    h0, h1, h2, h3 = p0, p1, p2, p3
+    for _ in range(s):
+        h0, h1, h2, h3 = p0, p1, p2, p3
+        p3 = _lin(0.125, _mul(h0, h3), 0.0625, h1, 0.125, _lin(1.0, h2, 1.0, h3, 0.0, h3))
+        p2 = _lin(0.25, _mul(h0, h2), 0.25, h1, 0.25, h2)
+        p1 = _lin(0.5, _mul(h0, h1), 0.5, h1, 0.0, h1)
+        p0 = _mul(h0, h0)
+    return p0, p1, p2, p3, h0, h1, h2
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def exponential_coefficients(stiffness, damping, h, out):
+    """The 2x2 matrices of one exponential step of length h [s] for the tail's linear part
+    L = [[0, 1], [-stiffness, -damping]], row by row into ``out`` (N_PACK,)."""
+    p0, p1, p2, p3, half0, half1, half2 = _phi_functions((0.0, h, -h * stiffness, -h * damping))
+    matrices = (
+        half0,  # e^(hL/2)
+        _lin(0.5 * h, half1, 0.0, half1, 0.0, half1),  # h/2 phi1(hL/2)
+        _lin(h, half2, 0.0, half2, 0.0, half2),  # h phi2(hL/2)
+        p0,  # e^(hL)
+        _lin(h, p1, 0.0, p1, 0.0, p1),  # h phi1(hL)
+        _lin(2.0 * h, p2, 0.0, p2, 0.0, p2),  # 2h phi2(hL)
+        _lin(h, p1, -3.0 * h, p2, 4.0 * h, p3),  # h (phi1 - 3 phi2 + 4 phi3)
+        _lin(2.0 * h, p2, -4.0 * h, p3, 0.0, p3),  # h (2 phi2 - 4 phi3)
+        _lin(-h, p2, 4.0 * h, p3, 0.0, p3),  # h (4 phi3 - phi2)
+    )
+    for m in range(9):
+        for e in range(4):
+            out[4 * m + e] = matrices[m][e]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _note_stage(modes, switches, stage_flags):
+    for k in range(modes.shape[0]):
+        if (switches[k] >= 0.0) != (modes[k] > 0.0):
+            stage_flags[k] = True
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _linear_part(c, modes):
+    """(stiffness, damping) of the tail's linear part: the servo's, none for the kinematic tail."""
+    if c[13] > 0.0 and LINEAR_ON:
+        return servo_linear_part(c, modes)
+    return 0.0, 0.0
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _step_coefficients(c, modes, h, cache, scratch, keep):
+    """The matrices of :func:`exponential_coefficients` for these modes and step length h.
+
+    ``cache`` (CACHE_ROWS, 3 + N_PACK) holds them per linear part (stiffness,
+    damping, h in its first columns; NaN rows free) for the nominal step
+    (``keep``); other lengths (up to a switch) are computed into ``scratch``.
+    """
+    stiffness, damping = _linear_part(c, modes)
+    for row in range(cache.shape[0]):
+        if cache[row, 0] == stiffness and cache[row, 1] == damping and abs(cache[row, 2] - h) <= 1e-13 * h:
+            return cache[row, 3:]
+        if keep and math.isnan(cache[row, 0]):
+            cache[row, 0] = stiffness
+            cache[row, 1] = damping
+            cache[row, 2] = h
+            exponential_coefficients(stiffness, damping, h, cache[row, 3:])
+            return cache[row, 3:]
+    exponential_coefficients(stiffness, damping, h, scratch)
+    return scratch
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _tail_command(t, c):
+    """The servo's command (theta_cmd, dtheta_cmd, ddtheta_cmd) at t; zeros for the kinematic tail, whose states stay 0."""
+    if c[13] > 0.0:
+        return harmonic_tail(t, c[0], c[1])
+    return 0.0, 0.0, 0.0
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _exponential_step(t0, h, s0, k1, c, modes, w, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
+    """One step of Krogstad's exponential Runge-Kutta method (ETDRK4-B, J. Comput. Phys. 203, 2005) with frozen modes.
+
+    The servo's linear part L (:func:`servo_linear_part`) acts on the tracking
+    error, so the method is applied to v = (theta2, dtheta2) - (theta_cmd, dtheta_cmd):
+    v' = L v + N, L integrated exactly through the matrices ``w`` of
+    :func:`exponential_coefficients`, N = f - L v - (dtheta_cmd, ddtheta_cmd)
+    what drives the error (the fluid loads, the command's acceleration, the
+    friction), smooth on the tail's time scale. N's first entry is 0 (the
+    angle's rate is a state), so only its second, n, is formed. Every other
+    component (L = 0) takes the classical RK4 step the method reduces to.
+    stage_flags[k] is set where a stage saw switch k flipped, switches_mid gets
+    the switches at the third (mid-step) stage.
+    """
     n_state = s0.shape[0]
     half = 0.5 * h
+    stiffness, damping = _linear_part(c, modes)
+    command0, command_rate0, command_acceleration0 = _tail_command(t0, c)
+    command_half, command_rate_half, command_acceleration_half = _tail_command(t0 + half, c)
+    command1, command_rate1, command_acceleration1 = _tail_command(t0 + h, c)
+    angle = s0[ep.P_THETA] - command0
+    rate = s0[ep.P_DTHETA] - command_rate0
+    # e^(hL/2) v0 and e^(hL) v0
+    half_angle = w[0] * angle + w[1] * rate
+    half_rate = w[2] * angle + w[3] * rate
+    full_angle = w[12] * angle + w[13] * rate
+    full_rate = w[14] * angle + w[15] * rate
+    n1 = k1[ep.P_DTHETA] - command_acceleration0 + stiffness * angle + damping * rate
     stage_flags[:] = False
     for q in range(n_state):
         stage[q] = s0[q] + half * k1[q]
+    angle = half_angle + w[5] * n1
+    rate = half_rate + w[7] * n1
+    stage[ep.P_THETA] = angle + command_half
+    stage[ep.P_DTHETA] = rate + command_rate_half
     ep.physical_derivative(t0 + half, stage, c, modes, k2, switches)
     _note_stage(modes, switches, stage_flags)
+    n2 = k2[ep.P_DTHETA] - command_acceleration_half + stiffness * angle + damping * rate
     for q in range(n_state):
         stage[q] = s0[q] + half * k2[q]
+    angle = half_angle + w[5] * n1 + w[9] * (n2 - n1)
+    rate = half_rate + w[7] * n1 + w[11] * (n2 - n1)
+    stage[ep.P_THETA] = angle + command_half
+    stage[ep.P_DTHETA] = rate + command_rate_half
     ep.physical_derivative(t0 + half, stage, c, modes, k3, switches)
     _note_stage(modes, switches, stage_flags)
     switches_mid[:] = switches
+    n3 = k3[ep.P_DTHETA] - command_acceleration_half + stiffness * angle + damping * rate
     for q in range(n_state):
         stage[q] = s0[q] + h * k3[q]
+    angle = full_angle + w[17] * n1 + w[21] * (n3 - n1)
+    rate = full_rate + w[19] * n1 + w[23] * (n3 - n1)
+    stage[ep.P_THETA] = angle + command1
+    stage[ep.P_DTHETA] = rate + command_rate1
     ep.physical_derivative(t0 + h, stage, c, modes, k4, switches)
+    n4 = k4[ep.P_DTHETA] - command_acceleration1 + stiffness * angle + damping * rate
     for q in range(n_state):
         s1[q] = s0[q] + h / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q])
+    s1[ep.P_THETA] = full_angle + w[25] * n1 + w[29] * (n2 + n3) + w[33] * n4 + command1
+    s1[ep.P_DTHETA] = full_rate + w[27] * n1 + w[31] * (n2 + n3) + w[35] * n4 + command_rate1
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -193,6 +357,8 @@ def integrate_physical_one(
     stage_flags = np.zeros(N_SWITCHES, dtype=np.bool_)
     switches_mid = np.empty(N_SWITCHES)
     fractions = np.empty(N_SWITCHES)
+    cache = np.full((CACHE_ROWS, 3 + N_PACK), np.nan)
+    pack = np.empty(N_PACK)
     theta_cmd, dtheta_cmd, _ = harmonic_tail(0.0, c[0], c[1])
     if c[13] > 0.0:
         consistent_modes(s0[ep.P_THETA], s0[ep.P_DTHETA], theta_cmd, dtheta_cmd, c, modes)
@@ -220,7 +386,8 @@ def integrate_physical_one(
         events = 0
         while True:
             h = t_end - t
-            _rk4(t, h, s0, k1, c, modes, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+            w = _step_coefficients(c, modes, h, cache, pack, events == 0)
+            _exponential_step(t, h, s0, k1, c, modes, w, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
             for q in range(n_state):
                 if not math.isfinite(s1[q]):
                     return _NON_FINITE
@@ -254,7 +421,8 @@ def integrate_physical_one(
                 break
             # Redo the step up to the switch, flip that mode, go on from there.
             t_event = t + first_fraction * h
-            _rk4(t, t_event - t, s0, k1, c, modes, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+            w = _step_coefficients(c, modes, t_event - t, cache, pack, False)
+            _exponential_step(t, t_event - t, s0, k1, c, modes, w, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
             ep.physical_derivative(t_event, s_event, c, modes, k_left, switches)
             next_sample, window_done = _emit(
                 t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
