@@ -164,6 +164,18 @@ def physical_derivative(t, state, c, modes, out, switches):
     values are written to ``switches``.
     """
     theta_cmd, dtheta_cmd, ddtheta_cmd = harmonic_tail(t, c[0], c[1])
+    return np.abs(physical_derivative_commanded(theta_cmd, dtheta_cmd, ddtheta_cmd, state, c, modes, out, switches))
+
+
+#: Entries of the physical state that its derivative reads besides the tail's (theta2, dtheta2):
+#: every other entry is an integral of the motion.
+PHYSICAL_MOTION_STATES = (P_Y, P_VX, P_VY)
+
+
+@register_jitable
+def physical_derivative_commanded(theta_cmd, dtheta_cmd, ddtheta_cmd, state, c, modes, out, switches):
+    """:func:`physical_derivative` given eq. 1 at that instant (theta_cmd [rad], its rate and acceleration),
+    for integrators that evaluate several stages at one time; returns the motor current i [A], signed."""
     vx = state[P_VX]
     vy = state[P_VY]
     motor_driven = c[13] > 0.0
@@ -224,4 +236,4 @@ def physical_derivative(t, state, c, modes, out, switches):
     out[P_VOLTAGE_SATURATED] = 1.0 if motor_driven and (modes[0] > 0.0 or modes[1] < 0.0) else 0.0
     out[P_CURRENT_SATURATED] = 1.0 if motor_driven and (modes[2] > 0.0 or modes[3] < 0.0) else 0.0
     out[P_DRAG_WORK] = drag_x * vx
-    return np.abs(current)
+    return current

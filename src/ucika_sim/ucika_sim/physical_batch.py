@@ -22,7 +22,7 @@ import numpy as np
 from . import episode as ep
 from .batch import _hermite, hermite_weights
 from .metrics import EpisodeStatus
-from .model import N_SWITCHES, consistent_modes, harmonic_tail, motor_drive, servo_linear_part
+from .model import N_SWITCHES, SWITCH_NAMES, consistent_modes, harmonic_tail, motor_drive, servo_linear_part
 
 _OK = int(EpisodeStatus.OK)
 _DIVERGED = int(EpisodeStatus.DIVERGED)
@@ -31,13 +31,21 @@ _NON_FINITE = int(EpisodeStatus.NON_FINITE)
 #: Most mode changes located within one nominal step; past it (a chattering
 #: switch, e.g. a rotor stuck at zero speed) the rest of the step is taken as it is.
 MAX_EVENTS_PER_STEP = 8
+#: The electrical power's switch: the batch holds its mode at +1 and subtracts the dips
+#: below 0 (:func:`_negative_electrical_energy`) instead of stepping to them.
+ELECTRICAL = SWITCH_NAMES.index("electrical_power")
+#: Codes of :func:`_switch_at` beyond the switches: the electrical power's two factors.
+CURRENT = N_SWITCHES
+TERMINAL_VOLTAGE = N_SWITCHES + 1
+_GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(4)
 #: Entries of one step's matrices (:func:`exponential_coefficients`): nine 2x2.
 N_PACK = 36
 #: Linear parts whose nominal-step matrices are kept (5 occur: unsaturated, voltage-limited,
 #: each driving or back-driven, and current-limited).
 CACHE_ROWS = 8
-SERVO_STEP_LIMIT = 0.08
-LINEAR_ON = True
+MIN_STEPS_PER_SECOND = 0.0
+#: Smallest friction slope times step length [1] that joins the linear part.
+FRICTION_IN_L = 1e-3
 #: Columns of the per-episode extras array.
 EXTRA_NAMES = ("peak_current_a", "mode_changes", "unlocated_mode_changes")
 N_EXTRAS = len(EXTRA_NAMES)
@@ -132,104 +140,109 @@ def _note_stage(modes, switches, stage_flags):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _linear_part(c, modes):
-    """(stiffness, damping) of the tail's linear part: the servo's, none for the kinematic tail."""
-    if c[13] > 0.0 and LINEAR_ON:
-        return servo_linear_part(c, modes)
-    return 0.0, 0.0
+def _linear_part(c, modes, rate, h):
+    """(stiffness, damping) of the tail's linear part over a step of length h from dtheta2 = rate.
+
+    The servo's, with the friction's slope where it is steep enough to matter
+    over the step (near a reversal; elsewhere leaving it out keeps L, and its
+    cached matrices, fixed per mode); none for the kinematic tail.
+    """
+    if c[13] <= 0.0:
+        return 0.0, 0.0
+    stiffness, damping, friction = servo_linear_part(c, modes, rate)
+    if friction * h > FRICTION_IN_L:
+        damping += friction
+    return stiffness, damping
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _step_coefficients(c, modes, h, cache, scratch, keep):
-    """The matrices of :func:`exponential_coefficients` for these modes and step length h.
+def _step_coefficients(c, modes, rate, h, cache, scratch, keep):
+    """The linear part and the matrices of :func:`exponential_coefficients` for these modes and step.
 
-    ``cache`` (CACHE_ROWS, 3 + N_PACK) holds them per linear part (stiffness,
-    damping, h in its first columns; NaN rows free) for the nominal step
-    (``keep``); other lengths (up to a switch) are computed into ``scratch``.
+    ``cache`` (CACHE_ROWS, 3 + N_PACK) holds the matrices per linear part
+    (stiffness, damping, h in its first columns; NaN rows free) for the
+    nominal step (``keep``); others (up to a switch, near a reversal) are
+    computed into ``scratch``. Returns (stiffness, damping, matrices).
     """
-    stiffness, damping = _linear_part(c, modes)
+    stiffness, damping = _linear_part(c, modes, rate, h)
     for row in range(cache.shape[0]):
         if cache[row, 0] == stiffness and cache[row, 1] == damping and abs(cache[row, 2] - h) <= 1e-13 * h:
-            return cache[row, 3:]
+            return stiffness, damping, cache[row, 3:]
         if keep and math.isnan(cache[row, 0]):
             cache[row, 0] = stiffness
             cache[row, 1] = damping
             cache[row, 2] = h
             exponential_coefficients(stiffness, damping, h, cache[row, 3:])
-            return cache[row, 3:]
+            return stiffness, damping, cache[row, 3:]
     exponential_coefficients(stiffness, damping, h, scratch)
-    return scratch
+    return stiffness, damping, scratch
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _tail_command(t, c):
-    """The servo's command (theta_cmd, dtheta_cmd, ddtheta_cmd) at t; zeros for the kinematic tail, whose states stay 0."""
-    if c[13] > 0.0:
-        return harmonic_tail(t, c[0], c[1])
-    return 0.0, 0.0, 0.0
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _exponential_step(t0, h, s0, k1, c, modes, w, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
+def _exponential_step(t0, h, command0, s0, k1, c, modes, linear, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
     """One step of Krogstad's exponential Runge-Kutta method (ETDRK4-B, J. Comput. Phys. 203, 2005) with frozen modes.
 
-    The servo's linear part L (:func:`servo_linear_part`) acts on the tracking
+    The linear part L (:func:`_linear_part`, the servo's) acts on the tracking
     error, so the method is applied to v = (theta2, dtheta2) - (theta_cmd, dtheta_cmd):
     v' = L v + N, L integrated exactly through the matrices ``w`` of
-    :func:`exponential_coefficients`, N = f - L v - (dtheta_cmd, ddtheta_cmd)
+    :func:`exponential_coefficients` (``linear`` = (stiffness, damping, matrices)), N = f - L v - (dtheta_cmd, ddtheta_cmd)
     what drives the error (the fluid loads, the command's acceleration, the
     friction), smooth on the tail's time scale. N's first entry is 0 (the
     angle's rate is a state), so only its second, n, is formed. Every other
     component (L = 0) takes the classical RK4 step the method reduces to.
-    stage_flags[k] is set where a stage saw switch k flipped, switches_mid gets
-    the switches at the third (mid-step) stage.
+
+    ``command0`` is eq. 1 at t0 (:func:`ucika_sim.model.harmonic_tail`), k1 the
+    derivative there; returns eq. 1 at t0 + h. stage_flags[k] is set where a
+    stage saw switch k flipped, switches_mid gets the switches at the third
+    (mid-step) stage.
     """
-    n_state = s0.shape[0]
     half = 0.5 * h
-    stiffness, damping = _linear_part(c, modes)
-    command0, command_rate0, command_acceleration0 = _tail_command(t0, c)
-    command_half, command_rate_half, command_acceleration_half = _tail_command(t0 + half, c)
-    command1, command_rate1, command_acceleration1 = _tail_command(t0 + h, c)
-    angle = s0[ep.P_THETA] - command0
-    rate = s0[ep.P_DTHETA] - command_rate0
+    stiffness, damping, w = linear
+    command_half = harmonic_tail(t0 + half, c[0], c[1])
+    command1 = harmonic_tail(t0 + h, c[0], c[1])
+    # The kinematic tail's states stay 0: it follows eq. 1 through the derivative.
+    shift = 1.0 if c[13] > 0.0 else 0.0
+    angle = s0[ep.P_THETA] - shift * command0[0]
+    rate = s0[ep.P_DTHETA] - shift * command0[1]
     # e^(hL/2) v0 and e^(hL) v0
     half_angle = w[0] * angle + w[1] * rate
     half_rate = w[2] * angle + w[3] * rate
     full_angle = w[12] * angle + w[13] * rate
     full_rate = w[14] * angle + w[15] * rate
-    n1 = k1[ep.P_DTHETA] - command_acceleration0 + stiffness * angle + damping * rate
+    n1 = k1[ep.P_DTHETA] - shift * command0[2] + stiffness * angle + damping * rate
     stage_flags[:] = False
-    for q in range(n_state):
+    for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + half * k1[q]
     angle = half_angle + w[5] * n1
     rate = half_rate + w[7] * n1
-    stage[ep.P_THETA] = angle + command_half
-    stage[ep.P_DTHETA] = rate + command_rate_half
-    ep.physical_derivative(t0 + half, stage, c, modes, k2, switches)
+    stage[ep.P_THETA] = angle + shift * command_half[0]
+    stage[ep.P_DTHETA] = rate + shift * command_half[1]
+    ep.physical_derivative_commanded(command_half[0], command_half[1], command_half[2], stage, c, modes, k2, switches)
     _note_stage(modes, switches, stage_flags)
-    n2 = k2[ep.P_DTHETA] - command_acceleration_half + stiffness * angle + damping * rate
-    for q in range(n_state):
+    n2 = k2[ep.P_DTHETA] - shift * command_half[2] + stiffness * angle + damping * rate
+    for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + half * k2[q]
     angle = half_angle + w[5] * n1 + w[9] * (n2 - n1)
     rate = half_rate + w[7] * n1 + w[11] * (n2 - n1)
-    stage[ep.P_THETA] = angle + command_half
-    stage[ep.P_DTHETA] = rate + command_rate_half
-    ep.physical_derivative(t0 + half, stage, c, modes, k3, switches)
+    stage[ep.P_THETA] = angle + shift * command_half[0]
+    stage[ep.P_DTHETA] = rate + shift * command_half[1]
+    ep.physical_derivative_commanded(command_half[0], command_half[1], command_half[2], stage, c, modes, k3, switches)
     _note_stage(modes, switches, stage_flags)
     switches_mid[:] = switches
-    n3 = k3[ep.P_DTHETA] - command_acceleration_half + stiffness * angle + damping * rate
-    for q in range(n_state):
+    n3 = k3[ep.P_DTHETA] - shift * command_half[2] + stiffness * angle + damping * rate
+    for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + h * k3[q]
     angle = full_angle + w[17] * n1 + w[21] * (n3 - n1)
     rate = full_rate + w[19] * n1 + w[23] * (n3 - n1)
-    stage[ep.P_THETA] = angle + command1
-    stage[ep.P_DTHETA] = rate + command_rate1
-    ep.physical_derivative(t0 + h, stage, c, modes, k4, switches)
-    n4 = k4[ep.P_DTHETA] - command_acceleration1 + stiffness * angle + damping * rate
-    for q in range(n_state):
+    stage[ep.P_THETA] = angle + shift * command1[0]
+    stage[ep.P_DTHETA] = rate + shift * command1[1]
+    ep.physical_derivative_commanded(command1[0], command1[1], command1[2], stage, c, modes, k4, switches)
+    n4 = k4[ep.P_DTHETA] - shift * command1[2] + stiffness * angle + damping * rate
+    for q in range(s0.shape[0]):
         s1[q] = s0[q] + h / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q])
-    s1[ep.P_THETA] = full_angle + w[25] * n1 + w[29] * (n2 + n3) + w[33] * n4 + command1
-    s1[ep.P_DTHETA] = full_rate + w[27] * n1 + w[31] * (n2 + n3) + w[35] * n4 + command_rate1
+    s1[ep.P_THETA] = full_angle + w[25] * n1 + w[29] * (n2 + n3) + w[33] * n4 + shift * command1[0]
+    s1[ep.P_DTHETA] = full_rate + w[27] * n1 + w[31] * (n2 + n3) + w[35] * n4 + shift * command1[1]
+    return command1
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -253,14 +266,19 @@ def _suspect_extremum(g0, g_mid, g1, mode, flagged):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, k, stage, scratch, switches):
-    """Switching function k at fraction theta of a step, on its Hermite interpolant."""
+    """Switching function k at fraction theta of a step, on its Hermite interpolant
+    (k = CURRENT, TERMINAL_VOLTAGE: the two factors of the electrical power)."""
     if c[13] > 0.0:
         # Every switch of the motor-driven tail depends on the tail's angle and rate alone.
         h00, h10, h01, h11 = hermite_weights(theta)
         angle = h00 * s0[ep.P_THETA] + h10 * h * d0[ep.P_THETA] + h01 * s1[ep.P_THETA] + h11 * h * d1[ep.P_THETA]
         rate = h00 * s0[ep.P_DTHETA] + h10 * h * d0[ep.P_DTHETA] + h01 * s1[ep.P_DTHETA] + h11 * h * d1[ep.P_DTHETA]
         command, command_rate, _ = harmonic_tail(t0 + theta * h, c[0], c[1])
-        motor_drive(angle, rate, command, command_rate, c, modes, switches)
+        current = motor_drive(angle, rate, command, command_rate, c, modes, switches)[1]
+        if k == CURRENT:
+            return current
+        if k == TERMINAL_VOLTAGE:
+            return _terminal_voltage(current, rate, c)
         return switches[k]
     _hermite(theta, h, s0, d0, s1, d1, stage)
     ep.physical_derivative(t0 + theta * h, stage, c, modes, scratch, switches)
@@ -268,8 +286,15 @@ def _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, k, stage, scratch, switch
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, low_value, high_value, b, stage, scratch, switches):
-    """Fraction of the step in (0, b] where switching function k changes sign (Illinois' regula falsi)."""
+def _terminal_voltage(current, rate, c):
+    """R i + k_e N_g dtheta2 [V]: with the current, the factors of the electrical power."""
+    return c[16] * current + c[18] * c[14] * rate
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, start_positive, low_value, high_value, b, stage, scratch, switches):
+    """Fraction of the step in (0, b] where function k of :func:`_switch_at`, of sign
+    ``start_positive`` at 0, changes sign (Illinois' regula falsi)."""
     a = 0.0
     fa, fb = low_value, high_value
     side = 0
@@ -281,7 +306,7 @@ def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, low_value, high_value, b, stag
             if not (a < x < b):
                 x = 0.5 * (a + b)
         fx = _switch_at(x, h, t0, s0, d0, s1, d1, c, modes, k, stage, scratch, switches)
-        if (fx >= 0.0) == (modes[k] > 0.0):
+        if (fx >= 0.0) == start_positive:
             a, fa = x, fx
             if side == -1:
                 fb *= 0.5
@@ -294,6 +319,48 @@ def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, low_value, high_value, b, stag
         if (b - a) * h <= 1e-13 * (1.0 + abs(t0)):
             break
     return b  # the first point known to be past the switch
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _negative_electrical_energy(h, t0, s0, d0, s1, d1, c, modes, current0, current1, stage, scratch, switches):
+    """int min(P_el, 0) dt [J] over a piece of a step, on its Hermite interpolant.
+
+    P_el = i (R i + k_e N_g dtheta2) dips below 0 for a fraction of a
+    millisecond where the current and the terminal voltage change sign close
+    together; such dips are too short to be seen from a step's ends as a mode
+    of their own. Each factor changes sign at most once within a piece, so the
+    dips lie between the factors' sign changes, located here; P_el is smooth
+    between them and integrates with Gauss-Legendre.
+    """
+    if c[13] <= 0.0:
+        return 0.0
+    voltage0 = _terminal_voltage(current0, s0[ep.P_DTHETA], c)
+    voltage1 = _terminal_voltage(current1, s1[ep.P_DTHETA], c)
+    current_flips = (current0 >= 0.0) != (current1 >= 0.0)
+    voltage_flips = (voltage0 >= 0.0) != (voltage1 >= 0.0)
+    if not current_flips and not voltage_flips and current0 * voltage0 >= 0.0:
+        return 0.0
+    first = _crossing(h, t0, s0, d0, s1, d1, c, modes, CURRENT, current0 >= 0.0, current0, current1, 1.0, stage, scratch, switches) if current_flips else 1.0
+    second = _crossing(h, t0, s0, d0, s1, d1, c, modes, TERMINAL_VOLTAGE, voltage0 >= 0.0, voltage0, voltage1, 1.0, stage, scratch, switches) if voltage_flips else 1.0
+    if second < first:
+        first, second = second, first
+    negative = 0.0
+    for low, high in ((0.0, first), (first, second), (second, 1.0)):
+        if high <= low:
+            continue
+        width = high - low
+        if _electrical_power_at(low + 0.5 * width, h, t0, s0, d0, s1, d1, c, modes, stage, scratch, switches) >= 0.0:
+            continue
+        for g in range(_GAUSS_NODES.shape[0]):
+            power = _electrical_power_at(low + 0.5 * width * (1.0 + _GAUSS_NODES[g]), h, t0, s0, d0, s1, d1, c, modes, stage, scratch, switches)
+            negative += 0.5 * width * h * _GAUSS_WEIGHTS[g] * min(power, 0.0)
+    return negative
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _electrical_power_at(theta, h, t0, s0, d0, s1, d1, c, modes, stage, scratch, switches):
+    _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, 0, stage, scratch, switches)
+    return switches[ELECTRICAL]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -359,15 +426,18 @@ def integrate_physical_one(
     fractions = np.empty(N_SWITCHES)
     cache = np.full((CACHE_ROWS, 3 + N_PACK), np.nan)
     pack = np.empty(N_PACK)
-    theta_cmd, dtheta_cmd, _ = harmonic_tail(0.0, c[0], c[1])
+    command = harmonic_tail(0.0, c[0], c[1])
+    regeneration_loss = 1.0 - c[28]
     if c[13] > 0.0:
-        consistent_modes(s0[ep.P_THETA], s0[ep.P_DTHETA], theta_cmd, dtheta_cmd, c, modes)
+        consistent_modes(s0[ep.P_THETA], s0[ep.P_DTHETA], command[0], command[1], c, modes)
+        modes[ELECTRICAL] = 1.0
     else:
         for k in range(N_SWITCHES):
             modes[k] = 1.0
         ep.physical_derivative(0.0, s0, c, modes, k1, switches)
         modes[6] = 1.0 if switches[6] >= 0.0 else -1.0
-    peak = ep.physical_derivative(0.0, s0, c, modes, k1, switches_start)
+    current_start = ep.physical_derivative_commanded(command[0], command[1], command[2], s0, c, modes, k1, switches_start)
+    peak = abs(current_start)
     cycle_x[0] = s0[ep.P_X]
     window_done = window_start <= 0.0
     if window_done:
@@ -386,20 +456,22 @@ def integrate_physical_one(
         events = 0
         while True:
             h = t_end - t
-            w = _step_coefficients(c, modes, h, cache, pack, events == 0)
-            _exponential_step(t, h, s0, k1, c, modes, w, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+            linear = _step_coefficients(c, modes, s0[ep.P_DTHETA], h, cache, pack, events == 0)
+            command_end = _exponential_step(t, h, command, s0, k1, c, modes, linear, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
             for q in range(n_state):
                 if not math.isfinite(s1[q]):
                     return _NON_FINITE
-            current = ep.physical_derivative(t_end, s1, c, modes, k_end, switches_end)
+            current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
             first = -1
             first_fraction = 2.0
             if events < MAX_EVENTS_PER_STEP:
                 for k in range(N_SWITCHES):
                     fractions[k] = 2.0
+                    if k == ELECTRICAL:
+                        continue
                     if (switches_end[k] >= 0.0) != (modes[k] > 0.0):
                         fractions[k] = _crossing(
-                            h, t, s0, k1, s1, k_end, c, modes, k, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
+                            h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
                         )
                     else:
                         # Out and back within the step (a limit touched briefly): look where the switch
@@ -409,21 +481,24 @@ def integrate_physical_one(
                             value = _switch_at(nearest, h, t, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
                             if (value >= 0.0) != (modes[k] > 0.0):
                                 fractions[k] = _crossing(
-                                    h, t, s0, k1, s1, k_end, c, modes, k, switches_start[k], value, nearest, stage, scratch, switches
+                                    h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], value, nearest, stage, scratch, switches
                                 )
                     if fractions[k] < first_fraction:
                         first, first_fraction = k, fractions[k]
             else:
                 for k in range(N_SWITCHES):
-                    if (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+                    if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
                         unlocated += 1
             if first < 0 or first_fraction >= 1.0:
                 break
             # Redo the step up to the switch, flip that mode, go on from there.
             t_event = t + first_fraction * h
-            w = _step_coefficients(c, modes, t_event - t, cache, pack, False)
-            _exponential_step(t, t_event - t, s0, k1, c, modes, w, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
-            ep.physical_derivative(t_event, s_event, c, modes, k_left, switches)
+            linear = _step_coefficients(c, modes, s0[ep.P_DTHETA], t_event - t, cache, pack, False)
+            command = _exponential_step(t, t_event - t, command, s0, k1, c, modes, linear, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+            current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
+            s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
+                t_event - t, t, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
+            )
             next_sample, window_done = _emit(
                 t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
                 sample_times, samples, next_sample, window_state, window_done, end_state, stage,
@@ -434,13 +509,17 @@ def integrate_physical_one(
                     modes[k] = -modes[k]
             for q in range(n_state):
                 s0[q] = s_event[q]
-            peak = max(peak, ep.physical_derivative(t_event, s0, c, modes, k1, switches_start))
+            current_start = ep.physical_derivative_commanded(command[0], command[1], command[2], s0, c, modes, k1, switches_start)
+            peak = max(peak, abs(current_start))
             t = t_event
             events += 1
             changes += 1
         if abs(s1[ep.P_VX]) > speed_limit or abs(s1[ep.P_VY]) > speed_limit:
             return _DIVERGED
-        peak = max(peak, current)
+        peak = max(peak, abs(current_end))
+        s1[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
+            t_end - t, t, s0, k1, s1, k_end, c, modes, current_start, current_end, stage, scratch, switches
+        )
         next_sample, window_done = _emit(
             t, t_end, s0, k1, s1, k_end, last, window_start, duration,
             sample_times, samples, next_sample, window_state, window_done, end_state, stage,
@@ -452,20 +531,22 @@ def integrate_physical_one(
         # Modes that flipped exactly at the step's end (or unlocated ones) take effect now.
         mismatch = False
         for k in range(N_SWITCHES):
-            if (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+            if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
                 mismatch = True
         if mismatch:
             if c[13] > 0.0:
-                theta_cmd, dtheta_cmd, _ = harmonic_tail(t_end, c[0], c[1])
-                consistent_modes(s1[ep.P_THETA], s1[ep.P_DTHETA], theta_cmd, dtheta_cmd, c, modes)
+                consistent_modes(s1[ep.P_THETA], s1[ep.P_DTHETA], command_end[0], command_end[1], c, modes)
+                modes[ELECTRICAL] = 1.0
             else:
                 modes[6] = 1.0 if switches_end[6] >= 0.0 else -1.0
-            ep.physical_derivative(t_end, s1, c, modes, k_end, switches_end)
+            current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
+        current_start = current_end
         for k in range(N_SWITCHES):
             switches_start[k] = switches_end[k]
         for q in range(n_state):
             s0[q] = s1[q]
             k1[q] = k_end[q]
+        command = command_end
     extras[0] = peak
     extras[1] = changes
     extras[2] = unlocated
@@ -497,21 +578,20 @@ def integrate_physical_batch(
 
 
 def physical_steps_per_cycle(coefficients, motor, steps_per_cycle: int) -> np.ndarray:
-    """RK4 steps per tail cycle of each row: ``steps_per_cycle``, more where the servo is faster.
+    """Steps per tail cycle of each row: ``steps_per_cycle``, more for a slow motor-driven tail.
 
-    The servo's natural frequency omega_n must stay resolved: the gearbox's switch
-    at every tail reversal rings the servo, and RK4 reaches 1e-6 in the electrical
-    power only with omega_n dt <= SERVO_STEP_LIMIT (about 400 steps per cycle at
-    the default omega_n = 2 pi 5 f; 0.25 gave 1e-4).
+    The exponential step integrates the servo's ringing exactly, so the step
+    follows the tail's cycle; what still needs resolving in time (the motor
+    friction's tanh at every reversal, the voltage and current limits the
+    servo crosses within milliseconds) has a time scale of its own, so a
+    motor-driven tail also takes at least MIN_STEPS_PER_SECOND * steps_per_cycle / 128
+    steps per simulated second.
     """
     coefficients = np.atleast_2d(coefficients)
     frequency = coefficients[:, 1] / (2.0 * np.pi)
     steps = np.full(len(coefficients), int(steps_per_cycle), dtype=np.int64)
     motor_rows = coefficients[:, 13] > 0
-    natural_hz = np.maximum(motor.servo_bandwidth_ratio * frequency, motor.servo_min_bandwidth_hz)
-    # The steps_per_cycle knob refines the servo's steps in proportion.
-    limit = SERVO_STEP_LIMIT * 128.0 / steps_per_cycle
-    needed = np.ceil(2.0 * np.pi * natural_hz / (limit * frequency)).astype(np.int64)
+    needed = np.ceil(MIN_STEPS_PER_SECOND * steps_per_cycle / 128.0 / frequency).astype(np.int64)
     steps[motor_rows] = np.maximum(steps[motor_rows], needed[motor_rows])
     return steps
 
