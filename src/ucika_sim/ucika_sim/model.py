@@ -525,23 +525,20 @@ def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
 
 
 @register_jitable
-def servo_linear_part(c, modes, rate):
-    """The part of the motor-driven tail's ddtheta2 that is linear in (theta2, dtheta2) under ``modes``, about ``rate``.
+def servo_linear_part(c, modes):
+    """The part of the motor-driven tail's ddtheta2 that is linear in (theta2, dtheta2) under ``modes``.
 
-    Returns (stiffness [1/s^2], damping [1/s], friction_damping [1/s]): the
-    servo's current (PD on the error unsaturated; -k_e N_g dtheta2 / R at a
-    voltage limit; constant at a current limit) and the slope of the motor
-    friction's tanh at dtheta2 = ``rate`` [rad/s] (steep within a few rad/s of
-    rotor speed, flat elsewhere), through the gearbox (eta_g or 1/eta_g) over
+    Returns (stiffness [1/s^2], damping [1/s]): the servo's current (PD on
+    the error unsaturated; -k_e N_g dtheta2 / R at a voltage limit; constant
+    at a current limit) through the gearbox (eta_g or 1/eta_g) over
     J_eff = J + m_a r_f^2 M / (M + m_a), the inertia the 2x2 added-mass system
     of :func:`physical_dynamics` gives a joint torque. ddtheta2 = -stiffness
-    theta2 - (damping + friction_damping) dtheta2 + terms that vary on the
-    tail's own time scale (the command, the fluid loads, the friction's curvature).
+    theta2 - damping dtheta2 + terms that vary on the tail's own time scale
+    (the command, the fluid loads, the motor friction).
     """
     if modes[2] > 0.0 or modes[3] < 0.0:
-        current_per_angle = 0.0
-        current_per_rate = 0.0
-    elif modes[0] > 0.0 or modes[1] < 0.0:
+        return 0.0, 0.0
+    if modes[0] > 0.0 or modes[1] < 0.0:
         current_per_angle = 0.0
         current_per_rate = c[18] * c[14] / c[16]
     else:
@@ -552,13 +549,7 @@ def servo_linear_part(c, modes, rate):
     added_arm = c[5] * c[3]
     effective_inertia = c[21] + added_arm * c[3] - added_arm * added_arm / mass
     torque_per_amp = c[14] * efficiency * c[17]
-    sech = 1.0 / np.cosh(c[14] * rate / c[20])
-    friction_per_rate = c[19] * c[14] / c[20] * sech * sech  # rotor torque per rad/s of the joint
-    return (
-        torque_per_amp * current_per_angle / effective_inertia,
-        torque_per_amp * current_per_rate / effective_inertia,
-        c[14] * efficiency * friction_per_rate / effective_inertia,
-    )
+    return torque_per_amp * current_per_angle / effective_inertia, torque_per_amp * current_per_rate / effective_inertia
 
 
 @register_jitable

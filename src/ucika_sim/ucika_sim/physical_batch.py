@@ -1,15 +1,24 @@
-"""Batch integration of the physical model: RK4 that steps across the motor's switches.
+"""Batch integration of the physical model: an exponential Runge-Kutta step across the motor's switches.
 
-The motor-driven tail has discontinuities: the voltage and current limits
-(kinks), the gearbox's driving/back-driven switch (a jump in the joint
-torque as the rotor reverses), and the positive parts of the electrical and
-joint powers in the integrals. A fixed-step RK4 across them loses its order
-(errors of 1e-4 relative, not 1e-8), so each is a switching function whose
-sign, the mode, is held fixed within a step: when a trial step ends with a
-mode changed, the crossing is found on the step's cubic Hermite interpolant
-(Illinois' regula falsi), the step is redone up to it, the mode flips and the
-step goes on from there. Every piece is then smooth and RK4 keeps its 4th
-order. The nominal grid (whole tail cycles on step boundaries) is kept.
+The motor-driven tail is a stiff servo: its natural frequency is 5 to 9
+times the tail's. Krogstad's exponential RK4 (ETDRK4-B) integrates the
+servo's linear part exactly (2x2 phi-functions, cached per mode) and the
+rest as classical RK4, so the step follows the tail's cycle, not the servo.
+
+The tail has discontinuities: the voltage and current limits (kinks), the
+gearbox's driving/back-driven switch (a jump in the joint torque as the
+rotor reverses), and the positive part of the joint power in the integrals.
+A fixed step across them loses its order (errors of 1e-4 relative, not
+1e-8), so each is a switching function whose sign, the mode, is held fixed
+within a step: when a trial step ends with a mode changed, the crossing is
+found on the step's cubic Hermite interpolant (Illinois' regula falsi), the
+step is redone up to it, the mode flips and the step goes on from there.
+Every piece is then smooth and the method keeps its 4th order. The
+electrical power's positive part is the exception: its dips below zero last
+a fraction of a millisecond, so they are integrated within the piece
+between the located sign changes of the power's two factors (current and
+terminal voltage) instead. The nominal grid (whole tail cycles on step
+boundaries) is kept.
 """
 
 from __future__ import annotations
@@ -43,9 +52,10 @@ N_PACK = 36
 #: Linear parts whose nominal-step matrices are kept (5 occur: unsaturated, voltage-limited,
 #: each driving or back-driven, and current-limited).
 CACHE_ROWS = 8
-MIN_STEPS_PER_SECOND = 0.0
-#: Smallest friction slope times step length [1] that joins the linear part.
-FRICTION_IN_L = 1e-3
+#: Steps per cycle of the motor-driven tail against the paper model's (see :func:`physical_steps_per_cycle`).
+MOTOR_STEP_FACTOR = 2
+#: Fewest steps per simulated second of the motor-driven tail at the default 128 per cycle.
+MIN_STEPS_PER_SECOND = 200.0
 #: Columns of the per-episode extras array.
 EXTRA_NAMES = ("peak_current_a", "mode_changes", "unlocated_mode_changes")
 N_EXTRAS = len(EXTRA_NAMES)
@@ -140,31 +150,22 @@ def _note_stage(modes, switches, stage_flags):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _linear_part(c, modes, rate, h):
-    """(stiffness, damping) of the tail's linear part over a step of length h from dtheta2 = rate.
-
-    The servo's, with the friction's slope where it is steep enough to matter
-    over the step (near a reversal; elsewhere leaving it out keeps L, and its
-    cached matrices, fixed per mode); none for the kinematic tail.
-    """
+def _linear_part(c, modes):
+    """(stiffness, damping) of the tail's linear part: the servo's, none for the kinematic tail."""
     if c[13] <= 0.0:
         return 0.0, 0.0
-    stiffness, damping, friction = servo_linear_part(c, modes, rate)
-    if friction * h > FRICTION_IN_L:
-        damping += friction
-    return stiffness, damping
+    return servo_linear_part(c, modes)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _step_coefficients(c, modes, rate, h, cache, scratch, keep):
+def _step_coefficients(c, modes, h, cache, scratch, keep):
     """The linear part and the matrices of :func:`exponential_coefficients` for these modes and step.
 
     ``cache`` (CACHE_ROWS, 3 + N_PACK) holds the matrices per linear part
     (stiffness, damping, h in its first columns; NaN rows free) for the
-    nominal step (``keep``); others (up to a switch, near a reversal) are
-    computed into ``scratch``. Returns (stiffness, damping, matrices).
+    nominal step (``keep``); others (up to a switch) are computed into ``scratch``. Returns (stiffness, damping, matrices).
     """
-    stiffness, damping = _linear_part(c, modes, rate, h)
+    stiffness, damping = _linear_part(c, modes)
     for row in range(cache.shape[0]):
         if cache[row, 0] == stiffness and cache[row, 1] == damping and abs(cache[row, 2] - h) <= 1e-13 * h:
             return stiffness, damping, cache[row, 3:]
@@ -456,7 +457,7 @@ def integrate_physical_one(
         events = 0
         while True:
             h = t_end - t
-            linear = _step_coefficients(c, modes, s0[ep.P_DTHETA], h, cache, pack, events == 0)
+            linear = _step_coefficients(c, modes, h, cache, pack, events == 0)
             command_end = _exponential_step(t, h, command, s0, k1, c, modes, linear, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
             for q in range(n_state):
                 if not math.isfinite(s1[q]):
@@ -493,7 +494,7 @@ def integrate_physical_one(
                 break
             # Redo the step up to the switch, flip that mode, go on from there.
             t_event = t + first_fraction * h
-            linear = _step_coefficients(c, modes, s0[ep.P_DTHETA], t_event - t, cache, pack, False)
+            linear = _step_coefficients(c, modes, t_event - t, cache, pack, False)
             command = _exponential_step(t, t_event - t, command, s0, k1, c, modes, linear, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
             current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
             s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
@@ -578,21 +579,26 @@ def integrate_physical_batch(
 
 
 def physical_steps_per_cycle(coefficients, motor, steps_per_cycle: int) -> np.ndarray:
-    """Steps per tail cycle of each row: ``steps_per_cycle``, more for a slow motor-driven tail.
+    """Steps per tail cycle of each row: ``steps_per_cycle``, more for the motor-driven tail.
 
-    The exponential step integrates the servo's ringing exactly, so the step
-    follows the tail's cycle; what still needs resolving in time (the motor
-    friction's tanh at every reversal, the voltage and current limits the
-    servo crosses within milliseconds) has a time scale of its own, so a
-    motor-driven tail also takes at least MIN_STEPS_PER_SECOND * steps_per_cycle / 128
-    steps per simulated second.
+    The exponential step integrates the servo's ringing exactly, so the step no
+    longer follows the servo's natural frequency (5 to 9 times the tail's);
+    what limits it is what happens within a millisecond or two (the voltage
+    and current limits the servo crosses in clusters at every stroke, the
+    motor friction's tanh at every reversal). Measured against the DOP853
+    reference on 27 designs: 2e-5 relative in mean speed and electrical power
+    takes MOTOR_STEP_FACTOR = 2 times the paper model's steps per cycle, and
+    at least MIN_STEPS_PER_SECOND per simulated second for a slow tail (both
+    scaled by ``steps_per_cycle`` / 128). ``motor`` stays in the signature: the
+    policy no longer depends on the servo's bandwidth.
     """
     coefficients = np.atleast_2d(coefficients)
     frequency = coefficients[:, 1] / (2.0 * np.pi)
     steps = np.full(len(coefficients), int(steps_per_cycle), dtype=np.int64)
     motor_rows = coefficients[:, 13] > 0
-    needed = np.ceil(MIN_STEPS_PER_SECOND * steps_per_cycle / 128.0 / frequency).astype(np.int64)
-    steps[motor_rows] = np.maximum(steps[motor_rows], needed[motor_rows])
+    per_second = np.ceil(MIN_STEPS_PER_SECOND * steps_per_cycle / 128.0 / frequency).astype(np.int64)
+    needed = np.maximum(MOTOR_STEP_FACTOR * int(steps_per_cycle), per_second)
+    steps[motor_rows] = needed[motor_rows]
     return steps
 
 
