@@ -153,7 +153,33 @@ def test_batch_agrees_with_the_reference_on_table1_and_random_designs():
         for name in ("mean_speed", "mean_electrical_power"):
             expected = getattr(reference, name)
             assert fine.episode(index).__getattribute__(name) == pytest.approx(expected, rel=1e-6), (index, name)
-            assert default.episode(index).__getattribute__(name) == pytest.approx(expected, rel=1e-4), (index, name)
+            assert default.episode(index).__getattribute__(name) == pytest.approx(expected, rel=5e-5), (index, name)
+
+
+@pytest.mark.parametrize("stiffness, damping, h", [(4864.0, 165.0, 0.005), (3000.0, 480.0, 0.03), (0.0, 14.0, 0.05), (0.0, 0.0, 0.01)])
+def test_the_exponential_steps_matrices_are_the_phi_functions(stiffness, damping, h):
+    """Against scipy's expm of the augmented matrix [[hL, I, 0, 0], [0, 0, I, 0], [0, 0, 0, I], 0] (its top row: e^hL, phi1..3)."""
+    from scipy.linalg import expm
+
+    def phi(z):
+        augmented = np.zeros((8, 8))
+        augmented[:2, :2] = z
+        for k in range(3):
+            augmented[2 * k : 2 * k + 2, 2 * k + 2 : 2 * k + 4] = np.eye(2)
+        top = expm(augmented)[:2]
+        return [top[:, 2 * k : 2 * k + 2] for k in range(4)]
+
+    linear = np.array([[0.0, 1.0], [-stiffness, -damping]])
+    e, p1, p2, p3 = phi(h * linear)
+    half_e, half_p1, half_p2, _ = phi(0.5 * h * linear)
+    expected = [
+        half_e, 0.5 * h * half_p1, h * half_p2, e, h * p1, 2 * h * p2,
+        h * (p1 - 3 * p2 + 4 * p3), h * (2 * p2 - 4 * p3), h * (4 * p3 - p2),
+    ]
+    out = np.empty(pb.N_PACK)
+    pb.exponential_coefficients(stiffness, damping, h, out)
+    for got, want in zip(out.reshape(9, 2, 2), expected):
+        assert got == pytest.approx(want, rel=1e-12, abs=1e-14 * np.abs(want).max())
 
 
 def test_helmbold_lift_slope_and_the_gear_catalogue():

@@ -62,13 +62,6 @@ N_EXTRAS = len(EXTRA_NAMES)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _note_stage(modes, switches, stage_flags):
-    for k in range(modes.shape[0]):
-        if (switches[k] >= 0.0) != (modes[k] > 0.0):
-            stage_flags[k] = True
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _mul(a, b):
     """Product of two 2x2 matrices stored row by row as 4-tuples."""
     return (a[0] * b[0] + a[1] * b[2], a[0] * b[1] + a[1] * b[3], a[2] * b[0] + a[3] * b[2], a[2] * b[1] + a[3] * b[3])
