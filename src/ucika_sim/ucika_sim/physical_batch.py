@@ -353,6 +353,7 @@ def _negative_electrical_energy(h, t0, s0, d0, s1, d1, c, modes, current0, curre
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _electrical_power_at(theta, h, t0, s0, d0, s1, d1, c, modes, stage, scratch, switches):
+    """P_el [W] at fraction theta of a step, on its Hermite interpolant."""
     _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, 0, stage, scratch, switches)
     return switches[ELECTRICAL]
 
