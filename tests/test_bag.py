@@ -1,4 +1,4 @@
-"""Run bags (ucika_optimiser.bag): rosbag2 Jazzy MCAP layout, exact CDR, crash recovery."""
+"""Run bags (ucika_sim.bag): rosbag2 Jazzy MCAP layout, exact CDR, crash recovery."""
 
 import importlib.util
 import os
@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ucika_optimiser import bag, bag_cli  # noqa: E402  (the installed modules, as users get them)
+from ucika_optimiser import bag_cli
+from ucika_sim import bag  # noqa: E402  (the installed modules, as users get them)
 
 from builtin_interfaces.msg import Time  # noqa: E402
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped  # noqa: E402
@@ -477,7 +478,7 @@ def test_resume_adds_the_next_file(tmp_path):
 
 CHILD = r'''
 import sys, time
-from ucika_optimiser import bag
+from ucika_sim import bag
 from ucika_msgs.msg import EpisodeOutcome
 mode = sys.argv[2]
 writer = bag.BagWriter(sys.argv[1], flush_period_s=0.05 if mode == 'period' else None,

@@ -23,7 +23,7 @@ import yaml
 from std_msgs.msg import String
 
 from ucika_msgs.msg import EpisodeOutcome
-from ucika_optimiser import bag
+from ucika_sim import bag
 
 TIMEOUT_S = 60
 N_EPISODES = 60

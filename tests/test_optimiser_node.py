@@ -45,7 +45,7 @@ def in_process_result(**settings):
 
 
 def episodes_in(bag_folder):
-    from ucika_optimiser.bag import read_bag
+    from ucika_sim.bag import read_bag
 
     return [m for m in read_bag(bag_folder, decode="dynamic") if m.topic == "/optimiser/episodes"]
 
@@ -87,7 +87,7 @@ def test_paper_budget_through_ros_writes_a_complete_run_folder(probe, ros_proces
 @pytest.mark.timeout(240)
 def test_sigkill_leaves_a_readable_bag_and_resume_reaches_the_same_result(probe, ros_processes, tmp_path):
     from ucika_msgs.msg import OptimiserProgress
-    from ucika_optimiser.bag import recover_bag
+    from ucika_sim.bag import recover_bag
 
     start_worker(ros_processes, probe, "/w1")
     progress = probe.listen(OptimiserProgress, "/optimiser/progress")
@@ -133,7 +133,7 @@ def test_a_worker_killed_mid_run_loses_no_episode(probe, ros_processes, tmp_path
     assert any(event["worker"] == "/w2/run_episode_batch" for event in summary["worker_events"])
     assert "/w1/run_episode_batch" in summary["workers"] and "/w2/run_episode_batch" in summary["workers"]
     assert summary["history"] == in_process_result(n_particles=10, n_iterations=150).history
-    from ucika_optimiser.bag import read_bag
+    from ucika_sim.bag import read_bag
 
     events = [m.message for m in read_bag(run / "bag", topics=["/optimiser/events"], decode="dynamic")]
     assert events and "/w2" in events[0].message
@@ -233,7 +233,7 @@ PARETO_ARGS = ("-p", "model:=physical", "-p", "objectives:=[speed, cost_of_trans
 @pytest.mark.timeout(180)
 def test_a_pareto_run_through_ros_publishes_and_records_its_front(probe, ros_processes, tmp_path):
     from ucika_msgs.msg import ParetoFront
-    from ucika_optimiser.bag import read_bag
+    from ucika_sim.bag import read_bag
     from ucika_optimiser.ros_records import front_from_msg
 
     start_worker(ros_processes, probe, "/w1")

@@ -18,7 +18,6 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ucika_msgs</exec_depend>
   <exec_depend>ucika_sim</exec_depend>
-  <!-- mcap and mcap-ros2-support have no rosdep keys: they come from pip (requirements.txt). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>

@@ -17,6 +17,8 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ucika_msgs</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- the bag code (ucika_sim.bag) uses mcap and mcap-ros2-support, which have no rosdep keys: they come from pip (requirements.txt). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>

@@ -16,7 +16,7 @@ import os
 import re
 import sys
 
-from ucika_optimiser import bag
+from ucika_sim import bag
 
 EXIT_FAILED = 1
 EXIT_INTERNAL = 70   # sysexits.h EX_SOFTWARE

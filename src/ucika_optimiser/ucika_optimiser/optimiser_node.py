@@ -38,7 +38,7 @@ from ucika_sim.model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, S
 
 from . import report
 from . import ros_records as rr
-from .bag import BagTruncatedError, BagWriter, read_bag, recover_bag
+from ucika_sim.bag import BagTruncatedError, BagWriter, read_bag, recover_bag
 from .dispatch import WorkerPool
 from .pso import BOUNDARY_MODES, PSOSettings
 from .pareto import DEFAULT_MOPSO, ParetoSettings, is_pareto_settings, knee_index, objective_values, run_pareto
