@@ -23,6 +23,8 @@ setup(
         'console_scripts': [
             'simulator = ucika_sim.simulator_node:main',
             'tail_driver = ucika_sim.tail_driver_node:main',
+            'recorder = ucika_sim.recorder_node:main',
+            'ucika-record = ucika_sim.recorder_node:record_main',
             'ucika-evaluate = ucika_sim.evaluate_cli:main',
             'ucika-figures = ucika_sim.figures_cli:main',
         ],

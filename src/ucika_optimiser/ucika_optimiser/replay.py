@@ -6,7 +6,9 @@ their topics into ``RUN_FOLDER/replay`` (an MCAP bag; ``replay_2`` and so on for
 duration has passed on the simulator's clock. By default the pair runs on
 simulated time, lock-stepped and as fast as possible; ``--real-time`` swims
 in real time instead. The exact bytes of every message are recorded
-(raw subscriptions), so the bag holds what went over the wire.
+(raw subscriptions, ucika_sim.recording), with each topic's offered QoS and
+``/clock``; log times are simulated time, so ``ros2 bag play`` plays the bag
+at the speed the fish swam.
 """
 
 from __future__ import annotations
@@ -19,52 +21,50 @@ import sys
 import time
 
 import rclpy
-from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
-from ucika_msgs.msg import TailCommand
+from ucika_sim.bag import BagWriter
 from ucika_sim.design import DESIGN_FIELDS
+from ucika_sim.recorder_node import make_executor
+from ucika_sim.recording import TopicRecorder
 
 from . import processes
-from .bag import BagWriter
 
-TOPICS = {
-    "pose": PoseStamped,
-    "twist": TwistStamped,
-    "odom": Odometry,
-    "joint_states": JointState,
-    "fin_wrench": WrenchStamped,
-    "tail_command": TailCommand,
-}
-QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: The replayed nodes' topics in the bag (beside /clock).
+TOPICS = ("pose", "twist", "odom", "joint_states", "fin_wrench", "tail_command", "motor_state")
 
 
-class Recorder(Node):
-    """Records the replay's topics, byte for byte, into a bag."""
+class ReplayRecorder(Node):
+    """Follows the replay on its poses and, given a bag, records its topics and /clock, byte for byte.
 
-    def __init__(self, namespace: str, bag: BagWriter):
-        super().__init__("replay_recorder")
-        self.bag = bag
+    On simulated time (``use_sim_time``), so the bag's log times are the
+    swim's own and ``ros2 bag play`` plays it at the speed it swam."""
+
+    def __init__(self, namespace: str, bag=None):
+        super().__init__("replay_recorder", parameter_overrides=[Parameter("use_sim_time", value=True)])
+        self.pose_topic = f"{namespace}/pose"
         self.last_stamp_s = 0.0
         self.samples = []  # (stamp_s, x) of the poses
-        for name, msg_type in TOPICS.items():
-            topic = f"{namespace}/{name}"
-            bag.add_topic(topic, msg_type, qos=QOS)
-            self.create_subscription(msg_type, topic, self._recorder(topic, msg_type), QOS, raw=True)
+        self.recorder = None
+        if bag is not None:
+            topics = [f"{namespace}/{name}" for name in TOPICS] + ["/clock"]
+            self.recorder = TopicRecorder(self, bag, topics, on_message=self._on_message)
+            self.create_timer(0.05, self.recorder.discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        else:
+            self.create_subscription(PoseStamped, self.pose_topic, self._on_pose, 1000, raw=True)
 
-    def _recorder(self, topic, msg_type):
-        def record(raw: bytes):
-            self.bag.write(topic, raw, time.time_ns())
-            if msg_type is PoseStamped:
-                pose = deserialize_message(raw, PoseStamped)
-                stamp = pose.header.stamp.sec + pose.header.stamp.nanosec * 1e-9
-                self.samples.append((stamp, pose.pose.position.x))
-                self.last_stamp_s = max(self.last_stamp_s, stamp)
+    def _on_message(self, topic: str, raw: bytes, _time_ns: int):
+        if topic == self.pose_topic:
+            self._on_pose(raw)
 
-        return record
+    def _on_pose(self, raw: bytes):
+        pose = deserialize_message(raw, PoseStamped)
+        stamp = pose.header.stamp.sec + pose.header.stamp.nanosec * 1e-9
+        self.samples.append((stamp, pose.pose.position.x))
+        self.last_stamp_s = max(self.last_stamp_s, stamp)
 
     def mean_speed(self, start_s: float, end_s: float) -> float:
         """Mean forward speed between the poses nearest to start_s and end_s [m/s]."""
@@ -92,8 +92,10 @@ def model_parameters(settings: dict) -> list:
     return parameters
 
 
-def replay(run_folder, real_time: bool = False, namespace: str = "/replay", timeout_s: float = 600.0) -> dict:
-    """Replay and record the best design of a run; returns what was measured."""
+def replay(run_folder, real_time: bool = False, namespace: str = "/replay", timeout_s: float = 600.0, record: bool = True) -> dict:
+    """Replay the best design of a run (recorded into a bag unless ``record`` is false); returns what was measured.
+
+    ``real_time_factor`` is simulated seconds per wall second from the first pose on."""
     run_folder = pathlib.Path(run_folder)
     summary = json.loads((run_folder / "summary.json").read_text())
     design = summary["best_design"]
@@ -121,24 +123,39 @@ def replay(run_folder, real_time: bool = False, namespace: str = "/replay", time
         bag_folder = run_folder / f"replay_{count}"
     rclpy.init()
     started = []
+    bag = None
     try:
-        with BagWriter(bag_folder, flush_period_s=1.0) as bag:
-            recorder = Recorder(namespace, bag)
-            started.append(processes.start("ucika_sim", "simulator", *sim_args, log_path=run_folder / "replay_simulator.log"))
-            started.append(processes.start("ucika_sim", "tail_driver", *driver_args, log_path=run_folder / "replay_tail_driver.log"))
-            deadline = time.monotonic() + timeout_s
-            while recorder.last_stamp_s < duration and time.monotonic() < deadline and rclpy.ok():
-                rclpy.spin_once(recorder, timeout_sec=0.05)
-                if any(process.poll() is not None for process in started):
-                    raise RuntimeError(f"a replay process exited early; see the replay_*.log files in {run_folder}")
-            recorder.destroy_node()
+        bag = BagWriter(bag_folder, flush_period_s=1.0) if record else None
+        recorder = ReplayRecorder(namespace, bag)
+        executor = make_executor()
+        executor.add_node(recorder)
+        if recorder.recorder is not None:
+            recorder.recorder.discover()
+        began = time.monotonic()
+        started.append(processes.start("ucika_sim", "simulator", *sim_args, log_path=run_folder / "replay_simulator.log"))
+        started.append(processes.start("ucika_sim", "tail_driver", *driver_args, log_path=run_folder / "replay_tail_driver.log"))
+        deadline = time.monotonic() + timeout_s
+        swim_started = None
+        while recorder.last_stamp_s < duration and time.monotonic() < deadline and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+            if swim_started is None and recorder.samples:
+                swim_started = time.monotonic()
+            if any(process.poll() is not None for process in started):
+                raise RuntimeError(f"a replay process exited early; see the replay_*.log files in {run_folder}")
+        swum = time.monotonic() - (swim_started or began)
+        executor.shutdown()
+        recorder.destroy_node()
     finally:
         for process in started:
             processes.stop(process)
+        if bag is not None:
+            bag.close()
         rclpy.try_shutdown()
     return {
-        "bag": str(bag_folder),
+        "bag": str(bag_folder) if record else None,
         "simulated_s": recorder.last_stamp_s,
+        "wall_s": swum,
+        "real_time_factor": recorder.last_stamp_s / swum if swum > 0 else math.nan,
         "live_mean_speed_mps": recorder.mean_speed(steady_start, duration),
         "episode_mean_speed_mps": summary["best_metrics"]["mean_speed"],
     }

@@ -32,7 +32,8 @@ class NodeStartupError(Exception):
 
 def run_node(make_node: Callable[[], Node], args: Optional[Sequence[str]] = None,
              poll_period_s: float = 0.25,
-             main: Optional[Callable[[Node], int]] = None) -> int:
+             main: Optional[Callable[[Node], int]] = None,
+             make_executor: Callable[[], object] = SingleThreadedExecutor) -> int:
     """rclpy.init(args), build the node with make_node(), spin until shutdown.
 
     With ``main``, the executor spins in a background thread (serving the
@@ -41,7 +42,8 @@ def run_node(make_node: Callable[[], Node], args: Optional[Sequence[str]] = None
     Returns the exit code (0 for a stop by signal). A node that refuses its
     parameter overrides (:class:`NodeStartupError`, or rclpy's own
     ParameterException) logs one FATAL line instead of a traceback and the
-    code is EXIT_BAD_ARGUMENTS.
+    code is EXIT_BAD_ARGUMENTS. ``make_executor`` builds the executor (rclpy's
+    single-threaded one unless a node needs another).
     """
     rclpy.init(args=args)
     node = None
@@ -56,7 +58,7 @@ def run_node(make_node: Callable[[], Node], args: Optional[Sequence[str]] = None
         # Freezing it keeps later collections to what the loop allocates.
         gc.collect()
         gc.freeze()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         if main is not None:
             spinner = threading.Thread(target=_spin, args=(executor, poll_period_s, stop), daemon=True)
