@@ -112,6 +112,42 @@ def test_sigkill_leaves_a_readable_bag_and_resume_reaches_the_same_result(probe,
     # Every episode of the budget is in the bag once.
     designs = {tuple(np.round([getattr(m.message.design, f) for f in summary["best_design"]], 15)) for m in episodes_in(run / "bag")}
     assert len(designs) == len(episodes_in(run / "bag")) == 1500
+    # And every iteration once: the bag reads back as one clean run.
+    counts = topic_counts(run / "bag")
+    assert counts["/optimiser/swarm"] == counts["/optimiser/progress"] == 300, counts
+    assert [m.message.iteration for m in read_topic(run / "bag", "/optimiser/progress")] == list(range(1, 301))
+    assert counts["/best/pose"] == counts["/best/joint_states"] == 1501, counts
+
+
+def topic_counts(bag_folder):
+    from ucika_sim.bag import bag_info
+
+    return {topic["name"]: topic["message_count"] for topic in bag_info(bag_folder)["topics"]}
+
+
+def read_topic(bag_folder, topic):
+    from ucika_sim.bag import read_bag
+
+    return list(read_bag(bag_folder, topics=[topic], decode="dynamic"))
+
+
+@pytest.mark.timeout(180)
+def test_resuming_a_finished_run_keeps_one_best_trajectory(probe, ros_processes, tmp_path):
+    start_worker(ros_processes, probe, "/w1")
+    run = tmp_path / "run"
+    budget = ("-p", "n_particles:=4", "-p", "n_iterations:=5")
+    first = ros_processes.run("ucika_optimiser", "optimiser", *optimiser_args(run, *budget))
+    assert wait_exit(first, 120) == 0, process_log(first)
+    before = topic_counts(run / "bag")
+    assert before["/best/pose"] == 1501 and before["/optimiser/swarm"] == 5
+    resumed = ros_processes.run("ucika_optimiser", "optimiser", "--ros-args", "-p", f"resume:={run}", "-p", "progress_bar:=false")
+    assert wait_exit(resumed, 120) == 0, process_log(resumed)
+    after = topic_counts(run / "bag")
+    assert len(list((run / "bag").glob("*.mcap"))) == 2
+    for topic in ("/optimiser/swarm", "/optimiser/progress", "/optimiser/episodes", "/best/pose", "/best/twist", "/best/joint_states", "/best/fin_wrench"):
+        assert after[topic] == before[topic], (topic, before, after)
+    poses = [m.message.header.stamp for m in read_topic(run / "bag", "/best/pose")]
+    assert len({(s.sec, s.nanosec) for s in poses}) == 1501  # one trajectory, not two interleaved
 
 
 @pytest.mark.timeout(240)

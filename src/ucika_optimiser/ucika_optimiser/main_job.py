@@ -113,6 +113,10 @@ def main(argv=None) -> int:
             )
             return 1
         if not args.no_replay:
+            # The workers' live loops would share the two cores with the replay: they are told
+            # to stop now and waited for afterwards.
+            for worker in workers:
+                worker.send_signal(signal.SIGINT)
             result = replay(run_folder)
             print(
                 f"ucika-main: replayed the best design live into {result['bag']}: "

@@ -36,9 +36,10 @@ from ucika_sim.episode import EpisodeSettings
 from ucika_sim.metrics import OBJECTIVES, EpisodeStatus
 from ucika_sim.model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, MotorParameters
 
+from ucika_sim.bag import BagTruncatedError, BagWriter, drop_topics, read_bag, recover_bag
+
 from . import report
 from . import ros_records as rr
-from ucika_sim.bag import BagTruncatedError, BagWriter, read_bag, recover_bag
 from .dispatch import WorkerPool
 from .pso import BOUNDARY_MODES, PSOSettings
 from .pareto import DEFAULT_MOPSO, ParetoSettings, is_pareto_settings, knee_index, objective_values, run_pareto
@@ -373,7 +374,15 @@ class OptimiserNode(Node):
             + f" in {folder}: {budget.n_particles} particles x {budget.n_iterations} iterations, seed {budget.seed}, "
             f"workers {', '.join(workers)}" + (f", {len(recorded)} episodes reused from the bag" if recorded else "")
         )
+        if resuming and bag_folder.exists():
+            # The resumed run goes through every iteration again and records them and the best
+            # trajectory anew: the killed run's copies (a trajectory perhaps cut short) go first.
+            drop_topics(bag_folder, rr.REWRITTEN_ON_RESUME)
         bag = BagWriter(bag_folder, flush_period_s=self.value("flush_period_s"), resume=resuming and bag_folder.exists())
+        # Topics the node also publishes are recorded with the QoS it offers them with.
+        live = [(rr.PROGRESS_TOPIC, self.progress_pub), (rr.FRONT_TOPIC, self.front_pub) if pareto else (rr.SWARM_TOPIC, self.swarm_pub)]
+        for topic, publisher in live:
+            bag.add_topic(topic, publisher.msg_type, qos=publisher.qos_profile)
         events = []
 
         def log_event(event):

@@ -104,7 +104,8 @@ def replay(run_folder, real_time: bool = False, namespace: str = "/replay", time
     episode = summary["settings"]["episode"]
     duration, steady_start = episode["duration_s"], episode["steady_start_s"]
     # 200 Hz steps keep the extrapolation of each tail command within 5 ms
-    # (a fast tail of 5 Hz moves 0.16 rad of phase in that time).
+    # (a fast tail of 5 Hz moves 0.16 rad of phase in that time); lock-stepped,
+    # the driver commands once per step, as each step uses only the newest command.
     clock = [
         "-p", "clock_mode:=simulated", "-p", f"real_time_factor:={1.0 if real_time else 0.0}", "-p", "lockstep:=true",
         "-p", "publish_rate_hz:=200.0",
@@ -113,7 +114,7 @@ def replay(run_folder, real_time: bool = False, namespace: str = "/replay", time
     for parameter in design_parameters(design) + model_parameters(summary["settings"]):
         sim_args += ["-p", parameter]
     driver_args = [
-        "--ros-args", "-r", f"__ns:={namespace}", "-p", "use_sim_time:=true", "-p", "publish_rate_hz:=400.0",
+        "--ros-args", "-r", f"__ns:={namespace}", "-p", "use_sim_time:=true", "-p", "publish_rate_hz:=200.0",
         "-p", f"amplitude_rad:={design['amplitude_rad']!r}", "-p", f"frequency_hz:={design['frequency_hz']!r}",
     ]
     bag_folder = run_folder / "replay"

@@ -117,6 +117,8 @@ def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", j
 
 
 FRONT_TOPIC = "/optimiser/front"
+#: What a resumed run records again in full: every iteration, the best trajectory.
+REWRITTEN_ON_RESUME = (SWARM_TOPIC, PROGRESS_TOPIC, FRONT_TOPIC, BEST_POSE_TOPIC, BEST_TWIST_TOPIC, BEST_JOINT_TOPIC, BEST_WRENCH_TOPIC)
 
 
 def front_msg(iteration: int, front_designs, front_values, objectives, directions, stamp) -> ParetoFront:

@@ -19,6 +19,7 @@ import time
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -51,8 +52,10 @@ class RecorderNode(StrictParameters, Node):
         self.declare_parameter("flush_period_s", 1.0, float_descriptor("the bag is flushed to disk this often [s]", 0.01, 3600.0, read_only=True))
         self.declare_parameter("queue_depth", DEFAULT_QUEUE_DEPTH, int_descriptor("reader queue per topic [messages]", 1, 100000, read_only=True))
         output = self.get_parameter("output").value or default_bag_name()
-        topics = self.get_parameter("topics").value
-        topics = list(topics) if topics else None
+        try:
+            topics = list(self.get_parameter("topics").value) or None
+        except ParameterUninitializedException:  # not given: every topic
+            topics = None
         try:
             self.bag = BagWriter(output, flush_period_s=self.get_parameter("flush_period_s").value)
         except (BagError, OSError) as error:

@@ -174,12 +174,12 @@ class SimulatorNode(StrictParameters, Node):
             self.joint_pub = self.create_publisher(JointState, "joint_states", STATE_QOS)
             # What a real motor driver reports; meaningful with the motor-driven tail.
             self.motor_pub = self.create_publisher(MotorState, "motor_state", STATE_QOS)
-            self.create_subscription(TailCommand, "tail_command", self._on_tail_command, COMMAND_QOS)
+            self.tail_sub = self.create_subscription(TailCommand, "tail_command", self._on_tail_command, COMMAND_QOS)
         else:
             # The motor driver publishes the joint state; the simulator only listens.
             self.joint_pub = None
             self.motor_pub = None
-            self.create_subscription(JointState, "measured_joint_states", self._on_joint_state, COMMAND_QOS)
+            self.tail_sub = self.create_subscription(JointState, "measured_joint_states", self._on_joint_state, COMMAND_QOS)
 
         self.create_service(SetBool, "pause", self._on_pause)
         self.create_service(Trigger, "reset", self._on_reset)
@@ -407,7 +407,7 @@ class SimulatorNode(StrictParameters, Node):
             self.sim.max_body_speed_mps = self.get_parameter("max_body_speed_mps").value
         if "initial_speed_mps" in names:
             self.sim.initial_speed_mps = self.get_parameter("initial_speed_mps").value
-        if names & {"publish_rate_hz", "real_time_factor"}:
+        if names & {"publish_rate_hz", "real_time_factor", "lockstep", "lockstep_timeout_s"}:
             self.publish_grid.restart()
             self._make_loop_timer()
         if names & {"odom_frame", "base_frame", "tail_joint_name"}:
@@ -436,6 +436,11 @@ class SimulatorNode(StrictParameters, Node):
         if self.simulated:
             factor = self.get_parameter("real_time_factor").value
             wall_period = period / factor if factor > 0 else 0.0
+            if self._stepped_by_samples():
+                # Each arriving sample steps the simulation (see _on_tail_command); the
+                # timer only starts the run and ends a wait that timed out, instead of
+                # polling flat out on a core the tail driver and a recorder need.
+                wall_period = min(0.01, self.get_parameter("lockstep_timeout_s").value)
             self.loop_timer = self.create_timer(wall_period, self._simulated_tick, clock=self._steady_clock)
         else:
             self.loop_timer = self.create_timer(period, self._real_time_tick)
@@ -467,9 +472,17 @@ class SimulatorNode(StrictParameters, Node):
         self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_time(self.sim.time_s)))
         self._publish_state(self.sim.time_s)
 
+    def _stepped_by_samples(self) -> bool:
+        """Lock-stepped as fast as possible: the tail samples set the pace."""
+        return self.simulated and self.get_parameter("lockstep").value and self.get_parameter("real_time_factor").value == 0.0
+
     def _lockstep_ready(self) -> bool:
         sample = self.tail_input.sample
         if sample is not None and sample[0] >= self.sim.time_s - 1e-9:
+            self._lockstep_waiting_since = None
+            return True
+        if sample is None and self.sim.time_s == 0.0 and self.tail_sub.get_publisher_count() > 0:
+            # The tail's publisher is up and waits for /clock to move: the first step goes without a sample.
             self._lockstep_waiting_since = None
             return True
         wall = time.monotonic()
@@ -525,6 +538,8 @@ class SimulatorNode(StrictParameters, Node):
             conv.time_to_seconds(msg.header.stamp), msg.angle_rad, msg.velocity_rad_s, msg.acceleration_rad_s2, now
         )
         self._take_sample(reason, "tail command")
+        if self._stepped_by_samples():
+            self._simulated_tick()
 
     def _on_joint_state(self, msg: JointState):
         reason = self.tail_input.check_frame_id(msg.header.frame_id)
@@ -545,6 +560,8 @@ class SimulatorNode(StrictParameters, Node):
             self._advance(now)
         reason = self.tail_input.offer_measurement(conv.time_to_seconds(msg.header.stamp), msg.position[index], velocity, now)
         self._take_sample(reason, "joint state")
+        if self._stepped_by_samples():
+            self._simulated_tick()
 
     def _make_state_messages(self):
         """The state messages, built once and updated in place each tick (building an

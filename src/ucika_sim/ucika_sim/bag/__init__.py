@@ -37,7 +37,7 @@ from .errors import BagCorruptError, BagError, BagTruncatedError, BagWriteError
 from .info import bag_info, format_bag_info
 from .qos import DEFAULT_QOS, QosProfile
 from .reader import BagMessage, read_bag
-from .recovery import RecoveryResult, recover_bag
+from .recovery import RecoveryResult, drop_topics, recover_bag
 from .writer import BagWriter
 
 __all__ = [
@@ -51,6 +51,7 @@ __all__ = [
     'QosProfile',
     'RecoveryResult',
     'bag_info',
+    'drop_topics',
     'format_bag_info',
     'message_class',
     'message_definition',

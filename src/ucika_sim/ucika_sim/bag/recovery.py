@@ -13,7 +13,7 @@ import io
 import os
 import re
 import struct
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, Iterable, List, Optional, Tuple
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -339,3 +339,53 @@ def recover_bag(path, keep_damaged: bool = True) -> RecoveryResult:
         rebuilt_files=list(salvaged),
         problems=problems)
 
+
+
+def drop_topics(path, topics: Iterable[str]) -> int:
+    """Remove every message on ``topics`` from a closed (or recovered) bag folder; returns how many.
+
+    Each file holding such messages is rewritten (the others are untouched),
+    each replaced atomically once its new copy is complete, and
+    ``metadata.yaml`` regenerated. What a resumed writer writes again in full
+    (a run's iterations, its best trajectory) is dropped this way first, so
+    the bag holds it once."""
+    topics = set(topics)
+    folder = os.path.abspath(os.fspath(path))
+    if not os.path.isdir(folder):
+        raise BagError(f'{folder}: not a bag folder')
+    meta = read_metadata_yaml(folder)
+    files = listed_files(folder, meta) if meta is not None else []
+    files += [p for p in check_in_folder(folder, mcap_files_in(folder)) if p not in files]
+    infos = [summarize_file(p) for p in files]   # raises for a file that needs recover_bag first
+    rewrite = {}
+    for index, (file_path, info) in enumerate(zip(files, infos)):
+        if not any(t.name in topics and t.message_count for t in info.topics):
+            continue
+        header, events, _problems = _salvage(file_path)
+        dropped = {r.id for kind, r in events if kind == 'channel' and r.topic in topics}
+        kept = [(kind, r) for kind, r in events
+                if not (kind == 'message' and r.channel_id in dropped)]
+        rewrite[file_path] = (header, kept)
+        infos[index] = _info_from_events(info.path, kept)
+    if not rewrite:
+        return 0
+    custom = (meta or {}).get('custom_data')
+    custom = {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
+    distro = (meta or {}).get('ros_distro')
+    node = bag_metadata_node(infos, custom, distro if isinstance(distro, str) else '')
+    before = sum(summarize_file(p).message_count for p in rewrite)
+    for file_path, (header, kept) in rewrite.items():
+        tmp = file_path + '.rewriting'
+        remove_quietly(tmp)
+        try:
+            _write_salvaged(tmp, header, kept, node)
+        except OSError as exc:
+            remove_quietly(tmp)
+            raise BagWriteError(tmp, exc, f'cannot rewrite {os.path.basename(file_path)}',
+                                hint='the bag is untouched') from exc
+    after = 0
+    for file_path in rewrite:
+        os.replace(file_path + '.rewriting', file_path)
+        after += summarize_file(file_path).message_count
+    write_metadata_yaml(folder, node)
+    return before - after

@@ -1,0 +1,93 @@
+"""ucika-record and the recorder node: any swim into a bag, raw, with the offered QoS; kill -9 is recoverable."""
+
+import signal
+import subprocess
+import time
+
+import pytest
+
+from ros_helpers import installed_executable, process_log, wait_for_node, wait_until
+
+from test_simulator_node import Probe
+
+
+@pytest.fixture
+def probe(ros_node, ros_executor):
+    return Probe(ros_node, ros_executor)
+
+
+def stamps_s(bag_folder, topic):
+    from ucika_sim.bag import read_bag
+
+    return [m.message.header.stamp.sec + m.message.header.stamp.nanosec * 1e-9 for m in read_bag(bag_folder, topics=[topic])]
+
+
+def assert_no_gap(stamps, rate_hz):
+    """The simulator publishes every point of its stamp grid: a recorded run of it has no hole."""
+    assert len(stamps) > 10
+    assert len(stamps) == round((stamps[-1] - stamps[0]) * rate_hz) + 1, (len(stamps), stamps[0], stamps[-1])
+
+
+@pytest.mark.timeout(180)
+def test_records_every_topic_including_ones_that_appear_later_with_their_offered_qos(probe, ros_processes, tmp_path):
+    from ucika_sim.bag import bag_info, read_bag
+
+    bag = tmp_path / "swim"
+    recorder = ros_processes.run("ucika_sim", "ucika-record", "-o", str(bag), "--flush-period", "0.2")
+    wait_for_node(probe.node, "recorder", timeout=30, proc=recorder)
+    # The simulator starts after the recorder: its topics are picked up from the graph.
+    simulator = ros_processes.run("ucika_sim", "simulator", "--ros-args", "-r", "__ns:=/later", "-p", "publish_rate_hz:=50.0")
+    # (its publishers come up once its numerical kernels are ready)
+    assert wait_until(lambda: "subscribed to /later/pose" in process_log(recorder), 90), process_log(simulator)
+    probe.spin_for(3.0)
+    ros_processes.assert_clean_stop(recorder)
+    assert "recorded " in process_log(recorder)
+    info = bag_info(bag)
+    topics = {t["name"]: t for t in info["topics"]}
+    for name in ("/later/pose", "/later/twist", "/later/odom", "/later/joint_states", "/later/fin_wrench", "/diagnostics"):
+        assert topics[name]["message_count"] > 0, name
+    assert not any(name.startswith("/_") for name in topics)
+    # The QoS recorded is the publisher's offer as discovered (DDS discovery carries no history or
+    # depth, so those read unknown / 0, as in a bag of `ros2 bag record`), not the recorder's request.
+    (offered,) = topics["/later/pose"]["offered_qos_profiles"]
+    assert (offered["reliability"], offered["durability"]) == ("reliable", "volatile")
+    assert (offered["history"], offered["depth"]) == ("unknown", 0)
+    assert topics["/rosout"]["offered_qos_profiles"][0]["durability"] == "transient_local"  # rclpy's /rosout is latched
+    assert topics["/later/pose"]["type"] == "geometry_msgs/msg/PoseStamped"
+    assert_no_gap(stamps_s(bag, "/later/pose"), 50.0)
+    # Raw bytes as published: mcap_ros2 decodes every one of them.
+    assert sum(1 for _ in read_bag(bag)) == info["message_count"]
+
+
+@pytest.mark.timeout(180)
+def test_kill_9_leaves_a_bag_that_recover_repairs_with_every_flushed_message(probe, ros_processes, tmp_path):
+    from ucika_sim.bag import BagTruncatedError, read_bag
+
+    simulator = ros_processes.run("ucika_sim", "simulator", "--ros-args", "-r", "__ns:=/k", "-p", "publish_rate_hz:=100.0")
+    bag = tmp_path / "killed"
+    flush_period_s = 0.2
+    recorder = ros_processes.run("ucika_sim", "ucika-record", "/k/pose", "/k/joint_states", "-o", str(bag), "--flush-period", str(flush_period_s))
+    assert wait_until(lambda: "subscribed to /k/joint_states" in process_log(recorder), 90), process_log(simulator)
+    probe.spin_for(3.0)
+    killed_at_s = time.time()
+    recorder.send_signal(signal.SIGKILL)
+    recorder.wait(10)
+    with pytest.raises(BagTruncatedError):
+        list(read_bag(bag))
+    done = subprocess.run([installed_executable("ucika_optimiser", "ucika-bag"), "recover", str(bag)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    poses = stamps_s(bag, "/k/pose")
+    assert_no_gap(poses, 100.0)
+    assert_no_gap(stamps_s(bag, "/k/joint_states"), 100.0)
+    # Everything up to the last flush is there (the simulator stamps with the wall clock).
+    assert poses[-1] > killed_at_s - flush_period_s - 1.0, (poses[-1], killed_at_s)
+
+
+def test_bad_output_is_one_line_and_exit_2(tmp_path):
+    taken = tmp_path / "taken"
+    taken.mkdir()
+    (taken / "notes.txt").write_text("x")
+    done = subprocess.run([installed_executable("ucika_sim", "ucika-record"), "-o", str(taken)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "exists and is not empty" in lines[0], done.stderr
