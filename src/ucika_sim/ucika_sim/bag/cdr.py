@@ -54,13 +54,17 @@ def _coerce_basic(typename: str):
     return int
 
 
-def _basic_writer(typename: str):
+def _basic(typename: str, what: str):
+    """(struct code, size, array typecode, numpy dtype) of a basic type, and its coercion."""
     try:
-        code, size, _, _ = _BASIC[typename]
+        return _BASIC[typename], _coerce_basic(typename)
     except KeyError:
-        raise NotImplementedError(f'CDR encoding of {typename} is not supported') from None
+        raise NotImplementedError(f'CDR encoding of {what} is not supported') from None
+
+
+def _basic_writer(typename: str):
+    (code, size, _, _), coerce = _basic(typename, typename)
     packer = struct.Struct('<' + code).pack
-    coerce = _coerce_basic(typename)
 
     def write(buf, value):
         if size > 1:
@@ -71,11 +75,7 @@ def _basic_writer(typename: str):
 
 def _basic_array_writer(typename: str):
     """Writes n elements of a basic type (no length prefix)."""
-    try:
-        code, size, typecode, dtype = _BASIC[typename]
-    except KeyError:
-        raise NotImplementedError(f'CDR encoding of {typename}[] is not supported') from None
-    coerce = _coerce_basic(typename)
+    (code, size, typecode, dtype), coerce = _basic(typename, f'{typename}[]')
 
     def write(buf, values, n):
         if n == 0:

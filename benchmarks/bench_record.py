@@ -1,0 +1,165 @@
+"""Recording benchmark: does ucika-record keep every message, and does recording slow the swim?
+
+Run: ``python benchmarks/bench_record.py`` (after ``source scripts/env.sh``).
+Starts the installed executables as ``ros2 run`` would, on a private ROS
+domain, and prints, measured side by side in one run:
+
+1. ``ucika-record`` of a simulator publishing at 200 Hz (real time, tail
+   driver running), all its state topics at once for ``--seconds``: per topic,
+   messages written / messages published. The simulator publishes every point
+   of its 200 Hz stamp grid (a late tick publishes the points it missed), so
+   the messages published between the first and the last one recorded are
+   ``(last stamp - first stamp) * 200 + 1``; target 1.0;
+2. the lock-stepped replay of a run's best design (30 simulated seconds):
+   its real-time factor without recording and with recording (alternated,
+   ``--repeats`` each, median), the messages in the replay bag, and its log
+   time span against the simulated span (equal: ``ros2 bag play`` plays it at
+   the speed it swam);
+3. the main job end to end (``ucika-main``, setup done, numba's cache warm),
+   wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+STATE_TOPICS = ("pose", "twist", "odom", "joint_states", "fin_wrench", "motor_state")
+
+
+def installed(package: str, executable: str) -> str:
+    from ucika_optimiser import processes
+
+    return str(processes.executable_path(package, executable))
+
+
+def wait_for_line(log: Path, text: str, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if log.exists() and text in log.read_text(errors="replace"):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def record_ratio(folder: Path, seconds: float, rate_hz: float = 200.0) -> dict:
+    from ucika_optimiser import processes
+    from ucika_sim.bag import read_bag
+
+    namespace = "/bench"
+    simulator = processes.start(
+        "ucika_sim", "simulator", "--ros-args", "-r", f"__ns:={namespace}", "-p", f"publish_rate_hz:={rate_hz}", "-p", "tail_model:=motor",
+        log_path=folder / "simulator.log",
+    )
+    driver = processes.start("ucika_sim", "tail_driver", "--ros-args", "-r", f"__ns:={namespace}", log_path=folder / "tail_driver.log")
+    bag = folder / "recorded"
+    topics = [f"{namespace}/{name}" for name in STATE_TOPICS]
+    log = folder / "recorder.log"
+    with open(log, "wb") as out:
+        recorder = subprocess.Popen([installed("ucika_sim", "ucika-record"), *topics, "-o", str(bag)], stdout=out, stderr=subprocess.STDOUT)
+    try:
+        if not all(wait_for_line(log, f"subscribed to {topic}", 120) for topic in topics):
+            raise RuntimeError(f"the recorder did not subscribe to every state topic; see {log}")
+        time.sleep(seconds)
+        recorder.send_signal(signal.SIGINT)
+        recorder.wait(30)
+    finally:
+        if recorder.poll() is None:
+            recorder.kill()
+        processes.stop(simulator)
+        processes.stop(driver)
+    ratios = {}
+    for topic in topics:
+        stamps = [m.message.header.stamp.sec + m.message.header.stamp.nanosec * 1e-9 for m in read_bag(bag, topics=[topic])]
+        published = round((stamps[-1] - stamps[0]) * rate_hz) + 1
+        ratios[topic] = (len(stamps), published)
+    return ratios
+
+
+def make_run(folder: Path) -> Path:
+    """A small run of the physical model (its best design is what the replay swims)."""
+    runs = folder / "runs"
+    done = subprocess.run(
+        [installed("ucika_optimiser", "ucika-main"), "--runs-root", str(runs), "--particles", "3", "--iterations", "3", "--no-replay"],
+        capture_output=True, text=True,
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"ucika-main failed: {done.stderr[-2000:]}")
+    return next(runs.iterdir())
+
+
+def replay_figures(run: Path, repeats: int) -> dict:
+    from ucika_optimiser.replay import replay
+    from ucika_sim.bag import bag_info
+
+    factors = {False: [], True: []}
+    last_bag = None
+    for _ in range(repeats):
+        for record in (False, True):
+            result = replay(run, record=record)
+            factors[record].append(result["real_time_factor"])
+            if record:
+                last_bag = result["bag"]
+    info = bag_info(last_bag)
+    counts = {t["name"]: t["message_count"] for t in info["topics"]}
+    return {
+        "without": statistics.median(factors[False]),
+        "with": statistics.median(factors[True]),
+        "all": factors,
+        "counts": counts,
+        "log_span_s": info["duration_ns"] * 1e-9,
+    }
+
+
+def main_job_wall(folder: Path) -> float:
+    started = time.monotonic()
+    done = subprocess.run([installed("ucika_optimiser", "ucika-main"), "--runs-root", str(folder / "main")], capture_output=True, text=True)
+    wall = time.monotonic() - started
+    if done.returncode != 0:
+        raise RuntimeError(f"ucika-main failed: {done.stderr[-2000:]}")
+    return wall
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=20.0, help="length of the 200 Hz recording [s] (default 20)")
+    parser.add_argument("--repeats", type=int, default=2, help="replays with and without recording (default 2 each)")
+    parser.add_argument("--skip-main", action="store_true", help="leave out the main job")
+    args = parser.parse_args()
+    os.environ.setdefault("ROS_DOMAIN_ID", "43")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    folder = Path(tempfile.mkdtemp(prefix="bench_record_"))
+    try:
+        print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+        ratios = record_ratio(folder, args.seconds)
+        written = sum(w for w, _ in ratios.values())
+        published = sum(p for _, p in ratios.values())
+        print(f"1. ucika-record, simulator at 200 Hz, {len(ratios)} state topics for {args.seconds:g} s: "
+              f"{written} written / {published} published = {written / published:.4f}")
+        for topic, (w, p) in ratios.items():
+            print(f"   {topic:22s} {w:6d} / {p:6d} = {w / p:.4f}")
+        run = make_run(folder)
+        figures = replay_figures(run, args.repeats)
+        print(f"2. lock-stepped replay of 30 simulated s: real-time factor {figures['without']:.2f} without recording, "
+              f"{figures['with']:.2f} with recording (median of {args.repeats}; all: "
+              f"{[round(f, 2) for f in figures['all'][False]]} / {[round(f, 2) for f in figures['all'][True]]})")
+        print(f"   replay bag: {sum(figures['counts'].values())} messages "
+              f"({figures['counts'].get('/replay/pose', 0)} poses, 6000 at 200 Hz; {figures['counts'].get('/clock', 0)} /clock), "
+              f"log time span {figures['log_span_s']:.2f} s for 30 s simulated")
+        if not args.skip_main:
+            print(f"3. main job (ucika-main, 5 x 40 on the physical model, recorded replay): {main_job_wall(folder):.1f} s wall")
+        print(f"load average at end: {os.getloadavg()[0]:.1f}")
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
