@@ -28,7 +28,7 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from ucika_sim.bag import BagWriter
 from ucika_sim.design import DESIGN_FIELDS
-from ucika_sim.recorder_node import make_executor
+from ucika_sim.node_runner import events_executor
 from ucika_sim.recording import TopicRecorder
 
 from . import processes
@@ -128,7 +128,7 @@ def replay(run_folder, real_time: bool = False, namespace: str = "/replay", time
     try:
         bag = BagWriter(bag_folder, flush_period_s=1.0) if record else None
         recorder = ReplayRecorder(namespace, bag)
-        executor = make_executor()
+        executor = events_executor()
         executor.add_node(recorder)
         if recorder.recorder is not None:
             recorder.recorder.discover()

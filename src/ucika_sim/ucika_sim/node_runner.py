@@ -92,6 +92,16 @@ def run_node(make_node: Callable[[], Node], args: Optional[Sequence[str]] = None
     return code
 
 
+def events_executor():
+    """rclpy's C++ events executor where this rclpy has it (a fraction of the Python executor's cost
+    per callback), else the single-threaded one."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return SingleThreadedExecutor()
+    return EventsExecutor()
+
+
 def _spin(executor, poll_period_s, stop):
     while rclpy.ok() and not stop.is_set():
         executor.spin_once(timeout_sec=poll_period_s)

@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from .bag import BagError, BagWriter
-from .node_runner import NodeStartupError, run_node
+from .node_runner import NodeStartupError, events_executor, run_node
 from .parameters import StrictParameters
 from .recording import DEFAULT_QUEUE_DEPTH, TopicRecorder
 from .simulator_node import float_descriptor, int_descriptor
@@ -92,19 +92,8 @@ class RecorderNode(StrictParameters, Node):
         super().destroy_node()
 
 
-def make_executor():
-    """rclpy's C++ events executor where this rclpy has it: a small fraction of the per-message cost of the Python one."""
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:
-        from rclpy.executors import SingleThreadedExecutor
-
-        return SingleThreadedExecutor()
-    return EventsExecutor()
-
-
 def main(args=None):
-    return run_node(RecorderNode, args, make_executor=make_executor)
+    return run_node(RecorderNode, args, make_executor=events_executor)
 
 
 def record_main(argv=None) -> int:
