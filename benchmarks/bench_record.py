@@ -7,16 +7,17 @@ domain, and prints, measured side by side in one run:
 1. ``ucika-record`` of a simulator publishing at 200 Hz (real time, tail
    driver running), all its state topics at once for ``--seconds``: per topic,
    messages written / messages published. The simulator publishes every point
-   of its 200 Hz stamp grid (a late tick publishes the points it missed), so
-   the messages published between the first and the last one recorded are
-   ``(last stamp - first stamp) * 200 + 1``; target 1.0;
-2. the lock-stepped replay of a run's best design (30 simulated seconds):
+   of its 200 Hz stamp grid (a late tick publishes the points it missed;
+   after a stall of over a second it restarts the grid off its old phase), so
+   a gap of whole periods between recorded stamps is messages published and
+   lost, a gap off the grid none published; target 1.0;
+2. the main job end to end (``ucika-main``, setup done, numba's cache warm),
+   wall time;
+3. the lock-stepped replay of that run's best design (30 simulated seconds):
    its real-time factor without recording and with recording (alternated,
    ``--repeats`` each, median), the messages in the replay bag, and its log
    time span against the simulated span (equal: ``ros2 bag play`` plays it at
-   the speed it swam);
-3. the main job end to end (``ucika-main``, setup done, numba's cache warm),
-   wall time.
+   the speed it swam).
 """
 
 from __future__ import annotations
@@ -78,22 +79,41 @@ def record_ratio(folder: Path, seconds: float, rate_hz: float = 200.0) -> dict:
         processes.stop(driver)
     ratios = {}
     for topic in topics:
-        stamps = [m.message.header.stamp.sec + m.message.header.stamp.nanosec * 1e-9 for m in read_bag(bag, topics=[topic])]
-        published = round((stamps[-1] - stamps[0]) * rate_hz) + 1
-        ratios[topic] = (len(stamps), published)
+        stamps = [m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec for m in read_bag(bag, topics=[topic])]
+        ratios[topic] = (len(stamps), *published_between(stamps, rate_hz))
     return ratios
 
 
-def make_run(folder: Path) -> Path:
-    """A small run of the physical model (its best design is what the replay swims)."""
+def published_between(stamps_ns, rate_hz):
+    """(messages published from the first to the last stamp, grid restarts) of a simulator's stamps.
+
+    Missing points of the grid (a gap of whole periods) were published and lost;
+    a gap off the grid is the simulator restarting its grid after a stall of
+    more than a second (it skips those stamps: nothing was published)."""
+    period_ns = 1e9 / rate_hz
+    published, restarts = 1, 0
+    for earlier, later in zip(stamps_ns, stamps_ns[1:]):
+        periods = (later - earlier) / period_ns
+        if abs(periods - round(periods)) < 1e-3:
+            published += round(periods)
+        else:
+            published += 1
+            restarts += 1
+    return published, restarts
+
+
+def main_job(folder: Path, replay: bool = True):
+    """``ucika-main`` (the paper's budget on the physical model): its wall time and run folder."""
     runs = folder / "runs"
+    started = time.monotonic()
     done = subprocess.run(
-        [installed("ucika_optimiser", "ucika-main"), "--runs-root", str(runs), "--particles", "3", "--iterations", "3", "--no-replay"],
+        [installed("ucika_optimiser", "ucika-main"), "--runs-root", str(runs), *([] if replay else ["--no-replay"])],
         capture_output=True, text=True,
     )
+    wall = time.monotonic() - started
     if done.returncode != 0:
         raise RuntimeError(f"ucika-main failed: {done.stderr[-2000:]}")
-    return next(runs.iterdir())
+    return wall, next(path.parent for path in runs.glob("*/summary.json"))
 
 
 def replay_figures(run: Path, repeats: int) -> dict:
@@ -119,20 +139,11 @@ def replay_figures(run: Path, repeats: int) -> dict:
     }
 
 
-def main_job_wall(folder: Path) -> float:
-    started = time.monotonic()
-    done = subprocess.run([installed("ucika_optimiser", "ucika-main"), "--runs-root", str(folder / "main")], capture_output=True, text=True)
-    wall = time.monotonic() - started
-    if done.returncode != 0:
-        raise RuntimeError(f"ucika-main failed: {done.stderr[-2000:]}")
-    return wall
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=20.0, help="length of the 200 Hz recording [s] (default 20)")
-    parser.add_argument("--repeats", type=int, default=2, help="replays with and without recording (default 2 each)")
-    parser.add_argument("--skip-main", action="store_true", help="leave out the main job")
+    parser.add_argument("--repeats", type=int, default=3, help="replays with and without recording (default 3 each)")
+    parser.add_argument("--skip-main", action="store_true", help="run the main job without its replay, untimed")
     args = parser.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", "43")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -140,22 +151,22 @@ def main():
     try:
         print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
         ratios = record_ratio(folder, args.seconds)
-        written = sum(w for w, _ in ratios.values())
-        published = sum(p for _, p in ratios.values())
+        written = sum(w for w, _, _ in ratios.values())
+        published = sum(p for _, p, _ in ratios.values())
         print(f"1. ucika-record, simulator at 200 Hz, {len(ratios)} state topics for {args.seconds:g} s: "
               f"{written} written / {published} published = {written / published:.4f}")
-        for topic, (w, p) in ratios.items():
-            print(f"   {topic:22s} {w:6d} / {p:6d} = {w / p:.4f}")
-        run = make_run(folder)
+        for topic, (w, p, restarts) in ratios.items():
+            print(f"   {topic:22s} {w:6d} / {p:6d} = {w / p:.4f}" + (f" (the simulator stalled and restarted its grid {restarts}x)" if restarts else ""))
+        wall, run = main_job(folder, replay=not args.skip_main)
+        if not args.skip_main:
+            print(f"2. main job (ucika-main: a worker, 5 x 40 on the physical model, the recorded replay): {wall:.1f} s wall")
         figures = replay_figures(run, args.repeats)
-        print(f"2. lock-stepped replay of 30 simulated s: real-time factor {figures['without']:.2f} without recording, "
+        print(f"3. lock-stepped replay of 30 simulated s: real-time factor {figures['without']:.2f} without recording, "
               f"{figures['with']:.2f} with recording (median of {args.repeats}; all: "
               f"{[round(f, 2) for f in figures['all'][False]]} / {[round(f, 2) for f in figures['all'][True]]})")
         print(f"   replay bag: {sum(figures['counts'].values())} messages "
               f"({figures['counts'].get('/replay/pose', 0)} poses, 6000 at 200 Hz; {figures['counts'].get('/clock', 0)} /clock), "
               f"log time span {figures['log_span_s']:.2f} s for 30 s simulated")
-        if not args.skip_main:
-            print(f"3. main job (ucika-main, 5 x 40 on the physical model, recorded replay): {main_job_wall(folder):.1f} s wall")
         print(f"load average at end: {os.getloadavg()[0]:.1f}")
     finally:
         shutil.rmtree(folder, ignore_errors=True)
