@@ -91,3 +91,38 @@ def test_bad_output_is_one_line_and_exit_2(tmp_path):
     assert done.returncode == 2
     lines = [line for line in done.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "exists and is not empty" in lines[0], done.stderr
+
+
+@pytest.mark.timeout(180)
+def test_the_replay_bag_holds_every_step_and_clock_on_simulated_time(tmp_path):
+    """The replay records through the recorder's machinery: every step of every topic, /clock, log time = sim time."""
+    import dataclasses
+    import json
+
+    from ucika_optimiser.replay import replay
+    from ucika_sim.bag import bag_info, read_bag
+    from ucika_sim.design import TABLE1
+
+    duration_s, steps = 4.0, 800  # 200 Hz
+    run = tmp_path / "run"
+    run.mkdir()
+    design = {name: float(value) for name, value in dataclasses.asdict(TABLE1).items()}
+    summary = {
+        "best_design": design,
+        "best_metrics": {"mean_speed": 0.0},
+        "settings": {"episode": {"duration_s": duration_s, "steady_start_s": 2.0}},
+    }
+    (run / "summary.json").write_text(json.dumps(summary))
+    result = replay(run, timeout_s=120.0)
+    info = bag_info(result["bag"])
+    counts = {t["name"]: t["message_count"] for t in info["topics"]}
+    topics = ["/clock", "/replay/pose", "/replay/twist", "/replay/odom", "/replay/fin_wrench", "/replay/joint_states", "/replay/tail_command"]
+    assert {name: counts.get(name) for name in topics} == {name: steps for name in topics}, counts
+    for topic in info["topics"]:
+        (offered,) = topic["offered_qos_profiles"]  # the publisher's offer, as discovered
+        assert offered["reliability"] == "reliable" and offered["history"] == "unknown", topic
+    # Log times are simulated time: ros2 bag play plays the swim at the speed it swam.
+    assert abs(info["duration_ns"] * 1e-9 - duration_s) < 0.02
+    for message in read_bag(result["bag"], topics=["/replay/pose", "/replay/tail_command", "/clock"]):
+        stamp = message.message.header.stamp if message.topic != "/clock" else message.message.clock
+        assert message.time_ns == stamp.sec * 1_000_000_000 + stamp.nanosec, message.topic  # logged at its own stamp

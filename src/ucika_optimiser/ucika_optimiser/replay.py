@@ -17,15 +17,15 @@ import argparse
 import json
 import math
 import pathlib
+import struct
 import sys
 import time
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
+from std_srvs.srv import SetBool
 from ucika_sim.bag import BagWriter
 from ucika_sim.design import DESIGN_FIELDS
 from ucika_sim.node_runner import events_executor
@@ -33,38 +33,103 @@ from ucika_sim.recording import TopicRecorder
 
 from . import processes
 
-#: The replayed nodes' topics in the bag (beside /clock).
-TOPICS = ("pose", "twist", "odom", "joint_states", "fin_wrench", "tail_command", "motor_state")
+#: Steps (and publishing) of the replay: 200 Hz keeps the extrapolation of each tail command
+#: within 5 ms (a fast tail of 5 Hz moves 0.16 rad of phase in that time).
+STEP_RATE_HZ = 200.0
+#: Wall time for the replayed nodes' publishers to discover the recording once it has seen them [s].
+DISCOVERY_SETTLE_S = 0.3
+#: The replayed nodes' topics in the bag, and their types (beside /clock).
+TOPICS = {
+    "pose": "geometry_msgs/msg/PoseStamped",
+    "twist": "geometry_msgs/msg/TwistStamped",
+    "odom": "nav_msgs/msg/Odometry",
+    "joint_states": "sensor_msgs/msg/JointState",
+    "fin_wrench": "geometry_msgs/msg/WrenchStamped",
+    "tail_command": "ucika_msgs/msg/TailCommand",
+    "motor_state": "ucika_msgs/msg/MotorState",
+}
+
+
+def header_stamp_ns(raw: bytes) -> int:
+    """The stamp that starts a serialized message (a Header's, or Clock's ``clock``) [ns], without decoding it."""
+    sec, nanosec = struct.unpack_from("<iI", raw, 4)  # after the 4-byte CDR encapsulation header
+    return sec * 1_000_000_000 + nanosec
 
 
 class ReplayRecorder(Node):
     """Follows the replay on its poses and, given a bag, records its topics and /clock, byte for byte.
 
-    On simulated time (``use_sim_time``), so the bag's log times are the
-    swim's own and ``ros2 bag play`` plays it at the speed it swam."""
+    Each message is logged at its own stamp, simulated time, so ``ros2 bag
+    play`` plays the bag at the speed the fish swam. Only what is stamped
+    within the episode is recorded, each /clock once; :attr:`done` once every
+    topic has reached the episode's end."""
 
-    def __init__(self, namespace: str, bag=None):
-        super().__init__("replay_recorder", parameter_overrides=[Parameter("use_sim_time", value=True)])
+    def __init__(self, namespace: str, duration_s: float, step_s: float, bag=None):
+        super().__init__("replay_recorder")
         self.pose_topic = f"{namespace}/pose"
-        self.last_stamp_s = 0.0
+        self.command_topic = f"{namespace}/tail_command"
+        self.end_s = duration_s - 0.5 * step_s  # the last step's stamp, whatever its rounding
+        self.keep_until_s = duration_s + 0.5 * step_s
+        self.last_stamp_s = {}  # topic: newest stamp recorded
         self.samples = []  # (stamp_s, x) of the poses
         self.recorder = None
         if bag is not None:
-            topics = [f"{namespace}/{name}" for name in TOPICS] + ["/clock"]
-            self.recorder = TopicRecorder(self, bag, topics, on_message=self._on_message)
-            self.create_timer(0.05, self.recorder.discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            # Subscribed before the replayed nodes start, so their first messages are recorded too.
+            known = {f"{namespace}/{name}": type_name for name, type_name in TOPICS.items()}
+            known["/clock"] = "rosgraph_msgs/msg/Clock"
+            self.recorder = TopicRecorder(
+                self, bag, list(known), accept=self._accept, known_types=known, log_time=lambda _topic, raw: header_stamp_ns(raw)
+            )
         else:
-            self.create_subscription(PoseStamped, self.pose_topic, self._on_pose, 1000, raw=True)
+            self.create_subscription(PoseStamped, self.pose_topic, lambda raw: self._accept(self.pose_topic, raw), 1000, raw=True)
 
-    def _on_message(self, topic: str, raw: bytes, _time_ns: int):
+    def _accept(self, topic: str, raw: bytes) -> bool:
+        stamp = header_stamp_ns(raw) * 1e-9
+        if stamp > self.keep_until_s or (topic == "/clock" and stamp <= self.last_stamp_s.get(topic, -1.0)):
+            return False  # past the episode, or a /clock said again while the simulator waits for the tail
+        self.last_stamp_s[topic] = max(stamp, self.last_stamp_s.get(topic, stamp))
         if topic == self.pose_topic:
-            self._on_pose(raw)
+            pose = deserialize_message(raw, PoseStamped)
+            self.samples.append((stamp, pose.pose.position.x))
+        return True
 
-    def _on_pose(self, raw: bytes):
-        pose = deserialize_message(raw, PoseStamped)
-        stamp = pose.header.stamp.sec + pose.header.stamp.nanosec * 1e-9
-        self.samples.append((stamp, pose.pose.position.x))
-        self.last_stamp_s = max(self.last_stamp_s, stamp)
+    @property
+    def simulated_s(self) -> float:
+        return self.last_stamp_s.get(self.pose_topic, 0.0)
+
+    @property
+    def done(self) -> bool:
+        """The swim reached the episode's end on every recorded topic (on the poses when not recording)."""
+        if self.last_stamp_s.get(self.pose_topic, -1.0) < self.end_s:
+            return False
+        # Every topic that has a publisher (motor_state only with the motor-driven tail) reached the end too.
+        return all(stamp >= self.end_s for stamp in self.last_stamp_s.values())
+
+    def hold(self, executor, service: str, paused: bool, deadline: float, processes_: list):
+        """Pause or resume the replayed simulator through its ``pause`` service."""
+        client = self.create_client(SetBool, service)
+        while not client.service_is_ready():
+            _spin_a_little(executor, deadline, processes_, f"the simulator's {service} service")
+        future = client.call_async(SetBool.Request(data=paused))
+        while not future.done():
+            _spin_a_little(executor, deadline, processes_, f"an answer of {service}")
+        self.destroy_client(client)
+
+    def wait_for_publishers(self, executor, deadline: float, processes_: list):
+        """Until the recording's subscriptions are matched to every publisher the graph shows, the swim's own among them."""
+        subscriptions = self.recorder.subscriptions
+
+        def matched():
+            if any(subscription.get_publisher_count() < self.count_publishers(topic) for topic, subscription in subscriptions.items()):
+                return False
+            return all(subscriptions[topic].get_publisher_count() for topic in (self.pose_topic, self.command_topic, "/clock"))
+
+        while not matched():
+            _spin_a_little(executor, deadline, processes_, "the replayed nodes' publishers")
+        # Matching is one-sided until the publishers have discovered this subscriber too.
+        settled = time.monotonic() + DISCOVERY_SETTLE_S
+        while time.monotonic() < settled:
+            _spin_a_little(executor, deadline, processes_, "the replayed nodes' publishers")
 
     def mean_speed(self, start_s: float, end_s: float) -> float:
         """Mean forward speed between the poses nearest to start_s and end_s [m/s]."""
@@ -73,6 +138,14 @@ class ReplayRecorder(Node):
         first = min(self.samples, key=lambda sample: abs(sample[0] - start_s))
         last = min(self.samples, key=lambda sample: abs(sample[0] - end_s))
         return (last[1] - first[1]) / (last[0] - first[0]) if last[0] > first[0] else math.nan
+
+
+def _spin_a_little(executor, deadline: float, processes_: list, what: str):
+    if time.monotonic() > deadline or not rclpy.ok():
+        raise RuntimeError(f"the replay timed out waiting for {what}")
+    if any(process.poll() is not None for process in processes_):
+        raise RuntimeError("a replay process exited early; see the replay_*.log files in the run folder")
+    executor.spin_once(timeout_sec=0.02)
 
 
 def design_parameters(design: dict) -> list:
@@ -103,18 +176,18 @@ def replay(run_folder, real_time: bool = False, namespace: str = "/replay", time
         raise ValueError(f"{run_folder}: the run found no valid design to replay")
     episode = summary["settings"]["episode"]
     duration, steady_start = episode["duration_s"], episode["steady_start_s"]
-    # 200 Hz steps keep the extrapolation of each tail command within 5 ms
-    # (a fast tail of 5 Hz moves 0.16 rad of phase in that time); lock-stepped,
-    # the driver commands once per step, as each step uses only the newest command.
+    # Lock-stepped, the driver commands once per step, as each step uses only the newest
+    # command; the simulator's deep publisher history lets the recording fall behind and
+    # catch up without losing a message, while the swim goes on at its own pace.
     clock = [
         "-p", "clock_mode:=simulated", "-p", f"real_time_factor:={1.0 if real_time else 0.0}", "-p", "lockstep:=true",
-        "-p", "publish_rate_hz:=200.0",
+        "-p", f"publish_rate_hz:={STEP_RATE_HZ!r}", "-p", "publisher_depth:=1000",
     ]
     sim_args = ["--ros-args", "-r", f"__ns:={namespace}", *clock]
     for parameter in design_parameters(design) + model_parameters(summary["settings"]):
         sim_args += ["-p", parameter]
     driver_args = [
-        "--ros-args", "-r", f"__ns:={namespace}", "-p", "use_sim_time:=true", "-p", "publish_rate_hz:=200.0",
+        "--ros-args", "-r", f"__ns:={namespace}", "-p", "use_sim_time:=true", "-p", f"publish_rate_hz:={STEP_RATE_HZ!r}",
         "-p", f"amplitude_rad:={design['amplitude_rad']!r}", "-p", f"frequency_hz:={design['frequency_hz']!r}",
     ]
     bag_folder = run_folder / "replay"
@@ -127,17 +200,21 @@ def replay(run_folder, real_time: bool = False, namespace: str = "/replay", time
     bag = None
     try:
         bag = BagWriter(bag_folder, flush_period_s=1.0) if record else None
-        recorder = ReplayRecorder(namespace, bag)
+        recorder = ReplayRecorder(namespace, duration, 1.0 / STEP_RATE_HZ, bag)
         executor = events_executor()
         executor.add_node(recorder)
-        if recorder.recorder is not None:
-            recorder.recorder.discover()
         began = time.monotonic()
+        deadline = began + timeout_s
         started.append(processes.start("ucika_sim", "simulator", *sim_args, log_path=run_folder / "replay_simulator.log"))
+        if recorder.recorder is not None:
+            # Held until the recording hears every publisher, so the bag starts at the first step.
+            recorder.hold(executor, f"{namespace}/pause", True, deadline, started)
         started.append(processes.start("ucika_sim", "tail_driver", *driver_args, log_path=run_folder / "replay_tail_driver.log"))
-        deadline = time.monotonic() + timeout_s
+        if recorder.recorder is not None:
+            recorder.wait_for_publishers(executor, deadline, started)
+            recorder.hold(executor, f"{namespace}/pause", False, deadline, started)
         swim_started = None
-        while recorder.last_stamp_s < duration and time.monotonic() < deadline and rclpy.ok():
+        while not recorder.done and time.monotonic() < deadline and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
             if swim_started is None and recorder.samples:
                 swim_started = time.monotonic()
@@ -154,9 +231,9 @@ def replay(run_folder, real_time: bool = False, namespace: str = "/replay", time
         rclpy.try_shutdown()
     return {
         "bag": str(bag_folder) if record else None,
-        "simulated_s": recorder.last_stamp_s,
+        "simulated_s": recorder.simulated_s,
         "wall_s": swum,
-        "real_time_factor": recorder.last_stamp_s / swum if swum > 0 else math.nan,
+        "real_time_factor": recorder.simulated_s / swum if swum > 0 else math.nan,
         "live_mean_speed_mps": recorder.mean_speed(steady_start, duration),
         "episode_mean_speed_mps": summary["best_metrics"]["mean_speed"],
     }

@@ -51,8 +51,14 @@ class TopicRecorder:
     ``topics``: fully qualified names to record (None: every topic that is not
     hidden, unless ``include_hidden``); ``exclude``: a regular expression of
     names left out. Call :meth:`discover` from a timer to pick up topics that
-    appear later. ``on_message(topic, raw, time_ns)`` is called after each write
-    (the replay reads its poses from it).
+    appear later. ``known_types`` (topic: ``pkg/msg/Type``) are subscribed at
+    once, before any publisher exists, so nothing their publishers send first
+    is missed; their channels are declared at the first message, with the
+    offers of the publishers then. ``accept(topic, raw)``, if given, sees each message first and
+    says whether it is written (the replay keeps what is stamped within its
+    episode, and follows the swim on it); ``log_time(topic, raw)``, if given,
+    is its log time [ns] instead of the node's clock (the replay logs each
+    message at its own stamp: simulated time).
     """
 
     def __init__(
@@ -63,7 +69,9 @@ class TopicRecorder:
         exclude: str = "",
         include_hidden: bool = False,
         queue_depth: int = DEFAULT_QUEUE_DEPTH,
-        on_message: Optional[Callable[[str, bytes, int], None]] = None,
+        accept: Optional[Callable[[str, bytes], bool]] = None,
+        known_types: Optional[Dict[str, str]] = None,
+        log_time: Optional[Callable[[str, bytes], int]] = None,
     ):
         self.node = node
         self.bag = bag
@@ -71,9 +79,16 @@ class TopicRecorder:
         self.exclude = re.compile(exclude) if exclude else None
         self.include_hidden = include_hidden
         self.queue_depth = int(queue_depth)
-        self.on_message = on_message
+        self.accept = accept
+        self.log_time = log_time
         self.subscriptions: Dict[str, object] = {}
         self._refused: set = set()
+        for topic, type_name in (known_types or {}).items():
+            topic = node.resolve_topic_name(topic)
+            request = QoSProfile(depth=self.queue_depth, reliability=ReliabilityPolicy.RELIABLE)
+            self.subscriptions[topic] = node.create_subscription(
+                message_class(type_name), topic, self._writer_for(topic, type_name), request, raw=True
+            )
 
     def wanted(self, topic: str) -> bool:
         if self.exclude is not None and self.exclude.search(topic):
@@ -99,7 +114,7 @@ class TopicRecorder:
             except (ImportError, AttributeError, ValueError) as error:
                 self._refuse(topic, f"its type {types[0]} is not installed here ({error})")
                 continue
-            self.bag.add_topic(topic, types[0], qos=[QosProfile.from_any(offer) for offer in offers])
+            self.bag.add_topic(topic, types[0], qos=self._offers(offers))
             self.subscriptions[topic] = self.node.create_subscription(
                 msg_type, topic, self._writer_for(topic), subscription_qos(offers, self.queue_depth), raw=True
             )
@@ -110,19 +125,23 @@ class TopicRecorder:
         self._refused.add(topic)
         self.node.get_logger().warn(f"not recording {topic}: {reason}")
 
-    def _writer_for(self, topic: str):
-        write_raw = self.bag.write_raw
+    @staticmethod
+    def _offers(offers) -> List[QosProfile]:
+        return [QosProfile.from_any(offer) for offer in offers]
+
+    def _writer_for(self, topic: str, declare_type: Optional[str] = None):
+        """The callback of one topic; with ``declare_type``, it declares the channel on its first message."""
+        bag = self.bag
         clock = self.node.get_clock()
-        on_message = self.on_message
+        accept = self.accept
+        log_time = self.log_time
+        pending = [declare_type] if declare_type else []
 
         def record(raw: bytes):
-            time_ns = clock.now().nanoseconds
-            write_raw(topic, raw, time_ns)
-            if on_message is not None:
-                on_message(topic, raw, time_ns)
+            if accept is None or accept(topic, raw):
+                if pending:
+                    offers = [info.qos_profile for info in self.node.get_publishers_info_by_topic(topic)]
+                    bag.add_topic(topic, pending.pop(), qos=self._offers(offers))
+                bag.write_raw(topic, raw, clock.now().nanoseconds if log_time is None else log_time(topic, raw))
 
         return record
-
-    def missing(self) -> List[str]:
-        """Named topics not subscribed yet (none when recording all)."""
-        return [t for t in self.topics or () if t not in self.subscriptions]

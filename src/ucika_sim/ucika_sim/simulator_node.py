@@ -73,6 +73,8 @@ OPTION_DESCRIPTIONS = {
     "tail_model": f"{' or '.join(TAIL_MODELS)}: the tail follows its command, or is driven by the DC gearmotor's servo",
 }
 
+#: Lock-stepped, the current /clock is published again after this long without a tail sample [s, wall].
+LOCKSTEP_CLOCK_REPEAT_S = 0.05
 #: State topics: reliable, a short queue; subscribers that fall behind want the latest state.
 STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: Tail commands: reliable so that no command of a lock-stepped run is lost.
@@ -163,17 +165,21 @@ class SimulatorNode(StrictParameters, Node):
             max_workers=self._episode_worker_count(), thread_name_prefix="episodes", initializer=_lower_thread_priority
         )
 
-        self.pose_pub = self.create_publisher(PoseStamped, "pose", STATE_QOS)
-        self.twist_pub = self.create_publisher(TwistStamped, "twist", STATE_QOS)
-        self.odom_pub = self.create_publisher(Odometry, "odom", STATE_QOS)
-        self.wrench_pub = self.create_publisher(WrenchStamped, "fin_wrench", STATE_QOS)
+        # A deeper history lets a reliable subscriber that falls behind (a recorder) catch up losslessly.
+        depth = self.get_parameter("publisher_depth").value
+        state_qos = QoSProfile(depth=max(depth, STATE_QOS.depth), reliability=STATE_QOS.reliability)
+        clock_qos = QoSProfile(depth=max(depth, CLOCK_QOS.depth), reliability=CLOCK_QOS.reliability)
+        self.pose_pub = self.create_publisher(PoseStamped, "pose", state_qos)
+        self.twist_pub = self.create_publisher(TwistStamped, "twist", state_qos)
+        self.odom_pub = self.create_publisher(Odometry, "odom", state_qos)
+        self.wrench_pub = self.create_publisher(WrenchStamped, "fin_wrench", state_qos)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.clock_pub = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.simulated else None
+        self.clock_pub = self.create_publisher(ClockMsg, "/clock", clock_qos) if self.simulated else None
         if self.tail_source == "command":
             # The simulator reports the tail joint as a real encoder would.
-            self.joint_pub = self.create_publisher(JointState, "joint_states", STATE_QOS)
+            self.joint_pub = self.create_publisher(JointState, "joint_states", state_qos)
             # What a real motor driver reports; meaningful with the motor-driven tail.
-            self.motor_pub = self.create_publisher(MotorState, "motor_state", STATE_QOS)
+            self.motor_pub = self.create_publisher(MotorState, "motor_state", state_qos)
             self.tail_sub = self.create_subscription(TailCommand, "tail_command", self._on_tail_command, COMMAND_QOS)
         else:
             # The motor driver publishes the joint state; the simulator only listens.
@@ -309,6 +315,11 @@ class SimulatorNode(StrictParameters, Node):
             ParameterDescriptor(description="simulated mode: advance only once a tail sample stamped at the current time has arrived"),
         )
         self.declare("lockstep_timeout_s", 1.0, float_descriptor("lockstep: longest wait for a tail sample [s, wall time]", 0.001, 60.0))
+        self.declare(
+            "publisher_depth",
+            10,
+            int_descriptor("history depth of the state and /clock publishers (a slow reliable subscriber loses nothing until this far behind)", 1, 100000, read_only=True),
+        )
         self.declare(
             "tail_source",
             "command",
@@ -467,6 +478,10 @@ class SimulatorNode(StrictParameters, Node):
             return
         period = 1.0 / self.get_parameter("publish_rate_hz").value
         if self.get_parameter("lockstep").value and not self._lockstep_ready():
+            waiting = self._lockstep_waiting_since
+            if waiting is not None and time.monotonic() - waiting > LOCKSTEP_CLOCK_REPEAT_S:
+                # A tail that subscribed after this /clock went out would wait for it forever: say it again.
+                self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_time(self.sim.time_s)))
             return
         self._advance(self.sim.time_s + period)
         self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_time(self.sim.time_s)))
@@ -481,10 +496,14 @@ class SimulatorNode(StrictParameters, Node):
         if sample is not None and sample[0] >= self.sim.time_s - 1e-9:
             self._lockstep_waiting_since = None
             return True
-        if sample is None and self.sim.time_s == 0.0 and self.tail_sub.get_publisher_count() > 0:
-            # The tail's publisher is up and waits for /clock to move: the first step goes without a sample.
+        if sample is None and self.sim.time_s == 0.0:
+            # The run starts once the tail's publisher is up (it waits for /clock to move, so the
+            # first step goes without a sample); until then nothing moves, however long it takes.
             self._lockstep_waiting_since = None
-            return True
+            if self.tail_sub.get_publisher_count() > 0:
+                return True
+            self.get_logger().info(f"lockstep: waiting for a publisher on {self.tail_sub.topic_name} to start", throttle_duration_sec=5.0)
+            return False
         wall = time.monotonic()
         if self._lockstep_waiting_since is None:
             self._lockstep_waiting_since = wall
