@@ -19,6 +19,7 @@ import time
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -40,17 +41,17 @@ class RecorderNode(StrictParameters, Node):
 
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
-        self.declare_parameter("output", "", ParameterDescriptor(description="bag folder to create ('' = rosbag2_<date>-<time>)", read_only=True))
+        self.declare("output", "", ParameterDescriptor(description="bag folder to create ('' = rosbag2_<date>-<time>)", read_only=True))
         self.declare_parameter(
             "topics",
             Parameter.Type.STRING_ARRAY,
             ParameterDescriptor(description="topics to record (unset or empty: every topic that is not hidden)", read_only=True),
         )
-        self.declare_parameter("exclude", "", ParameterDescriptor(description="regular expression of topics not to record", read_only=True))
-        self.declare_parameter("include_hidden", False, ParameterDescriptor(description="with all topics, also hidden ones (/_...)", read_only=True))
-        self.declare_parameter("discovery_period_s", 0.1, float_descriptor("the graph is polled for new topics this often [s]", 0.01, 60.0, read_only=True))
-        self.declare_parameter("flush_period_s", 1.0, float_descriptor("the bag is flushed to disk this often [s]", 0.01, 3600.0, read_only=True))
-        self.declare_parameter("queue_depth", DEFAULT_QUEUE_DEPTH, int_descriptor("reader queue per topic [messages]", 1, 100000, read_only=True))
+        self.declare("exclude", "", ParameterDescriptor(description="regular expression of topics not to record", read_only=True))
+        self.declare("include_hidden", False, ParameterDescriptor(description="with all topics, also hidden ones (/_...)", read_only=True))
+        self.declare("discovery_period_s", 0.1, float_descriptor("the graph is polled for new topics this often [s]", 0.01, 60.0, read_only=True))
+        self.declare("flush_period_s", 1.0, float_descriptor("the bag is flushed to disk this often [s]", 0.01, 3600.0, read_only=True))
+        self.declare("queue_depth", DEFAULT_QUEUE_DEPTH, int_descriptor("reader queue per topic [messages]", 1, 100000, read_only=True))
         output = self.get_parameter("output").value or default_bag_name()
         try:
             topics = list(self.get_parameter("topics").value) or None
@@ -73,7 +74,8 @@ class RecorderNode(StrictParameters, Node):
             self.bag.close()
             raise NodeStartupError("recorder", str(error)) from None
         self._discover()
-        self.create_timer(self.get_parameter("discovery_period_s").value, self._discover)
+        # On steady time: with use_sim_time, a paused /clock must not stop the discovery of topics.
+        self.create_timer(self.get_parameter("discovery_period_s").value, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
         what = ", ".join(topics) if topics else "every topic"
         self.get_logger().info(f"recording {what} into {self.bag.folder}")
 
