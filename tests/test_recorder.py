@@ -116,8 +116,11 @@ def test_the_replay_bag_holds_every_step_and_clock_on_simulated_time(tmp_path):
     result = replay(run, timeout_s=120.0)
     info = bag_info(result["bag"])
     counts = {t["name"]: t["message_count"] for t in info["topics"]}
-    topics = ["/clock", "/replay/pose", "/replay/twist", "/replay/odom", "/replay/fin_wrench", "/replay/joint_states", "/replay/tail_command"]
+    topics = ["/clock", "/replay/pose", "/replay/twist", "/replay/odom", "/replay/fin_wrench", "/replay/joint_states"]
     assert {name: counts.get(name) for name in topics} == {name: steps for name in topics}, counts
+    # A command for every step (the driver may also have sent one for t = 0 before the first step).
+    commands = {round(m.message.header.stamp.sec * 1e9 + m.message.header.stamp.nanosec) for m in read_bag(result["bag"], topics=["/replay/tail_command"])}
+    assert counts["/replay/tail_command"] == len(commands) and commands - {0} == {5_000_000 * k for k in range(1, steps + 1)}
     for topic in info["topics"]:
         (offered,) = topic["offered_qos_profiles"]  # the publisher's offer, as discovered
         assert offered["reliability"] == "reliable" and offered["history"] == "unknown", topic
