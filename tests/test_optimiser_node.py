@@ -133,14 +133,16 @@ def read_topic(bag_folder, topic):
 
 @pytest.mark.timeout(180)
 def test_resuming_a_finished_run_keeps_one_best_trajectory(probe, ros_processes, tmp_path):
-    start_worker(ros_processes, probe, "/w1")
+    start_worker(ros_processes, probe, "/wfinished")  # its own namespace: no other test's worker answers for it
     run = tmp_path / "run"
     budget = ("-p", "n_particles:=4", "-p", "n_iterations:=5")
     first = ros_processes.run("ucika_optimiser", "optimiser", *optimiser_args(run, *budget))
     assert wait_exit(first, 120) == 0, process_log(first)
     before = topic_counts(run / "bag")
     assert before["/best/pose"] == 1501 and before["/optimiser/swarm"] == 5
-    resumed = ros_processes.run("ucika_optimiser", "optimiser", "--ros-args", "-p", f"resume:={run}", "-p", "progress_bar:=false")
+    resumed = ros_processes.run(
+        "ucika_optimiser", "optimiser", "--ros-args", "-p", f"resume:={run}", "-p", "progress_bar:=false", "-p", "worker_wait_s:=20.0"
+    )
     assert wait_exit(resumed, 120) == 0, process_log(resumed)
     after = topic_counts(run / "bag")
     assert len(list((run / "bag").glob("*.mcap"))) == 2
