@@ -12,7 +12,9 @@ domain, and prints:
 3. the wall time of a RunEpisode call for a 30 s episode against evaluating
    the same design in-process, and the overhead;
 4. the /pose rate at 50 Hz while 4 clients call run_episode_batch (64
-   designs of 30 s each) back to back, and its longest gap.
+   designs of 30 s each) back to back, and its longest gap;
+5. with ``--only-visuals``: the lock-stepped real-time factor at 200 Hz with
+   the fish drawn (TF every state, markers) and without, side by side.
 """
 
 from __future__ import annotations
@@ -80,7 +82,15 @@ def measure_rate(node, rate_hz, seconds):
     return rate, stamp_jitter, arrival_jitter
 
 
-def measure_real_time_factor(node, simulated_s):
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process, all its threads [s] (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as stat:
+        fields = stat.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def measure_real_time_factor(node, simulated_s, *simulator_args, driver_rate_hz=100.0):
+    """(real-time factor, simulator CPU seconds per simulated second) of a lock-stepped swim."""
     import rclpy
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -90,17 +100,20 @@ def measure_real_time_factor(node, simulated_s):
     def on_pose(msg):
         latest[0] = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
-    simulator = processes.start("ucika_sim", "simulator", "--ros-args", "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true")
+    simulator = processes.start(
+        "ucika_sim", "simulator", "--ros-args", "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true", *simulator_args
+    )
     subscription = node.create_subscription(PoseStamped, "/pose", on_pose, QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
     time.sleep(3.0)  # let the simulator load its kernels before the clock starts
-    driver = processes.start("ucika_sim", "tail_driver", "--ros-args", "-p", "use_sim_time:=true")
+    driver = processes.start("ucika_sim", "tail_driver", "--ros-args", "-p", "use_sim_time:=true", "-p", f"publish_rate_hz:={driver_rate_hz!r}")
     try:
         while latest[0] < 1.0:
             rclpy.spin_once(node, timeout_sec=0.01)
-        wall0, sim0 = time.monotonic(), latest[0]
+        wall0, sim0, cpu0 = time.monotonic(), latest[0], cpu_seconds(simulator.pid)
         while latest[0] < sim0 + simulated_s:
             rclpy.spin_once(node, timeout_sec=0.01)
-        return (latest[0] - sim0) / (time.monotonic() - wall0)
+        simulated = latest[0] - sim0
+        return simulated / (time.monotonic() - wall0), (cpu_seconds(simulator.pid) - cpu0) / simulated
     finally:
         node.destroy_subscription(subscription)
         stop(simulator, driver)
@@ -209,10 +222,32 @@ def report_rate_under_load(node, seconds):
     )
 
 
+def report_visuals_cost(node, simulated_s, rounds=3):
+    """Lock-stepped real-time factor at the replay's rates (simulator 200 Hz, tail driver 400 Hz) with the fish drawn (/tf every state, markers at 10 Hz) and
+    without (publish_tf:=false, marker_rate_hz:=0), runs alternated so that both see the same machine."""
+    rate = ("-p", "publish_rate_hz:=200.0")
+    runs = {"drawn": [], "not drawn": []}
+    for _ in range(rounds):
+        runs["drawn"].append(measure_real_time_factor(node, simulated_s, *rate, driver_rate_hz=400.0))
+        runs["not drawn"].append(
+            measure_real_time_factor(node, simulated_s, *rate, "-p", "publish_tf:=false", "-p", "marker_rate_hz:=0.0", driver_rate_hz=400.0)
+        )
+    # The simulator's CPU time per simulated second is what drawing costs; the wall-clock factor also
+    # carries whatever else the machine runs.
+    for name, values in runs.items():
+        factors, cpus = zip(*values)
+        print(
+            f"lock-stepped at 200 Hz, fish {name}: simulator CPU median {statistics.median(cpus) * 1000:.0f} ms per simulated s "
+            f"(runs: {', '.join(f'{c * 1000:.0f}' for c in cpus)}); real-time factor median {statistics.median(factors):.2f} "
+            f"(runs: {', '.join(f'{f:.2f}' for f in factors)})"
+        )
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=10.0, help="measurement window per rate")
     parser.add_argument("--only-load", action="store_true", help="measure only the live rate under episode load (4.)")
+    parser.add_argument("--only-visuals", action="store_true", help="measure only the cost of drawing the fish (TF, markers) in a lock-stepped swim")
     args = parser.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", "42")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -225,6 +260,9 @@ def main():
         if args.only_load:
             report_rate_under_load(node, args.seconds)
             return 0
+        if args.only_visuals:
+            report_visuals_cost(node, simulated_s=20.0)
+            return 0
         floor = sleep_floor(0.02, args.seconds)
         print(f"machine floor: a time.sleep(20 ms) loop wakes late by p50/p99 {floor[0]:.3f}/{floor[1]:.3f} ms")
         for rate_hz in (50.0, 200.0):
@@ -233,7 +271,7 @@ def main():
                 f"/pose at {rate_hz:.0f} Hz: achieved {rate:.3f} Hz ({(rate / rate_hz - 1) * 100:+.3f}%); jitter p50/p99 "
                 f"{stamp_jitter[0]:.3f}/{stamp_jitter[1]:.3f} ms (stamps), {arrival_jitter[0]:.3f}/{arrival_jitter[1]:.3f} ms (arrival)"
             )
-        factor = measure_real_time_factor(node, simulated_s=30.0)
+        factor, _ = measure_real_time_factor(node, simulated_s=30.0)
         print(f"as fast as possible, lock-stepped with the tail driver (50 Hz steps): real-time factor {factor:.1f}")
         call, local, empty = measure_episode_overhead(node, repeats=50)
         print(

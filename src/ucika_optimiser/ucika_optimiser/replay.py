@@ -2,7 +2,8 @@
 
 Starts a ``simulator`` and a ``tail_driver`` for the best design (from the
 run's summary.json) in their own namespace, as ``ros2 run`` would, and records
-their topics into ``RUN_FOLDER/replay`` (an MCAP bag; ``replay_2`` and so on for later replays) until the episode's
+their topics (the fish drawn too: ``/tf``, ``/tf_static``, ``robot_description``,
+``markers``) into ``RUN_FOLDER/replay`` (an MCAP bag; ``replay_2`` and so on for later replays) until the episode's
 duration has passed on the simulator's clock. By default the pair runs on
 simulated time, lock-stepped and as fast as possible; ``--real-time`` swims
 in real time instead. The exact bytes of every message are recorded
@@ -26,6 +27,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import SetBool
+from ucika_sim import visual_topics as vt
 from ucika_sim.bag import BagWriter
 from ucika_sim.design import DESIGN_FIELDS
 from ucika_sim.node_runner import events_executor
@@ -47,7 +49,15 @@ TOPICS = {
     "fin_wrench": "geometry_msgs/msg/WrenchStamped",
     "tail_command": "ucika_msgs/msg/TailCommand",
     "motor_state": "ucika_msgs/msg/MotorState",
+    vt.DESCRIPTION_TOPIC: "std_msgs/msg/String",
+    vt.MARKERS_TOPIC: "visualization_msgs/msg/MarkerArray",
+    vt.TF_TOPIC: "tf2_msgs/msg/TFMessage",
+    vt.TF_STATIC_TOPIC: "tf2_msgs/msg/TFMessage",
 }
+#: Topics whose messages start with their own stamp (a Header): the swim's time, read from the bytes.
+STAMPED = ("pose", "twist", "odom", "joint_states", "fin_wrench", "tail_command", "motor_state")
+#: Latched topics are subscribed transient local, so their one message is kept whoever comes first.
+LATCHED = (vt.DESCRIPTION_TOPIC, vt.TF_STATIC_TOPIC)
 
 
 def header_stamp_ns(raw: bytes) -> int:
@@ -73,20 +83,34 @@ class ReplayRecorder(Node):
         self.last_stamp_s = {}  # topic: newest stamp recorded
         self.samples = []  # (stamp_s, x) of the poses
         self.recorder = None
+        self.clock_ns = 0  # the newest /clock: the log time of what carries no stamp of its own
         if bag is not None:
             # Subscribed before the replayed nodes start, so their first messages are recorded too.
-            known = {f"{namespace}/{name}": type_name for name, type_name in TOPICS.items()}
+            def resolved(name):
+                return name if name.startswith("/") else f"{namespace}/{name}"  # /tf and /tf_static are global
+
+            known = {resolved(name): type_name for name, type_name in TOPICS.items()}
             known["/clock"] = "rosgraph_msgs/msg/Clock"
+            self.stamped = {resolved(name) for name in STAMPED} | {"/clock"}
             self.recorder = TopicRecorder(
-                self, bag, list(known), accept=self._accept, known_types=known, log_time=lambda _topic, raw: header_stamp_ns(raw)
+                self, bag, list(known), accept=self._accept, known_types=known, log_time=self._log_time,
+                request_qos={resolved(name): vt.LATCHED_QOS for name in LATCHED},
             )
         else:
+            self.stamped = {self.pose_topic}
             self.create_subscription(PoseStamped, self.pose_topic, lambda raw: self._accept(self.pose_topic, raw), 1000, raw=True)
 
+    def _log_time(self, topic: str, raw: bytes) -> int:
+        return header_stamp_ns(raw) if topic in self.stamped else self.clock_ns
+
     def _accept(self, topic: str, raw: bytes) -> bool:
+        if topic not in self.stamped:  # the fish drawn: kept while the episode lasts
+            return self.clock_ns * 1e-9 <= self.keep_until_s
         stamp = header_stamp_ns(raw) * 1e-9
         if stamp > self.keep_until_s or (topic == "/clock" and stamp <= self.last_stamp_s.get(topic, -1.0)):
             return False  # past the episode, or a /clock said again while the simulator waits for the tail
+        if topic == "/clock":
+            self.clock_ns = header_stamp_ns(raw)
         self.last_stamp_s[topic] = max(stamp, self.last_stamp_s.get(topic, stamp))
         if topic == self.pose_topic:
             pose = deserialize_message(raw, PoseStamped)

@@ -54,7 +54,8 @@ class TopicRecorder:
     appear later. ``known_types`` (topic: ``pkg/msg/Type``) are subscribed at
     once, before any publisher exists, so nothing their publishers send first
     is missed; their channels are declared at the first message, with the
-    offers of the publishers then. ``accept(topic, raw)``, if given, sees each message first and
+    offers of the publishers then, requested reliable (or as ``request_qos``
+    says: transient local for a latched topic). ``accept(topic, raw)``, if given, sees each message first and
     says whether it is written (the replay keeps what is stamped within its
     episode, and follows the swim on it); ``log_time(topic, raw)``, if given,
     is its log time [ns] instead of the node's clock (the replay logs each
@@ -72,6 +73,7 @@ class TopicRecorder:
         accept: Optional[Callable[[str, bytes], bool]] = None,
         known_types: Optional[Dict[str, str]] = None,
         log_time: Optional[Callable[[str, bytes], int]] = None,
+        request_qos: Optional[Dict[str, QoSProfile]] = None,
     ):
         self.node = node
         self.bag = bag
@@ -85,7 +87,7 @@ class TopicRecorder:
         self._refused: set = set()
         for topic, type_name in (known_types or {}).items():
             topic = node.resolve_topic_name(topic)
-            request = QoSProfile(depth=self.queue_depth, reliability=ReliabilityPolicy.RELIABLE)
+            request = (request_qos or {}).get(topic, QoSProfile(depth=self.queue_depth, reliability=ReliabilityPolicy.RELIABLE))
             self.subscriptions[topic] = node.create_subscription(
                 message_class(type_name), topic, self._writer_for(topic, type_name), request, raw=True
             )
