@@ -17,7 +17,7 @@ from ucika_sim.episode import EpisodeSettings
 from ucika_sim.model_options import PHYSICAL
 
 from ucika_optimiser import bag_cli, bag_tables
-from ucika_optimiser.bag import BagWriter, read_bag
+from ucika_sim.bag import BagWriter, read_bag
 
 # ------------------------------------------------------------------ the estimators
 

@@ -23,7 +23,7 @@ import yaml
 from std_msgs.msg import String
 
 from ucika_msgs.msg import EpisodeOutcome
-from ucika_optimiser import bag
+from ucika_sim import bag
 
 from fault_helpers import fill, mounted_tmpfs, new_tally, remount, snapshot, summary_fixture
 

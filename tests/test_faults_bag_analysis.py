@@ -9,7 +9,7 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
 from ucika_optimiser import bag_cli
-from ucika_optimiser.bag import BagWriter
+from ucika_sim.bag import BagWriter
 
 
 def cli(argv, capsys):

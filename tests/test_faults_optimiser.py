@@ -103,7 +103,7 @@ def judge_recovery(ok: bool, lost: bool = False):
 @pytest.fixture(scope='module')
 def finished_run(worker, tmp_path_factory):
     """A finished paper run (5 particles x 8 iterations) and the episodes of its bag."""
-    from ucika_optimiser.bag import read_bag
+    from ucika_sim.bag import read_bag
 
     run = tmp_path_factory.mktemp('base') / 'run'
     code, output, _ = optimiser('-p', f'run_folder:={run}', *EPISODE, '-p', 'n_iterations:=8',
@@ -115,7 +115,7 @@ def finished_run(worker, tmp_path_factory):
 
 def rewrite_bag(folder: Path, index: int, **fields):
     """The bag rewritten through BagWriter (valid CRCs, a true footer) with the fields of episode ``index`` (1-based) set."""
-    from ucika_optimiser.bag import BagWriter, read_bag
+    from ucika_sim.bag import BagWriter, read_bag
 
     messages = list(read_bag(folder, decode='ros'))
     shutil.rmtree(folder)
@@ -230,7 +230,7 @@ def test_a_resume_on_a_read_only_mount_stops_before_waiting_and_keeps_the_run(fi
 
 @pytest.mark.timeout(600)
 def test_a_full_disk_mid_run_ends_in_one_line_and_the_run_resumes_to_the_true_result(worker, tmp_path):
-    from ucika_optimiser.bag import read_bag
+    from ucika_sim.bag import read_bag
     from ucika_optimiser.pso import PSOSettings
     from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation
     from ucika_sim.episode import EpisodeSettings

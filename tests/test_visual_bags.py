@@ -108,7 +108,7 @@ def test_a_replay_bag_of_a_live_swim_draws_the_fish(tmp_path):
 
 def test_a_run_bag_draws_the_best_trajectory(tmp_path):
     from ucika_optimiser import ros_records as rr
-    from ucika_optimiser.bag import BagWriter
+    from ucika_sim.bag import BagWriter
     from ucika_sim.batch import simulate_trajectory
     from ucika_sim.episode import EpisodeSettings
     from ucika_sim.ros_conversions import trajectory_msg

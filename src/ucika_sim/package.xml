@@ -19,6 +19,8 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ucika_msgs</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- the bag code (ucika_sim.bag) uses mcap and mcap-ros2-support, which have no rosdep keys: they come from pip (requirements.txt). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <!-- numba comes from pip (requirements.txt), not rosdep: rosdistro's python3-numba

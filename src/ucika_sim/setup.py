@@ -25,6 +25,8 @@ setup(
         'console_scripts': [
             'simulator = ucika_sim.simulator_node:main',
             'tail_driver = ucika_sim.tail_driver_node:main',
+            'recorder = ucika_sim.recorder_node:main',
+            'ucika-record = ucika_sim.recorder_node:record_main',
             'foxglove_bridge = ucika_sim.foxglove_bridge_node:main',
             'ucika-evaluate = ucika_sim.evaluate_cli:main',
             'ucika-figures = ucika_sim.figures_cli:main',

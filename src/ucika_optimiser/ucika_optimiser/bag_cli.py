@@ -19,7 +19,7 @@ import re
 import sys
 
 # The only import of the project's bag code: reading, info and recovery.
-from ucika_optimiser import bag
+from ucika_sim import bag
 
 from . import bag_analyse, bag_plots, bag_tables
 

@@ -31,6 +31,7 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from ucika_msgs.msg import OptimiserProgress, ParetoFront, SwarmState
 from ucika_msgs.srv import RunEpisode, RunEpisodeBatch
+from ucika_sim.bag import BagTruncatedError, BagWriter, drop_topics, read_bag, recover_bag
 from visualization_msgs.msg import MarkerArray
 from ucika_sim import ros_conversions as conv
 from ucika_sim import visual_topics as vt
@@ -42,7 +43,6 @@ from ucika_sim.model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, S
 
 from . import report
 from . import ros_records as rr
-from .bag import BagTruncatedError, BagWriter, read_bag, recover_bag
 from .disk import check_writable, describe
 from .dispatch import WorkerPool
 from .pso import BOUNDARY_MODES, PSOSettings
@@ -464,7 +464,15 @@ class OptimiserNode(Node):
             + f" in {folder}: {budget.n_particles} particles x {budget.n_iterations} iterations, seed {budget.seed}, "
             f"workers {', '.join(workers)}" + (f", {len(recorded)} episodes reused from the bag{checked}" if recorded else "")
         )
+        if resuming and bag_folder.exists():
+            # The resumed run goes through every iteration again and records them and the best
+            # trajectory anew: the killed run's copies (a trajectory perhaps cut short) go first.
+            drop_topics(bag_folder, rr.REWRITTEN_ON_RESUME)
         bag = self._bag = BagWriter(bag_folder, flush_period_s=self.value("flush_period_s"), resume=resuming and bag_folder.exists())
+        # Topics the node also publishes are recorded with the QoS it offers them with.
+        live = [(rr.PROGRESS_TOPIC, self.progress_pub), (rr.FRONT_TOPIC, self.front_pub) if pareto else (rr.SWARM_TOPIC, self.swarm_pub)]
+        for topic, publisher in live:
+            bag.add_topic(topic, publisher.msg_type, qos=publisher.qos_profile)
         if not resuming:
             bag.write(rr.SETTINGS_TOPIC, String(data=loaded.to_json()), time.time_ns())
         if pareto:

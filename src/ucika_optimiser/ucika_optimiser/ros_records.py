@@ -168,6 +168,11 @@ def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(
 
 
 FRONT_TOPIC = "/optimiser/front"
+#: What a resumed run records again in full: every iteration, the best trajectory.
+REWRITTEN_ON_RESUME = (
+    SWARM_TOPIC, PROGRESS_TOPIC, FRONT_TOPIC, BEST_POSE_TOPIC, BEST_TWIST_TOPIC, BEST_JOINT_TOPIC, BEST_WRENCH_TOPIC,
+    TF_TOPIC, TF_STATIC_TOPIC, BEST_DESCRIPTION_TOPIC, BEST_MARKERS_TOPIC,
+)
 
 
 def front_msg(iteration: int, front_designs, front_values, objectives, directions, stamp) -> ParetoFront:

@@ -28,6 +28,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from .bag import message_definition
 from .node_runner import NodeStartupError, run_node
 from .parameters import StrictParameters
 
@@ -68,18 +69,6 @@ PARAMETERS = [
         "how often the ROS graph is searched for topics not yet forwarded [s]",
         floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0)])),
 ]
-
-
-def message_definition(type_name: str) -> tuple[str, str]:
-    """``(schema encoding, full text)`` of a ROS message type, as rosbag2 puts it in an MCAP schema.
-
-    ``('ros2msg', text)`` or ``('ros2idl', text)``; ``('unknown', '')`` when no
-    definition is installed.
-    """
-    # The bag code is moving to a home both packages share; this line follows it.
-    from ucika_optimiser.bag import message_definition as definition
-
-    return definition(type_name)
 
 
 def message_class(type_name: str):

@@ -81,6 +81,8 @@ OPTION_DESCRIPTIONS = {
     "tail_model": f"{' or '.join(TAIL_MODELS)}: the tail follows its command, or is driven by the DC gearmotor's servo",
 }
 
+#: Lock-stepped, the current /clock is published again after this long without a tail sample [s, wall].
+LOCKSTEP_CLOCK_REPEAT_S = 0.05
 #: State topics: reliable, a short queue; subscribers that fall behind want the latest state.
 STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: Samples per second of the fin tip's trail: about 17 a cycle of the fastest tail in the bounds
@@ -174,23 +176,27 @@ class SimulatorNode(StrictParameters, Node):
             max_workers=self._episode_worker_count(), thread_name_prefix="episodes", initializer=_lower_thread_priority
         )
 
-        self.pose_pub = self.create_publisher(PoseStamped, "pose", STATE_QOS)
-        self.twist_pub = self.create_publisher(TwistStamped, "twist", STATE_QOS)
-        self.odom_pub = self.create_publisher(Odometry, "odom", STATE_QOS)
-        self.wrench_pub = self.create_publisher(WrenchStamped, "fin_wrench", STATE_QOS)
+        # A deeper history lets a reliable subscriber that falls behind (a recorder) catch up losslessly.
+        depth = self.get_parameter("publisher_depth").value
+        state_qos = QoSProfile(depth=max(depth, STATE_QOS.depth), reliability=STATE_QOS.reliability)
+        clock_qos = QoSProfile(depth=max(depth, CLOCK_QOS.depth), reliability=CLOCK_QOS.reliability)
+        self.pose_pub = self.create_publisher(PoseStamped, "pose", state_qos)
+        self.twist_pub = self.create_publisher(TwistStamped, "twist", state_qos)
+        self.odom_pub = self.create_publisher(Odometry, "odom", state_qos)
+        self.wrench_pub = self.create_publisher(WrenchStamped, "fin_wrench", state_qos)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.clock_pub = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.simulated else None
+        self.clock_pub = self.create_publisher(ClockMsg, "/clock", clock_qos) if self.simulated else None
         if self.tail_source == "command":
             # The simulator reports the tail joint as a real encoder would.
-            self.joint_pub = self.create_publisher(JointState, "joint_states", STATE_QOS)
+            self.joint_pub = self.create_publisher(JointState, "joint_states", state_qos)
             # What a real motor driver reports; meaningful with the motor-driven tail.
-            self.motor_pub = self.create_publisher(MotorState, "motor_state", STATE_QOS)
-            self.create_subscription(TailCommand, "tail_command", self._on_tail_command, COMMAND_QOS)
+            self.motor_pub = self.create_publisher(MotorState, "motor_state", state_qos)
+            self.tail_sub = self.create_subscription(TailCommand, "tail_command", self._on_tail_command, COMMAND_QOS)
         else:
             # The motor driver publishes the joint state; the simulator only listens.
             self.joint_pub = None
             self.motor_pub = None
-            self.create_subscription(JointState, "measured_joint_states", self._on_joint_state, COMMAND_QOS)
+            self.tail_sub = self.create_subscription(JointState, "measured_joint_states", self._on_joint_state, COMMAND_QOS)
 
         # The fish for RViz and Foxglove: its TF tree, its URDF and markers.
         self.tf_pub = self.create_publisher(TFMessage, vt.TF_TOPIC, vt.TF_QOS)
@@ -331,6 +337,11 @@ class SimulatorNode(StrictParameters, Node):
         )
         self.declare("lockstep_timeout_s", 1.0, float_descriptor("lockstep: longest wait for a tail sample [s, wall time]", 0.001, 60.0))
         self.declare(
+            "publisher_depth",
+            10,
+            int_descriptor("history depth of the state and /clock publishers (a slow reliable subscriber loses nothing until this far behind)", 1, 100000, read_only=True),
+        )
+        self.declare(
             "tail_source",
             "command",
             ParameterDescriptor(
@@ -442,7 +453,7 @@ class SimulatorNode(StrictParameters, Node):
             self.sim.max_body_speed_mps = self.get_parameter("max_body_speed_mps").value
         if "initial_speed_mps" in names:
             self.sim.initial_speed_mps = self.get_parameter("initial_speed_mps").value
-        if names & {"publish_rate_hz", "real_time_factor"}:
+        if names & {"publish_rate_hz", "real_time_factor", "lockstep", "lockstep_timeout_s"}:
             self.publish_grid.restart()
             self._make_loop_timer()
         if names & {"odom_frame", "base_frame", "tail_joint_name"}:
@@ -475,6 +486,11 @@ class SimulatorNode(StrictParameters, Node):
         if self.simulated:
             factor = self.get_parameter("real_time_factor").value
             wall_period = period / factor if factor > 0 else 0.0
+            if self._stepped_by_samples():
+                # Each arriving sample steps the simulation (see _on_tail_command); the
+                # timer only starts the run and ends a wait that timed out, instead of
+                # polling flat out on a core the tail driver and a recorder need.
+                wall_period = min(0.01, self.get_parameter("lockstep_timeout_s").value)
             self.loop_timer = self.create_timer(wall_period, self._simulated_tick, clock=self._steady_clock)
         else:
             self.loop_timer = self.create_timer(period, self._real_time_tick)
@@ -501,16 +517,32 @@ class SimulatorNode(StrictParameters, Node):
             return
         period = 1.0 / self.get_parameter("publish_rate_hz").value
         if self.get_parameter("lockstep").value and not self._lockstep_ready():
+            waiting = self._lockstep_waiting_since
+            if waiting is not None and time.monotonic() - waiting > LOCKSTEP_CLOCK_REPEAT_S:
+                # A tail that subscribed after this /clock went out would wait for it forever: say it again.
+                self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_time(self.sim.time_s)))
             return
         self._advance(self.sim.time_s + period)
         self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_time(self.sim.time_s)))
         self._publish_state(self.sim.time_s)
+
+    def _stepped_by_samples(self) -> bool:
+        """Lock-stepped as fast as possible: the tail samples set the pace."""
+        return self.simulated and self.get_parameter("lockstep").value and self.get_parameter("real_time_factor").value == 0.0
 
     def _lockstep_ready(self) -> bool:
         sample = self.tail_input.sample
         if sample is not None and sample[0] >= self.sim.time_s - 1e-9:
             self._lockstep_waiting_since = None
             return True
+        if sample is None and self.sim.time_s == 0.0:
+            # The run starts once the tail's publisher is up (it waits for /clock to move, so the
+            # first step goes without a sample); until then nothing moves, however long it takes.
+            self._lockstep_waiting_since = None
+            if self.tail_sub.get_publisher_count() > 0:
+                return True
+            self.get_logger().info(f"lockstep: waiting for a publisher on {self.tail_sub.topic_name} to start", throttle_duration_sec=5.0)
+            return False
         wall = time.monotonic()
         if self._lockstep_waiting_since is None:
             self._lockstep_waiting_since = wall
@@ -564,6 +596,8 @@ class SimulatorNode(StrictParameters, Node):
             conv.time_to_seconds(msg.header.stamp), msg.angle_rad, msg.velocity_rad_s, msg.acceleration_rad_s2, now
         )
         self._take_sample(reason, "tail command")
+        if self._stepped_by_samples():
+            self._simulated_tick()
 
     def _on_joint_state(self, msg: JointState):
         reason = self.tail_input.check_frame_id(msg.header.frame_id)
@@ -584,6 +618,8 @@ class SimulatorNode(StrictParameters, Node):
             self._advance(now)
         reason = self.tail_input.offer_measurement(conv.time_to_seconds(msg.header.stamp), msg.position[index], velocity, now)
         self._take_sample(reason, "joint state")
+        if self._stepped_by_samples():
+            self._simulated_tick()
 
     def _make_state_messages(self):
         """The state messages, built once and updated in place each tick (building an
