@@ -1,5 +1,5 @@
 """Every bag the project writes draws the fish: /tf, /tf_static, the URDF and markers, read back by an
-independent reader (mcap + mcap_ros2, which decodes from the schemas in the bag) and checked against the
+independent reader (mcap + mcap_ros2, which decodes from the schemas in the bag; rosbags reads them too) and checked against the
 pose and joint topics of the same bag."""
 
 import json
@@ -34,6 +34,31 @@ def read_bag_independently(folder):
                 messages.setdefault(channel.topic, []).append(decoded)
                 channels[channel.topic] = channel
     return messages, channels
+
+
+def read_bag_with_rosbags(folder):
+    """{topic: [decoded message, ...]} of a bag folder through rosbags, a second independent reader
+    (it reads metadata.yaml and decodes with the definitions stored in the bag)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    messages = {}
+    with AnyReader([folder], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for connection, _, raw in reader.messages():
+            messages.setdefault(connection.topic, []).append(reader.deserialize(raw, connection.msgtype))
+    return messages
+
+
+def check_rosbags_agrees(folder, messages, topics):
+    """rosbags reads the same messages of ``topics`` as mcap_ros2, its transforms included."""
+    other = read_bag_with_rosbags(folder)
+    assert {topic: len(items) for topic, items in other.items()} == {topic: len(items) for topic, items in messages.items()}
+    for topic in topics:
+        assert other[topic], f"rosbags finds no {topic}"
+    for ours, theirs in zip(messages["/tf"], other["/tf"]):
+        for a, b in zip(ours.transforms, theirs.transforms):
+            assert (a.child_frame_id, a.transform.translation.x, a.transform.rotation.z) == (
+                b.child_frame_id, b.transform.translation.x, b.transform.rotation.z)
 
 
 def yaw(rotation):
@@ -101,6 +126,7 @@ def test_a_replay_bag_of_a_live_swim_draws_the_fish(tmp_path):
     common = check_transforms_follow_the_state(messages, "/swim/pose", "/swim/joint_states", minimum=int(0.8 * 200 * duration))
     assert common[-1] >= duration - 0.01
     check_description_and_markers(messages, channels, "/swim/robot_description", "/swim/markers")
+    check_rosbags_agrees(run / "replay", messages, ("/tf", "/tf_static", "/swim/robot_description", "/swim/markers"))
     marker_stamps = np.array([stamp_s(array.markers[0].header) for array in messages["/swim/markers"]])
     # 10 Hz of simulated time, on its grid (the first one at the first state published).
     assert np.diff(marker_stamps[1:]) == pytest.approx(0.1, abs=1e-6) and len(marker_stamps) >= 0.8 * 10 * duration
@@ -126,6 +152,7 @@ def test_a_run_bag_draws_the_best_trajectory(tmp_path):
     assert len(messages["/tf"]) == len(messages["/best/pose"]) == samples == 1501
     check_transforms_follow_the_state(messages, "/best/pose", "/best/joint_states", minimum=samples)
     check_description_and_markers(messages, channels, "/best/robot_description", "/best/markers")
+    check_rosbags_agrees(tmp_path / "bag", messages, ("/tf", "/tf_static", "/best/robot_description", "/best/markers"))
     assert len(messages["/best/markers"]) == 61  # every 0.5 s of the 30 s
     trail = messages["/best/markers"][-1].markers[-1]
     assert trail.header.frame_id == "odom" and 40 <= len(trail.points) <= 60  # 2 s of the fin tip, at 25 Hz
