@@ -22,11 +22,22 @@ import pytest
 import ros_helpers
 
 REPO = Path(__file__).resolve().parents[1]
-ROS2CLI_ARCHIVE = REPO.parent / "shared" / "ros2cli" / "ros2cli-jazzy.tgz"
+
+
+def _ros2cli_archive():
+    """The copy of the ros2 command line: $UCIKA_ROS2CLI_ARCHIVE, else ``shared/ros2cli`` beside the
+    repository or beside one of its parent folders (a clone may sit deeper than the workspace)."""
+    if os.environ.get("UCIKA_ROS2CLI_ARCHIVE"):
+        return Path(os.environ["UCIKA_ROS2CLI_ARCHIVE"])
+    candidates = [folder / "shared" / "ros2cli" / "ros2cli-jazzy.tgz" for folder in REPO.parents]
+    return next((path for path in candidates if path.is_file()), candidates[0])
+
+
+ROS2CLI_ARCHIVE = _ros2cli_archive()
 PACKAGES = ("rosidl_runtime_py", "ros2cli", "ros2pkg", "ros2run", "ros2topic", "ros2param", "ros2node",
             "ros2service", "ros2interface")
 NODES = {("ucika_sim", "simulator"), ("ucika_sim", "tail_driver"), ("ucika_sim", "foxglove_bridge"),
-         ("ucika_optimiser", "optimiser")}
+         ("ucika_sim", "recorder"), ("ucika_optimiser", "optimiser")}
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -90,7 +101,8 @@ def test_ros2_run_starts_every_executable(ros2, ros_node, tmp_path):
         result = ros2("run", package, name, "--help")
         assert result.returncode == 0 and "usage:" in result.stdout, (name, result.stdout, result.stderr)
     arguments = {"optimiser": ["-p", f"runs_root:={tmp_path}", "-p", "worker_wait_s:=120.0"],
-                 "foxglove_bridge": ["-p", "port:=0"]}  # any free port
+                 "foxglove_bridge": ["-p", "port:=0"],  # any free port
+                 "recorder": ["-p", f"output:={tmp_path / 'recording'}"]}
     for package, name in sorted(NODES):
         namespace = f"/cli_{name}_{os.getpid()}"
         process = start(ros2, "run", package, name, "--ros-args", "-r", f"__ns:={namespace}", *arguments.get(name, []))
