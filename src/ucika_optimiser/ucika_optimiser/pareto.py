@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
-from ucika_sim.design import design_error
 from ucika_sim.metrics import OBJECTIVE_DIRECTIONS, OBJECTIVES
 
 from .mopso import MOPSOSettings, MultiObjectiveSwarm
@@ -29,8 +28,8 @@ from .run import (
     DIRECTIONS,
     ConstraintViolation,
     EpisodeRecord,
-    EvaluationStopped,
     Evaluator,
+    GenerationEvaluator,
     RunSettings,
     design_key,
     ineligibility,
@@ -196,36 +195,15 @@ def run_pareto(
     free = run.free
     constraint = ConstraintViolation(run)
     swarm = MultiObjectiveSwarm(np.array(run.lower)[free], np.array(run.upper)[free], settings.mopso, constraint=constraint)
-    evaluated = reused = failures = 0
-    stopped_early = ""
+    generation = GenerationEvaluator(evaluate, recorded, on_episode)
     all_records = []
     by_key = {}
     history = []
     while not swarm.done and not (should_stop and should_stop()):
         swarm_positions = swarm.ask()
-        designs = run.designs_from_positions(swarm_positions)
-        records = [recorded.get(design_key(row)) for row in designs]
-        missing = [index for index, record in enumerate(records) if record is None]
-        reused += len(designs) - len(missing)
-        if missing:
-            try:
-                fresh = evaluate(designs[missing])
-            except EvaluationStopped as stopped:
-                # Keep what did finish (it is logged, so a resume reuses it), then stop.
-                for index, record in zip(missing, stopped.partial):
-                    if record is not None and on_episode is not None:
-                        evaluated += 1
-                        on_episode(record, swarm.iteration, index)
-                stopped_early = str(stopped)
-                break
-            if len(fresh) != len(missing):
-                raise RuntimeError(f"the evaluator returned {len(fresh)} outcomes for {len(missing)} designs")
-            for index, record in zip(missing, fresh):
-                records[index] = record
-                evaluated += 1
-                if on_episode is not None:
-                    on_episode(record, swarm.iteration, index)
-        failures += sum(1 for record in records if not record.ok and design_error(record.design) is None)
+        records = generation(run.designs_from_positions(swarm_positions), swarm.iteration)
+        if records is None:
+            break
         values = np.array([objective_values(record, settings) for record in records])
         constraint.learn(swarm_positions, records)
         swarm.tell(values)
@@ -251,7 +229,7 @@ def run_pareto(
                     front_designs=front_designs,
                     front_values=front_values,
                     episodes_done=swarm.n_evaluations,
-                    reused=reused,
+                    reused=generation.reused,
                 )
             )
     archive, front_designs, front_values = _sorted_front(swarm, run)
@@ -262,11 +240,11 @@ def run_pareto(
         front_records=[by_key[design_key(row)] for row in front_designs],
         archive_positions=archive,
         history=history,
-        episodes_evaluated=evaluated,
-        episodes_reused=reused,
-        failures=failures,
+        episodes_evaluated=generation.evaluated,
+        episodes_reused=generation.reused,
+        failures=generation.failures,
         records=all_records,
-        stopped_early=stopped_early,
+        stopped_early=generation.stopped_early,
     )
 
 

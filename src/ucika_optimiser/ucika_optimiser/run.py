@@ -397,6 +397,50 @@ class EvaluationStopped(RuntimeError):
         self.partial = partial
 
 
+class GenerationEvaluator:
+    """Records of one generation's designs: those in ``recorded`` reused, the rest evaluated.
+
+    Shared by the single- and multi-objective run loops. Counts what it
+    evaluated, reused and what failed; when the evaluator stops
+    (:class:`EvaluationStopped`) it reports the episodes that did finish,
+    keeps the reason in ``stopped_early`` and returns None.
+    """
+
+    def __init__(self, evaluate, recorded: dict, on_episode=None):
+        self.evaluate = evaluate
+        self.recorded = recorded
+        self.on_episode = on_episode
+        self.evaluated = self.reused = self.failures = 0
+        self.stopped_early = ""
+
+    def _done(self, record, iteration: int, index: int) -> None:
+        self.evaluated += 1
+        if self.on_episode is not None:
+            self.on_episode(record, iteration, index)
+
+    def __call__(self, designs: np.ndarray, iteration: int):
+        records = [self.recorded.get(design_key(row)) for row in designs]
+        missing = [index for index, record in enumerate(records) if record is None]
+        self.reused += len(designs) - len(missing)
+        if missing:
+            try:
+                fresh = self.evaluate(designs[missing])
+            except EvaluationStopped as stopped:
+                # Keep what did finish (it is logged, so a resume reuses it), then stop.
+                for index, record in zip(missing, stopped.partial):
+                    if record is not None and self.on_episode is not None:
+                        self._done(record, iteration, index)
+                self.stopped_early = str(stopped)
+                return None
+            if len(fresh) != len(missing):
+                raise RuntimeError(f"the evaluator returned {len(fresh)} outcomes for {len(missing)} designs")
+            for index, record in zip(missing, fresh):
+                records[index] = record
+                self._done(record, iteration, index)
+        self.failures += sum(1 for record in records if not record.ok and design_error(record.design) is None)
+        return records
+
+
 def run_optimisation(
     settings: RunSettings,
     evaluate: Evaluator,
@@ -430,34 +474,13 @@ def run_optimisation(
         swarm = CMAESStrategy(np.array(settings.lower)[free], np.array(settings.upper)[free], settings.pso, constraint=constraint)
     else:
         swarm = ParticleSwarm(np.array(settings.lower)[free], np.array(settings.upper)[free], settings.pso, constraint=constraint)
-    evaluated = reused = failures = 0
-    stopped_early = ""
+    generation = GenerationEvaluator(evaluate, recorded, on_episode)
     all_records = []
     while not swarm.done and not (should_stop and should_stop()):
         swarm_positions = swarm.ask()
-        positions = settings.designs_from_positions(swarm_positions)
-        records = [recorded.get(design_key(row)) for row in positions]
-        missing = [index for index, record in enumerate(records) if record is None]
-        reused += len(positions) - len(missing)
-        if missing:
-            try:
-                fresh = evaluate(positions[missing])
-            except EvaluationStopped as stopped:
-                # Keep what did finish (it is logged, so a resume reuses it), then stop.
-                for index, record in zip(missing, stopped.partial):
-                    if record is not None and on_episode is not None:
-                        evaluated += 1
-                        on_episode(record, swarm.iteration, index)
-                stopped_early = str(stopped)
-                break
-            if len(fresh) != len(missing):
-                raise RuntimeError(f"the evaluator returned {len(fresh)} outcomes for {len(missing)} designs")
-            for index, record in zip(missing, fresh):
-                records[index] = record
-                evaluated += 1
-                if on_episode is not None:
-                    on_episode(record, swarm.iteration, index)
-        failures += sum(1 for record in records if not record.ok and design_error(record.design) is None)
+        records = generation(settings.designs_from_positions(swarm_positions), swarm.iteration)
+        if records is None:
+            break
         values = np.array([objective_value(record, settings) for record in records])
         constraint.learn(swarm_positions, records)
         swarm.tell(values)
@@ -472,7 +495,7 @@ def run_optimisation(
                     best_value=swarm.best_value,
                     best_design=settings.designs_from_positions(swarm.best_position)[0] if swarm.best_position is not None else None,
                     episodes_done=swarm.n_evaluations,
-                    reused=reused,
+                    reused=generation.reused,
                 )
             )
     by_key = {design_key(record.design): record for record in all_records}
@@ -483,11 +506,11 @@ def run_optimisation(
         best_value=swarm.best_value,
         best_record=by_key.get(design_key(best)) if best is not None else None,
         history=list(swarm.history),
-        episodes_evaluated=evaluated,
-        episodes_reused=reused,
-        failures=failures,
+        episodes_evaluated=generation.evaluated,
+        episodes_reused=generation.reused,
+        failures=generation.failures,
         records=all_records,
-        stopped_early=stopped_early,
+        stopped_early=generation.stopped_early,
     )
 
 
