@@ -154,7 +154,7 @@ def physical_initial_state(settings: EpisodeSettings) -> np.ndarray:
     return state
 
 
-@register_jitable
+@register_jitable(_nrt=False)
 def physical_derivative(t, state, c, modes, out, switches):
     """Write d(state)/dt of a physical-model episode into ``out``; returns |i| [A].
 
@@ -172,7 +172,7 @@ def physical_derivative(t, state, c, modes, out, switches):
 PHYSICAL_MOTION_STATES = (P_Y, P_VX, P_VY)
 
 
-@register_jitable
+@register_jitable(_nrt=False)
 def physical_derivative_commanded(theta_cmd, dtheta_cmd, ddtheta_cmd, state, c, modes, out, switches):
     """:func:`physical_derivative` given eq. 1 at that instant (theta_cmd [rad], its rate and acceleration),
     for integrators that evaluate several stages at one time; returns the motor current i [A], signed."""

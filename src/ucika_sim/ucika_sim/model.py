@@ -364,13 +364,13 @@ def physical_coefficients(designs, options, motor, constants: FixedConstants = F
     return np.stack(np.broadcast_arrays(*[np.asarray(column, dtype=float) for column in columns]), axis=-1)
 
 
-@register_jitable
+@register_jitable(_nrt=False)
 def tail_loads(vx, vy, theta, dtheta, c):
     """:func:`tail_loads_at` for a tail angle [rad]."""
     return tail_loads_at(vx, vy, np.cos(theta), np.sin(theta), dtheta, c)
 
 
-@register_jitable
+@register_jitable(_nrt=False)
 def tail_loads_at(vx, vy, cos_t, sin_t, dtheta, c):
     """Fluid loads on the tail of the physical model, apart from the fin's added-mass acceleration term.
 
@@ -406,7 +406,7 @@ def tail_loads_at(vx, vy, cos_t, sin_t, dtheta, c):
     return v_t, v_n, normal_known, profile_drag, peduncle_force, peduncle_moment
 
 
-@register_jitable
+@register_jitable(_nrt=False)
 def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
     """Body (and, motor-driven, tail) accelerations of the physical model.
 
@@ -459,7 +459,7 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
     return ax, ay, ddtheta, normal_force, profile_drag, ped_force, ped_moment, drag_x, drag_y, force_x, force_y
 
 
-@register_jitable
+@register_jitable(_nrt=False)
 def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
     """The servo, driver, motor and gearbox at one instant.
 
@@ -524,7 +524,7 @@ def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
     return voltage, current, joint_torque, electrical_power, rotor_power, friction_torque * rotor_speed
 
 
-@register_jitable
+@register_jitable(_nrt=False)
 def servo_linear_part(c, modes):
     """The part of the motor-driven tail's ddtheta2 that is linear in (theta2, dtheta2) under ``modes``.
 

@@ -114,7 +114,7 @@ def _phi_functions(z):
     return p0, p1, p2, p3, h0, h1, h2
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def exponential_coefficients(stiffness, damping, h, out):
     """The 2x2 matrices of one exponential step of length h [s] for the tail's linear part
     L = [[0, 1], [-stiffness, -damping]], row by row into ``out`` (N_PACK,)."""
@@ -135,14 +135,14 @@ def exponential_coefficients(stiffness, damping, h, out):
             out[4 * m + e] = matrices[m][e]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _note_stage(modes, switches, stage_flags):
     for k in range(modes.shape[0]):
         if (switches[k] >= 0.0) != (modes[k] > 0.0):
             stage_flags[k] = True
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _linear_part(c, modes):
     """(stiffness, damping) of the tail's linear part: the servo's, none for the kinematic tail."""
     if c[13] <= 0.0:
@@ -150,36 +150,45 @@ def _linear_part(c, modes):
     return servo_linear_part(c, modes)
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _step_coefficients(c, modes, h, cache, scratch, keep):
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _step_coefficients(c, modes, h, cache, pack, keep):
     """The linear part and the matrices of :func:`exponential_coefficients` for these modes and step.
 
     ``cache`` (CACHE_ROWS, 3 + N_PACK) holds the matrices per linear part
     (stiffness, damping, h in its first columns; NaN rows free) for the
-    nominal step (``keep``); others (up to a switch) are computed into ``scratch``. Returns (stiffness, damping, matrices).
+    nominal step (``keep``); they are copied into ``pack`` (N_PACK,), others
+    (up to a switch) computed into it. Returns (stiffness, damping). (No
+    array is returned: these kernels run without reference counting.)
+    The nominal steps t_(i+1) - t_i differ from each other by rounding
+    (1e-12 relative at 30 s); within 1e-9 they share the cached matrices, an
+    error of that order in the step's propagator, far below the method's.
     """
     stiffness, damping = _linear_part(c, modes)
     for row in range(cache.shape[0]):
-        if cache[row, 0] == stiffness and cache[row, 1] == damping and abs(cache[row, 2] - h) <= 1e-13 * h:
-            return stiffness, damping, cache[row, 3:]
+        if cache[row, 0] == stiffness and cache[row, 1] == damping and abs(cache[row, 2] - h) <= 1e-9 * h:
+            for e in range(N_PACK):
+                pack[e] = cache[row, 3 + e]
+            return stiffness, damping
         if keep and math.isnan(cache[row, 0]):
+            exponential_coefficients(stiffness, damping, h, pack)
             cache[row, 0] = stiffness
             cache[row, 1] = damping
             cache[row, 2] = h
-            exponential_coefficients(stiffness, damping, h, cache[row, 3:])
-            return stiffness, damping, cache[row, 3:]
-    exponential_coefficients(stiffness, damping, h, scratch)
-    return stiffness, damping, scratch
+            for e in range(N_PACK):
+                cache[row, 3 + e] = pack[e]
+            return stiffness, damping
+    exponential_coefficients(stiffness, damping, h, pack)
+    return stiffness, damping
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _exponential_step(t0, h, command0, s0, k1, c, modes, linear, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _exponential_step(t0, h, command0, s0, k1, c, modes, stiffness, damping, w, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
     """One step of Krogstad's exponential Runge-Kutta method (ETDRK4-B, J. Comput. Phys. 203, 2005) with frozen modes.
 
     The linear part L (:func:`_linear_part`, the servo's) acts on the tracking
     error, so the method is applied to v = (theta2, dtheta2) - (theta_cmd, dtheta_cmd):
-    v' = L v + N, L integrated exactly through the matrices ``w`` of
-    :func:`exponential_coefficients` (``linear`` = (stiffness, damping, matrices)), N = f - L v - (dtheta_cmd, ddtheta_cmd)
+    v' = L v + N, L = [[0, 1], [-stiffness, -damping]] integrated exactly
+    through the matrices ``w`` of :func:`exponential_coefficients`, N = f - L v - (dtheta_cmd, ddtheta_cmd)
     what drives the error (the fluid loads, the command's acceleration, the
     friction), smooth on the tail's time scale. N's first entry is 0 (the
     angle's rate is a state), so only its second, n, is formed. Every other
@@ -191,7 +200,6 @@ def _exponential_step(t0, h, command0, s0, k1, c, modes, linear, s1, k2, k3, k4,
     (mid-step) stage.
     """
     half = 0.5 * h
-    stiffness, damping, w = linear
     command_half = harmonic_tail(t0 + half, c[0], c[1])
     command1 = harmonic_tail(t0 + h, c[0], c[1])
     # The kinematic tail's states stay 0: it follows eq. 1 through the derivative.
@@ -222,7 +230,8 @@ def _exponential_step(t0, h, command0, s0, k1, c, modes, linear, s1, k2, k3, k4,
     stage[ep.P_DTHETA] = rate + shift * command_half[1]
     ep.physical_derivative_commanded(command_half[0], command_half[1], command_half[2], stage, c, modes, k3, switches)
     _note_stage(modes, switches, stage_flags)
-    switches_mid[:] = switches
+    for k in range(switches.shape[0]):
+        switches_mid[k] = switches[k]
     n3 = k3[ep.P_DTHETA] - shift * command_half[2] + stiffness * angle + damping * rate
     for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + h * k3[q]
@@ -239,7 +248,7 @@ def _exponential_step(t0, h, command0, s0, k1, c, modes, linear, s1, k2, k3, k4,
     return command1
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _suspect_extremum(g0, g_mid, g1, mode, flagged):
     """Fraction in (0, 1) where a switch that starts and ends on its mode's side may cross
     and come back (0.0: no suspicion), from the parabola through g(0), g(1/2), g(1)."""
@@ -258,7 +267,7 @@ def _suspect_extremum(g0, g_mid, g1, mode, flagged):
     return 0.0
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, k, stage, scratch, switches):
     """Switching function k at fraction theta of a step, on its Hermite interpolant
     (k = CURRENT, TERMINAL_VOLTAGE: the two factors of the electrical power)."""
@@ -279,13 +288,13 @@ def _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, k, stage, scratch, switch
     return switches[k]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _terminal_voltage(current, rate, c):
     """R i + k_e N_g dtheta2 [V]: with the current, the factors of the electrical power."""
     return c[16] * current + c[18] * c[14] * rate
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, start_positive, low_value, high_value, b, stage, scratch, switches):
     """Fraction of the step in (0, b] where function k of :func:`_switch_at`, of sign
     ``start_positive`` at 0, changes sign (Illinois' regula falsi)."""
@@ -315,7 +324,7 @@ def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, start_positive, low_value, hig
     return b  # the first point known to be past the switch
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _negative_electrical_energy(h, t0, s0, d0, s1, d1, c, modes, current0, current1, stage, scratch, switches):
     """int min(P_el, 0) dt [J] over a piece of a step, on its Hermite interpolant.
 
@@ -351,14 +360,14 @@ def _negative_electrical_energy(h, t0, s0, d0, s1, d1, c, modes, current0, curre
     return negative
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _electrical_power_at(theta, h, t0, s0, d0, s1, d1, c, modes, stage, scratch, switches):
     """P_el [W] at fraction theta of a step, on its Hermite interpolant."""
     _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, 0, stage, scratch, switches)
     return switches[ELECTRICAL]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _emit(ta, tb, sa, da, sb, db, last, window_start, duration, sample_times, samples, next_sample, window_state, window_done, end_state, stage):
     """Write the outputs that fall in [ta, tb] from the piece's interpolant; returns (next_sample, window_done)."""
     h = tb - ta
@@ -370,7 +379,8 @@ def _emit(ta, tb, sa, da, sb, db, last, window_start, duration, sample_times, sa
     n_samples = sample_times.shape[0]
     while next_sample < n_samples and (sample_times[next_sample] <= tb or last):
         _hermite(min(max((sample_times[next_sample] - ta) / h, 0.0), 1.0), h, sa, da, sb, db, stage)
-        samples[next_sample, :] = stage
+        for q in range(stage.shape[0]):
+            samples[next_sample, q] = stage[q]
         next_sample += 1
     return next_sample, window_done
 
@@ -451,8 +461,8 @@ def integrate_physical_one(
         events = 0
         while True:
             h = t_end - t
-            linear = _step_coefficients(c, modes, h, cache, pack, events == 0)
-            command_end = _exponential_step(t, h, command, s0, k1, c, modes, linear, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+            stiffness, damping = _step_coefficients(c, modes, h, cache, pack, events == 0)
+            command_end = _exponential_step(t, h, command, s0, k1, c, modes, stiffness, damping, pack, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
             for q in range(n_state):
                 if not math.isfinite(s1[q]):
                     return _NON_FINITE
@@ -488,8 +498,8 @@ def integrate_physical_one(
                 break
             # Redo the step up to the switch, flip that mode, go on from there.
             t_event = t + first_fraction * h
-            linear = _step_coefficients(c, modes, t_event - t, cache, pack, False)
-            command = _exponential_step(t, t_event - t, command, s0, k1, c, modes, linear, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+            stiffness, damping = _step_coefficients(c, modes, t_event - t, cache, pack, False)
+            command = _exponential_step(t, t_event - t, command, s0, k1, c, modes, stiffness, damping, pack, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
             current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
             s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
                 t_event - t, t, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
