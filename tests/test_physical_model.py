@@ -182,6 +182,27 @@ def test_the_exponential_steps_matrices_are_the_phi_functions(stiffness, damping
         assert got == pytest.approx(want, rel=1e-12, abs=1e-14 * np.abs(want).max())
 
 
+def test_the_friction_turn_is_cut_finer_only_where_the_rotor_reverses_fast():
+    c = physical_coefficients(TABLE1.as_array(), PHYSICAL, STAND_IN_MOTOR)
+    ratio, friction_speed, h = c[14], c[20], 0.005
+    resolution = pb.FRICTION_RESOLUTION * friction_speed
+
+    def pieces(rotor_speed, rotor_change, row=c):
+        return pb._friction_pieces(rotor_speed / ratio, rotor_change / ratio / h, h, row)
+
+    assert pieces(30.0, -150.0) == pb.MAX_FRICTION_PIECES  # a fast reversal within the step
+    assert pieces(300.0, -15.0) == 1  # far from the friction's turn
+    assert pieces(3.0, -0.2 * resolution) == 1  # through the turn, but slowly
+    assert pieces(3.0, -1.5 * resolution) == 2
+    assert pieces(3.0, -3.5 * resolution) == 4
+    assert pieces(0.9 * pb.FRICTION_BAND * friction_speed, 40.0) == pb.MAX_FRICTION_PIECES  # leaving the band
+    kinematic, frictionless = c.copy(), c.copy()
+    kinematic[13] = 0.0
+    frictionless[19] = 0.0
+    assert pieces(30.0, -150.0, kinematic) == 1
+    assert pieces(30.0, -150.0, frictionless) == 1
+
+
 def test_helmbold_lift_slope_and_the_gear_catalogue():
     assert lift_slope_per_rad(0.26 / 0.14, True) == pytest.approx(2.47, abs=0.01)  # MODEL.md: 2.47 /rad for Table 1
     assert lift_slope_per_rad(5.0, False) == pytest.approx(2 * math.pi)

@@ -51,11 +51,16 @@ _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(4)
 N_PACK = 36
 #: Linear parts whose nominal-step matrices are kept (5 occur: unsaturated, voltage-limited,
 #: each driving or back-driven, and current-limited).
-CACHE_ROWS = 8
-#: Steps per cycle of the motor-driven tail against the paper model's (see :func:`physical_steps_per_cycle`).
-MOTOR_STEP_FACTOR = 2
+CACHE_ROWS = 24
+#: The friction's turn at a rotor reversal (:func:`_friction_pieces`): steps whose rotor speed comes
+#: within FRICTION_BAND omega_f of 0 are cut into up to MAX_FRICTION_PIECES pieces, each with a
+#: rotor-speed change of at most FRICTION_RESOLUTION omega_f. Measured against the DOP853 reference
+#: on 12 designs at 128 steps per cycle: 6.3e-5 worst relative error uncut, 2.1e-5 cut.
+FRICTION_BAND = 3.0
+FRICTION_RESOLUTION = 0.5
+MAX_FRICTION_PIECES = 8
 #: Fewest steps per simulated second of the motor-driven tail at the default 128 per cycle.
-MIN_STEPS_PER_SECOND = 200.0
+MIN_STEPS_PER_SECOND = 100.0
 #: Columns of the per-episode extras array.
 EXTRA_NAMES = ("peak_current_a", "mode_changes", "unlocated_mode_changes")
 N_EXTRAS = len(EXTRA_NAMES)
@@ -385,6 +390,31 @@ def _emit(ta, tb, sa, da, sb, db, last, window_start, duration, sample_times, sa
     return next_sample, window_done
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _friction_pieces(rate, acceleration, h, c):
+    """Pieces (1, 2, 4 or 8) to cut a step of length h [s] into where the motor friction's tanh turns.
+
+    tanh(omega_m / omega_f) turns within a few omega_f of rotor speed; at a
+    reversal the rotor crosses that band in a millisecond or two, shorter than
+    a step, and a step across it loses the method's order. Where the rotor
+    speed, extrapolated from the tail's rate [rad/s] and acceleration [rad/s^2]
+    at the step's start, comes within FRICTION_BAND omega_f of 0, the step is
+    cut so that the rotor speed changes by at most FRICTION_RESOLUTION omega_f
+    per piece (at most MAX_FRICTION_PIECES). A rotor that turns slowly through
+    the band (a small amplitude, a low gear ratio) keeps its whole step.
+    """
+    if c[13] <= 0.0 or c[19] <= 0.0:
+        return 1
+    start = c[14] * rate
+    change = c[14] * acceleration * h
+    end = start + change
+    pieces = 1
+    if (start >= 0.0) != (end >= 0.0) or min(abs(start), abs(end)) < FRICTION_BAND * c[20]:
+        while pieces < MAX_FRICTION_PIECES and abs(change) > FRICTION_RESOLUTION * c[20] * pieces:
+            pieces *= 2
+    return pieces
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def integrate_physical_one(
     c,
@@ -455,103 +485,109 @@ def integrate_physical_one(
     changes = 0
     unlocated = 0
     for i in range(n_steps):
+        # A rotor reversal within the step: the friction's tanh turns within a few omega_f of rotor
+        # speed, in a millisecond or two; the step is cut into pieces short against that turn. The
+        # last step, which may end past the episode, stays whole (its end state is interpolated in it).
+        pieces = _friction_pieces(s0[ep.P_DTHETA], k1[ep.P_DTHETA], dt, c) if i < n_steps - 1 else 1
         t = i * dt
-        t_end = (i + 1) * dt
-        last = i == n_steps - 1
-        events = 0
-        while True:
-            h = t_end - t
-            stiffness, damping = _step_coefficients(c, modes, h, cache, pack, events == 0)
-            command_end = _exponential_step(t, h, command, s0, k1, c, modes, stiffness, damping, pack, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
-            for q in range(n_state):
-                if not math.isfinite(s1[q]):
-                    return _NON_FINITE
-            current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
-            first = -1
-            first_fraction = 2.0
-            if events < MAX_EVENTS_PER_STEP:
+        for piece in range(pieces):
+            t_end = (i + 1) * dt if piece == pieces - 1 else i * dt + (piece + 1) * (dt / pieces)
+            last = i == n_steps - 1 and piece == pieces - 1
+            events = 0
+            while True:
+                h = t_end - t
+                stiffness, damping = _step_coefficients(c, modes, h, cache, pack, events == 0)
+                command_end = _exponential_step(t, h, command, s0, k1, c, modes, stiffness, damping, pack, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                for q in range(n_state):
+                    if not math.isfinite(s1[q]):
+                        return _NON_FINITE
+                current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
+                first = -1
+                first_fraction = 2.0
+                if events < MAX_EVENTS_PER_STEP:
+                    for k in range(N_SWITCHES):
+                        fractions[k] = 2.0
+                        if k == ELECTRICAL:
+                            continue
+                        if (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+                            fractions[k] = _crossing(
+                                h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
+                            )
+                        else:
+                            # Out and back within the step (a limit touched briefly): look where the switch
+                            # comes nearest, from a parabola through its start, mid-step and end values.
+                            nearest = _suspect_extremum(switches_start[k], switches_mid[k], switches_end[k], modes[k], stage_flags[k])
+                            if nearest > 0.0:
+                                value = _switch_at(nearest, h, t, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
+                                if (value >= 0.0) != (modes[k] > 0.0):
+                                    fractions[k] = _crossing(
+                                        h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], value, nearest, stage, scratch, switches
+                                    )
+                        if fractions[k] < first_fraction:
+                            first, first_fraction = k, fractions[k]
+                else:
+                    for k in range(N_SWITCHES):
+                        if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+                            unlocated += 1
+                if first < 0 or first_fraction >= 1.0:
+                    break
+                # Redo the step up to the switch, flip that mode, go on from there.
+                t_event = t + first_fraction * h
+                stiffness, damping = _step_coefficients(c, modes, t_event - t, cache, pack, False)
+                command = _exponential_step(t, t_event - t, command, s0, k1, c, modes, stiffness, damping, pack, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
+                s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
+                    t_event - t, t, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
+                )
+                next_sample, window_done = _emit(
+                    t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
+                    sample_times, samples, next_sample, window_state, window_done, end_state, stage,
+                )
+                # Switches that cross together (the rotor power and the joint power at a tail reversal) flip together.
                 for k in range(N_SWITCHES):
-                    fractions[k] = 2.0
-                    if k == ELECTRICAL:
-                        continue
-                    if (switches_end[k] >= 0.0) != (modes[k] > 0.0):
-                        fractions[k] = _crossing(
-                            h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
-                        )
-                    else:
-                        # Out and back within the step (a limit touched briefly): look where the switch
-                        # comes nearest, from a parabola through its start, mid-step and end values.
-                        nearest = _suspect_extremum(switches_start[k], switches_mid[k], switches_end[k], modes[k], stage_flags[k])
-                        if nearest > 0.0:
-                            value = _switch_at(nearest, h, t, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
-                            if (value >= 0.0) != (modes[k] > 0.0):
-                                fractions[k] = _crossing(
-                                    h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], value, nearest, stage, scratch, switches
-                                )
-                    if fractions[k] < first_fraction:
-                        first, first_fraction = k, fractions[k]
-            else:
-                for k in range(N_SWITCHES):
-                    if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
-                        unlocated += 1
-            if first < 0 or first_fraction >= 1.0:
-                break
-            # Redo the step up to the switch, flip that mode, go on from there.
-            t_event = t + first_fraction * h
-            stiffness, damping = _step_coefficients(c, modes, t_event - t, cache, pack, False)
-            command = _exponential_step(t, t_event - t, command, s0, k1, c, modes, stiffness, damping, pack, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
-            current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
-            s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-                t_event - t, t, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
+                    if fractions[k] <= first_fraction + 1e-9:
+                        modes[k] = -modes[k]
+                for q in range(n_state):
+                    s0[q] = s_event[q]
+                current_start = ep.physical_derivative_commanded(command[0], command[1], command[2], s0, c, modes, k1, switches_start)
+                peak = max(peak, abs(current_start))
+                t = t_event
+                events += 1
+                changes += 1
+            if abs(s1[ep.P_VX]) > speed_limit or abs(s1[ep.P_VY]) > speed_limit:
+                return _DIVERGED
+            peak = max(peak, abs(current_end))
+            s1[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
+                t_end - t, t, s0, k1, s1, k_end, c, modes, current_start, current_end, stage, scratch, switches
             )
             next_sample, window_done = _emit(
-                t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
+                t, t_end, s0, k1, s1, k_end, last, window_start, duration,
                 sample_times, samples, next_sample, window_state, window_done, end_state, stage,
             )
-            # Switches that cross together (the rotor power and the joint power at a tail reversal) flip together.
+            if piece == pieces - 1 and (i + 1) % steps_per_cycle == 0 and not (last and t_end > duration * (1.0 + 1e-12)):
+                cycle = (i + 1) // steps_per_cycle
+                if cycle < cycle_x.shape[0]:
+                    cycle_x[cycle] = s1[ep.P_X]
+            # Modes that flipped exactly at the step's end (or unlocated ones) take effect now.
+            mismatch = False
             for k in range(N_SWITCHES):
-                if fractions[k] <= first_fraction + 1e-9:
-                    modes[k] = -modes[k]
+                if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+                    mismatch = True
+            if mismatch:
+                if c[13] > 0.0:
+                    consistent_modes(s1[ep.P_THETA], s1[ep.P_DTHETA], command_end[0], command_end[1], c, modes)
+                    modes[ELECTRICAL] = 1.0
+                else:
+                    modes[6] = 1.0 if switches_end[6] >= 0.0 else -1.0
+                current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
+            current_start = current_end
+            for k in range(N_SWITCHES):
+                switches_start[k] = switches_end[k]
             for q in range(n_state):
-                s0[q] = s_event[q]
-            current_start = ep.physical_derivative_commanded(command[0], command[1], command[2], s0, c, modes, k1, switches_start)
-            peak = max(peak, abs(current_start))
-            t = t_event
-            events += 1
-            changes += 1
-        if abs(s1[ep.P_VX]) > speed_limit or abs(s1[ep.P_VY]) > speed_limit:
-            return _DIVERGED
-        peak = max(peak, abs(current_end))
-        s1[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-            t_end - t, t, s0, k1, s1, k_end, c, modes, current_start, current_end, stage, scratch, switches
-        )
-        next_sample, window_done = _emit(
-            t, t_end, s0, k1, s1, k_end, last, window_start, duration,
-            sample_times, samples, next_sample, window_state, window_done, end_state, stage,
-        )
-        if (i + 1) % steps_per_cycle == 0 and not (last and t_end > duration * (1.0 + 1e-12)):
-            cycle = (i + 1) // steps_per_cycle
-            if cycle < cycle_x.shape[0]:
-                cycle_x[cycle] = s1[ep.P_X]
-        # Modes that flipped exactly at the step's end (or unlocated ones) take effect now.
-        mismatch = False
-        for k in range(N_SWITCHES):
-            if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
-                mismatch = True
-        if mismatch:
-            if c[13] > 0.0:
-                consistent_modes(s1[ep.P_THETA], s1[ep.P_DTHETA], command_end[0], command_end[1], c, modes)
-                modes[ELECTRICAL] = 1.0
-            else:
-                modes[6] = 1.0 if switches_end[6] >= 0.0 else -1.0
-            current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
-        current_start = current_end
-        for k in range(N_SWITCHES):
-            switches_start[k] = switches_end[k]
-        for q in range(n_state):
-            s0[q] = s1[q]
-            k1[q] = k_end[q]
-        command = command_end
+                s0[q] = s1[q]
+                k1[q] = k_end[q]
+            command = command_end
+            t = t_end
     extras[0] = peak
     extras[1] = changes
     extras[2] = unlocated
@@ -583,25 +619,25 @@ def integrate_physical_batch(
 
 
 def physical_steps_per_cycle(coefficients, motor, steps_per_cycle: int) -> np.ndarray:
-    """Steps per tail cycle of each row: ``steps_per_cycle``, more for the motor-driven tail.
+    """Steps per tail cycle of each row: ``steps_per_cycle``, more for a slow motor-driven tail.
 
     The exponential step integrates the servo's ringing exactly, so the step no
     longer follows the servo's natural frequency (5 to 9 times the tail's);
-    what limits it is what happens within a millisecond or two (the voltage
-    and current limits the servo crosses in clusters at every stroke, the
-    motor friction's tanh at every reversal). Measured against the DOP853
-    reference on 27 designs: 2e-5 relative in mean speed and electrical power
-    takes MOTOR_STEP_FACTOR = 2 times the paper model's steps per cycle, and
-    at least MIN_STEPS_PER_SECOND per simulated second for a slow tail (both
-    scaled by ``steps_per_cycle`` / 128). ``motor`` stays in the signature: the
-    policy no longer depends on the servo's bandwidth.
+    the switches (the voltage and current limits the servo crosses in clusters
+    at every stroke) are located, and the friction's turn at every reversal is
+    cut finer (:func:`_friction_pieces`). The motor-driven tail then takes the
+    paper model's steps per cycle, and at least MIN_STEPS_PER_SECOND per
+    simulated second for a slow tail (scaled by ``steps_per_cycle`` / 128):
+    measured against the DOP853 reference on 12 designs, 2.1e-5 worst relative
+    error in mean speed and electrical power at 128, 4.6e-7 at 512. ``motor``
+    stays in the signature: the policy does not depend on the servo's bandwidth.
     """
     coefficients = np.atleast_2d(coefficients)
     frequency = coefficients[:, 1] / (2.0 * np.pi)
     steps = np.full(len(coefficients), int(steps_per_cycle), dtype=np.int64)
     motor_rows = coefficients[:, 13] > 0
     per_second = np.ceil(MIN_STEPS_PER_SECOND * steps_per_cycle / 128.0 / frequency).astype(np.int64)
-    needed = np.maximum(MOTOR_STEP_FACTOR * int(steps_per_cycle), per_second)
+    needed = np.maximum(int(steps_per_cycle), per_second)
     steps[motor_rows] = needed[motor_rows]
     return steps
 
