@@ -14,13 +14,18 @@ Run: ``python benchmarks/bench_batch.py`` (after ``source scripts/env.sh``).
    DOP853 reference (rtol 1e-11, every motor switch an end point) on a few
    designs, at the default and at 512 steps per cycle, and the DOP853 loop
    at the loosest tolerance that is no less accurate than the default.
+5. The same two batches on one thread in CPU seconds (best of 5, alternated),
+   which the other jobs on a shared machine disturb less than wall time; the
+   load average is printed at the start and the end.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
+import numba
 import numpy as np
 
 from ucika_sim.batch import DEFAULT_STEPS_PER_CYCLE, evaluate_batch
@@ -43,6 +48,7 @@ def main() -> None:
     parser.add_argument("--steps-per-cycle", type=int, default=DEFAULT_STEPS_PER_CYCLE)
     parser.add_argument("--physical-designs", type=int, default=6, help="designs of the physical model's accuracy check")
     args = parser.parse_args()
+    print(f"load average at the start: {os.getloadavg()[0]:.2f} (1 min), {os.cpu_count()} cores")
 
     designs = random_designs(args.designs, np.random.default_rng(args.seed))
     subset = designs[: args.accuracy_designs]
@@ -96,6 +102,24 @@ def physical_errors(candidates, references):
     return worst
 
 
+def single_thread_cpu_seconds(designs, steps_per_cycle, repeats=5):
+    """CPU seconds of the paper and the physical batch on one thread, best of ``repeats``, alternated."""
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        paper, physical = [], []
+        for _ in range(repeats):
+            start = time.process_time()
+            evaluate_batch(designs, steps_per_cycle=steps_per_cycle)
+            paper.append(time.process_time() - start)
+            start = time.process_time()
+            evaluate_batch(designs, options=PHYSICAL, steps_per_cycle=steps_per_cycle)
+            physical.append(time.process_time() - start)
+    finally:
+        numba.set_num_threads(threads)
+    return min(paper), min(physical)
+
+
 def physical_section(designs, paper_batch_time, args) -> None:
     print()
     print("physical model (PHYSICAL preset: losses on, motor-driven tail)")
@@ -109,6 +133,9 @@ def physical_section(designs, paper_batch_time, args) -> None:
     n = len(designs)
     print(f"physical batch  : {physical_time:8.3f} s  {n / physical_time:9.1f} episodes/s "
           f"({paper_batch_time / physical_time:.2f} of the paper model's {n / paper_batch_time:.1f}; target >= 0.5)")
+    paper_cpu, physical_cpu = single_thread_cpu_seconds(designs, args.steps_per_cycle)
+    print(f"one thread, CPU time: paper {paper_cpu:.3f} s, physical {physical_cpu:.3f} s "
+          f"({paper_cpu / physical_cpu:.2f} of the paper model's episodes per CPU second)")
     subset = [Design.from_array(row) for row in designs[: args.physical_designs]]
     truth = [evaluate_physical_reference(design) for design in subset]
     default_error = physical_errors(evaluate_batch(subset, options=PHYSICAL, steps_per_cycle=args.steps_per_cycle), truth)
@@ -130,6 +157,7 @@ def physical_section(designs, paper_batch_time, args) -> None:
         loop_rate = len(subset) / loop_time
         print(f"physical loop at the same accuracy (rtol={matched:.0e}): {loop_rate:.2f} episodes/s; "
               f"batch/loop throughput ratio {batch_rate / loop_rate:.0f}x")
+    print(f"load average at the end: {os.getloadavg()[0]:.2f} (1 min)")
 
 
 

@@ -154,6 +154,8 @@ def physical_initial_state(settings: EpisodeSettings) -> np.ndarray:
     return state
 
 
+# The physical model's functions compile with _nrt=False: no reference counting in the batch
+# kernel's calls (ucika_sim.physical_batch); they allocate nothing and return no arrays.
 @register_jitable(_nrt=False)
 def physical_derivative(t, state, c, modes, out, switches):
     """Write d(state)/dt of a physical-model episode into ``out``; returns |i| [A].

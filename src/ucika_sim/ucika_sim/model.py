@@ -364,6 +364,8 @@ def physical_coefficients(designs, options, motor, constants: FixedConstants = F
     return np.stack(np.broadcast_arrays(*[np.asarray(column, dtype=float) for column in columns]), axis=-1)
 
 
+# The physical model's functions compile with _nrt=False: no reference counting in the batch
+# kernel's calls (ucika_sim.physical_batch); they allocate nothing and return no arrays.
 @register_jitable(_nrt=False)
 def tail_loads(vx, vy, theta, dtheta, c):
     """:func:`tail_loads_at` for a tail angle [rad]."""

@@ -17,8 +17,15 @@ Every piece is then smooth and the method keeps its 4th order. The
 electrical power's positive part is the exception: its dips below zero last
 a fraction of a millisecond, so they are integrated within the piece
 between the located sign changes of the power's two factors (current and
-terminal voltage) instead. The nominal grid (whole tail cycles on step
-boundaries) is kept.
+terminal voltage) instead. The motor friction's tanh is smooth but turns
+within a millisecond or two at every rotor reversal: steps there are cut
+into pieces short against that turn (:func:`_friction_pieces`). The nominal
+grid (whole tail cycles on step boundaries) is kept.
+
+The kernels that allocate nothing run without reference counting
+(``_nrt=False``): the atomic reference-count updates at every call of a
+function with array arguments took more than half the time. They return no
+arrays (a returned array would be released by its caller).
 """
 
 from __future__ import annotations
