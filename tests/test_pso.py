@@ -185,14 +185,16 @@ def test_the_function_is_called_once_per_iteration_with_the_whole_swarm():
 
 
 def test_module_imports_only_numpy_and_the_standard_library():
-    tree = ast.parse(Path(pso.__file__).read_text())
-    modules = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            modules |= {alias.name.split('.')[0] for alias in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            modules.add(node.module.split('.')[0])
-    assert modules <= {'__future__', 'dataclasses', 'math', 'numbers', 'typing', 'numpy'}
+    """Of its own package only swarm_core, which imports no more than numpy and the standard library."""
+    allowed = {'__future__', 'dataclasses', 'math', 'numbers', 'typing', 'numpy'}
+    for path in (Path(pso.__file__), Path(pso.__file__).with_name('swarm_core.py')):
+        modules = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                modules |= {alias.name.split('.')[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                modules.add(('.' * node.level) + node.module.split('.')[0])
+        assert modules <= allowed | {'.swarm_core'}, (path.name, modules)
 
 
 # ------------------------------------------------------------ the equations

@@ -100,11 +100,25 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from dataclasses import dataclass
 from typing import Callable, Iterable, Optional
 
 import numpy as np
+
+from .swarm_core import (
+    FAILED as _FAILED,
+    FEASIBLE as _FEASIBLE,
+    INFEASIBLE as _INFEASIBLE,
+    Constraint,
+    check_replayed_positions,
+    constraint_violations,
+    flight_velocity,
+    is_int as _is_int,
+    is_real as _is_real,
+    redraw_infeasible,
+    validated_bounds as _validated_bounds,
+    validated_initial_positions,
+)
 
 __all__ = [
     'BOUNDARY_MODES',
@@ -128,19 +142,6 @@ STOP_REASONS = ('max_iterations', 'max_evaluations', 'stagnation')
 #: clamp is disabled (equal to the default clamp, so disabling the clamp does
 #: not change the initial swarm).
 INITIAL_VELOCITY_FRACTION = 0.2
-
-# Ranking classes (lower is better); see the module docstring.
-_FEASIBLE, _INFEASIBLE, _FAILED = 0, 1, 2
-
-Constraint = Callable[[np.ndarray], np.ndarray]
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
-
-
-def _is_real(value) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
@@ -274,28 +275,6 @@ class PSOSettings:
         return np.linspace(float(self.inertia_start), float(self.inertia_end), n_updates)
 
 
-def _validated_bounds(lower, upper):
-    try:
-        lo = np.array(lower, dtype=float)
-        hi = np.array(upper, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f'bounds must be numeric arrays: {exc}') from None
-    if lo.ndim != 1 or hi.ndim != 1 or lo.size == 0:
-        raise ValueError(f'bounds must be 1-D arrays of shape (d,), got lower {lo.shape} '
-                         f'and upper {hi.shape}')
-    if lo.shape != hi.shape:
-        raise ValueError(f'lower {lo.shape} and upper {hi.shape} differ in shape')
-    bad = ~(np.isfinite(lo) & np.isfinite(hi))
-    if bad.any():
-        j = int(np.flatnonzero(bad)[0])
-        raise ValueError(f'bounds of dimension {j} are not finite: [{lo[j]}, {hi[j]}]')
-    bad = ~(hi > lo)
-    if bad.any():
-        j = int(np.flatnonzero(bad)[0])
-        raise ValueError(f'dimension {j}: upper bound {hi[j]} must exceed lower bound {lo[j]}')
-    return lo, hi
-
-
 class ParticleSwarm:
     """Ask/tell particle swarm: ``ask()`` positions, evaluate them all, ``tell()`` the values.
 
@@ -344,7 +323,7 @@ class ParticleSwarm:
             v0 = self._vmax
         self._neighbours = self._neighbour_table(n, settings)
 
-        given = self._validated_initial_positions(initial_positions, n)
+        given = validated_initial_positions(initial_positions, self._lower, self._upper, n)
         self._x = self._initial_positions(n, d, given)
         self._v = (2.0 * self._rng.random((n, d)) - 1.0) * v0
 
@@ -386,23 +365,6 @@ class ParticleSwarm:
                     offsets.append(offset)
         return (np.arange(n)[:, None] + np.array(offsets)[None, :]) % n
 
-    def _validated_initial_positions(self, initial_positions, n: int) -> np.ndarray:
-        """The caller's starting positions as a (k, d) array clipped onto the bounds."""
-        d = self._lower.size
-        if initial_positions is None:
-            return np.empty((0, d))
-        try:
-            given = np.array(initial_positions, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f'initial_positions must be numeric: {exc}') from None
-        if given.ndim != 2 or given.shape[1] != d or given.shape[0] > n:
-            raise ValueError(f'initial_positions must have shape (k, {d}) with k <= {n} '
-                             f'(n_particles), got {given.shape}')
-        if not np.all(np.isfinite(given)):
-            i = int(np.flatnonzero(~np.all(np.isfinite(given), axis=1))[0])
-            raise ValueError(f'initial_positions[{i}] is not finite: {given[i]}')
-        return np.clip(given, self._lower, self._upper)
-
     def _initial_positions(self, n: int, d: int, given: np.ndarray) -> np.ndarray:
         # The whole (n, d) matrix is drawn whatever k is, so the random
         # particles do not depend on how many positions were given.
@@ -411,32 +373,12 @@ class ParticleSwarm:
         x[:k] = given
         if self._constraint is None:
             return x
-        violation = self._violations(x)
-        violation[:k] = 0.0  # given positions are kept, feasible or not
-        best_x, best_violation = x.copy(), violation.copy()
-        for _ in range(self._settings.init_attempts):
-            bad = np.flatnonzero(best_violation > 0)
-            if bad.size == 0:
-                break
-            trial = self._lower + self._rng.random((bad.size, d)) * self._range
-            full = best_x.copy()
-            full[bad] = trial
-            trial_violation = self._violations(full)[bad]
-            better = trial_violation < best_violation[bad]
-            best_x[bad[better]] = trial[better]
-            best_violation[bad[better]] = trial_violation[better]
-        return best_x
+        return redraw_infeasible(x, self._violations, k, self._settings.init_attempts, self._rng,
+                                 self._lower, self._range)
 
     def _violations(self, x: np.ndarray) -> np.ndarray:
         """Constraint violation of positions x (n, d) -> (n,) in [0, inf]."""
-        if self._constraint is None:
-            return np.zeros(x.shape[0])
-        raw = np.asarray(self._constraint(x.copy()), dtype=float)
-        if raw.shape != (x.shape[0],):
-            raise ValueError(f'constraint must return shape ({x.shape[0]},) for positions '
-                             f'{x.shape}, got {raw.shape}')
-        violation = np.where(np.isnan(raw), np.inf, raw)
-        return np.maximum(violation, 0.0)
+        return constraint_violations(self._constraint, x)
 
     def _worst(self) -> float:
         return -math.inf if self._settings.maximize else math.inf
@@ -768,16 +710,7 @@ class ParticleSwarm:
         k = 0
         for k, values in enumerate(values_sequence):
             apply_extensions(k)
-            x = swarm.ask()
-            if expected is not None:
-                try:
-                    recorded = np.asarray(next(expected), dtype=float)
-                except StopIteration:
-                    raise ValueError(f'replay: no recorded positions for iteration {k}') from None
-                if recorded.shape != x.shape or not np.array_equal(recorded, x):
-                    raise ValueError(f'replay: recorded positions of iteration {k} differ '
-                                     'from the replayed ones (seed, settings, bounds or '
-                                     'constraint changed?)')
+            check_replayed_positions(expected, swarm.ask(), k)
             swarm.tell(values)
         apply_extensions(swarm.iteration)
         if pending:
@@ -802,8 +735,8 @@ class ParticleSwarm:
         n, d = x.shape
         r1 = self._rng.random((n, d))
         r2 = self._rng.random((n, d))
-        v = (w * v + s.cognitive * r1 * (self._pbest_x - x)
-             + s.social * r2 * (self._pbest_x[neighbourhood_best] - x))
+        v = flight_velocity(x, v, self._pbest_x, self._pbest_x[neighbourhood_best],
+                            w, s.cognitive, r1, s.social, r2)
         if self._vmax is not None:
             v = np.clip(v, -self._vmax, self._vmax)
         x = x + v
