@@ -45,7 +45,7 @@ def is_mutually_non_dominated(f):
     ('inertia', (0.5, 0.1)), ('cognitive', (1.0,)), ('social', (-1.0, 1.0)),
     ('velocity_clamp', 0.0), ('mutation', 'gaussian'), ('mutation_probability', 1.5),
     ('epsilon', -0.1), ('epsilon', (0.1, 0.1, 0.1)), ('constriction', 1),
-    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchor_share', -0.1), ('anchor_share', 1.5), ('init_attempts', -1),
+    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchor_share', -0.1), ('anchor_share', 1.5), ('init_attempts', -1), ('backtracking', -1), ('backtracking', 1.5),
 ])
 def test_invalid_settings_name_the_field(field, bad):
     with pytest.raises(ValueError, match=f'MOPSOSettings.{field}'):
@@ -53,14 +53,16 @@ def test_invalid_settings_name_the_field(field, bad):
 
 
 def test_module_imports_only_numpy_and_the_standard_library():
-    tree = ast.parse(Path(mopso.__file__).read_text())
-    modules = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            modules |= {alias.name.split('.')[0] for alias in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            modules.add(node.module.split('.')[0])
-    assert modules <= {'__future__', 'dataclasses', 'math', 'numbers', 'typing', 'numpy'}
+    """Of its own package only swarm_core, which imports no more than numpy and the standard library."""
+    allowed = {'__future__', 'dataclasses', 'math', 'numbers', 'typing', 'numpy'}
+    for path in (Path(mopso.__file__), Path(mopso.__file__).with_name('swarm_core.py')):
+        modules = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                modules |= {alias.name.split('.')[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                modules.add(('.' * node.level) + node.module.split('.')[0])
+        assert modules <= allowed | {'.swarm_core'}, (path.name, modules)
 
 
 # ------------------------------------------------------------------ helpers
@@ -250,18 +252,53 @@ def test_anchors_follow_and_remember_the_best_in_their_objective():
 
 def test_anchors_fly_without_turbulence():
     """Each anchor is told the best value of its objective, so it is its own leader and personal
-    best with no velocity yet: it stays, while every particle in a turbulence group moves."""
+    best: it moves by its inertia alone (0.9 of its random initial velocity, ucika_optimiser.pso's
+    first weight), while every particle in a turbulence group moves too."""
     s = MOPSOSettings(n_particles=8, n_iterations=3, archive_size=10, anchor_share=0.25,
                       mutation_probability=1.0)
     swarm = MultiObjectiveSwarm(np.zeros(3), np.ones(3), s)
-    x0 = swarm.ask()
+    x0, v0 = swarm.ask(), swarm.velocities
     f = np.array([[1.0, 5.0]] * 6 + [[0.0, 9.0], [9.0, 0.0]])  # particle 6 best in f1, 7 in f2
     swarm.tell(f)
     x1 = swarm.ask()
     leaders = swarm.snapshot()['leaders'][6:]
     assert np.array_equal(swarm.archive_positions[leaders], x0[6:])
-    assert np.array_equal(x1[6:], x0[6:])
+    assert np.array_equal(x1[6:], np.clip(x0[6:] + 0.9 * v0[6:], 0.0, 1.0))
     assert np.all(np.any(x1[:6] != x0[:6], axis=1)[np.arange(6) % 3 != 2])
+
+
+def test_anchors_start_with_random_velocities_the_others_at_rest():
+    s = small(anchor_share=0.3)
+    v0 = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s).velocities
+    vmax = mopso.ANCHOR_VELOCITY_CLAMP * (ZDT1.upper - ZDT1.lower)
+    assert np.all(v0[:14] == 0.0)
+    assert np.all(np.abs(v0[14:]) <= vmax) and np.all(v0[14:] != 0.0)
+    assert np.any(v0[14:] > 0.5 * vmax) and np.any(v0[14:] < -0.5 * vmax)
+    # without anchors OMOPSO's swarm at rest, and its first draws unchanged
+    plain = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small())
+    assert np.all(plain.velocities == 0.0)
+
+
+@pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5}])
+def test_backtracking_halves_steps_that_break_a_known_constraint(changes):
+    """A step from a feasible position (the particle's last, or the leader it restarts from)
+    onto an infeasible one is halved until feasible, at most ``backtracking`` times: far fewer
+    asked positions break the constraint (ZDT1's front has x2 = 0, where the constraint binds;
+    the anchors' remaining ones come from random starts that break it)."""
+    def violation(x):
+        return np.maximum(0.0, 0.05 - x[:, 1])
+
+    def broken(settings):
+        swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, settings, constraint=violation)
+        asked = run(swarm, ZDT1)
+        return sum(int(np.sum(violation(x) > 0)) for x in asked[1:]), asked
+
+    plain, _ = broken(small(**changes))
+    halved, asked = broken(small(backtracking=6, **changes))
+    assert plain > 30 and halved < plain / 3
+    # without halvings left the rule does nothing: backtracking=0 is the plain run
+    assert broken(small(backtracking=0, **changes))[0] == plain
+    assert all(np.all((x >= ZDT1.lower) & (x <= ZDT1.upper)) for x in asked)
 
 
 def test_the_published_omopso_configuration():
@@ -377,7 +414,8 @@ def test_same_seed_gives_bit_identical_runs(mutation):
     assert not np.array_equal(xa[0], xc[0]) and not np.array_equal(xa[-1], xc[-1])
 
 
-@pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5, 'init_attempts': 50}])
+@pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5, 'init_attempts': 50},
+                                     {'anchor_share': 0.5, 'init_attempts': 50, 'backtracking': 3}])
 def test_replay_reproduces_the_archive_and_continues_identically(changes):
     rng = np.random.default_rng(5)
     noise = 0.01 * rng.normal(size=(30, 20, 2))  # objectives need not be a function of x

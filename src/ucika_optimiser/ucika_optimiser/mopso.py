@@ -73,7 +73,9 @@ available as an option:
   ``r1, r2``, ``w`` falling linearly from 0.9 to 0.4 over the run,
   ``c1 = c2 = 1.49``, speed clamped to 20% of the range; ``ANCHOR_*``):
   OMOPSO's flight, with its low inertia and one ``r`` per particle, let a
-  few anchors collapse onto their leader. What it finds enters the archive like any other
+  few anchors collapse onto their leader. Like that PSO's particles, the
+  anchors start with random velocities, uniform within the clamp (the other
+  particles at rest [6]). What it finds enters the archive like any other
   evaluation. The crowding tournament spreads the leaders over the whole
   front, so a front's ends are refined less than by a run aimed at one of
   them; anchors put part of the same budget on the ends.
@@ -97,6 +99,15 @@ velocity is a displacement per iteration); objectives in their own units;
 ``n`` particles, ``d`` variables, ``M`` objectives (2 or more; tested with
 2 and 3).
 
+Backtracking (``backtracking``, default 0; not in OMOPSO): the constraint
+is known before an evaluation, so a new position that breaks it, reached
+from a feasible one (the particle's last position, or the leader a
+restarted particle mutated), spends an evaluation to learn nothing about the
+objectives. Such a step is halved, up to ``backtracking`` times, until the
+position keeps the constraint (the velocity is left as it was). On the fish,
+one episode in seven went to designs that break span > chord or the
+amplitude limit, both known before simulating.
+
 Initial positions: uniform in the box; with a constraint and
 ``init_attempts`` (default 0; not in OMOPSO), a random initial position that
 breaks it is drawn again, up to ``init_attempts`` times, as in
@@ -106,14 +117,15 @@ that starts uniformly spends its first iterations finding the feasible part.
 
 Determinism: a single ``numpy.random.Generator(PCG64(seed))``; draws, in
 order, initial positions ``(n, d)`` (then ``(k, d)`` for the k initial
-positions re-drawn, per attempt), then per move: ``(n, 5)`` for
+positions re-drawn, per attempt), with anchors ``(n, d)`` for their initial
+velocities, then per move: ``(n, 5)`` for
 ``W, C1, C2, r1, r2``, ``(n, 2)`` for the tournaments, and (unless mutation is
 "none") three ``(n, d)`` matrices for the mutation (with mutation "none" and
 anchors, two for the anchors' ``r1, r2``). The number of draws never depends
 on the values told (the re-draws only on the constraint at the start), so
 the same seed and values reproduce bit-identical runs, and a killed run is
 resumed by replaying the recorded objectives (``MultiObjectiveSwarm.replay``).
-Initial velocities are zero [6].
+Initial velocities are zero [6] but for the anchors'.
 
 References
 ----------
@@ -161,11 +173,25 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from dataclasses import dataclass
-from typing import Callable, Iterable, Optional
+from typing import Iterable, Optional
 
 import numpy as np
+
+from .swarm_core import (
+    FAILED as _FAILED,
+    FEASIBLE as _FEASIBLE,
+    INFEASIBLE as _INFEASIBLE,
+    Constraint,
+    check_replayed_positions,
+    constraint_violations,
+    flight_velocity,
+    is_int as _is_int,
+    is_real as _is_real,
+    redraw_infeasible,
+    validated_bounds as _validated_bounds,
+    validated_initial_positions,
+)
 
 __all__ = [
     'DIRECTIONS',
@@ -185,19 +211,6 @@ TRUNCATIONS = ('crowding', 'nearest')
 ANCHOR_INERTIA = (0.9, 0.4)
 ANCHOR_ACCELERATION = 1.49
 ANCHOR_VELOCITY_CLAMP = 0.2
-
-# Ranking classes (lower is better), as in ucika_optimiser.pso.
-_FEASIBLE, _INFEASIBLE, _FAILED = 0, 1, 2
-
-Constraint = Callable[[np.ndarray], np.ndarray]
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
-
-
-def _is_real(value) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
@@ -241,6 +254,9 @@ class MOPSOSettings:
         init_attempts: re-draws of a random initial position that breaks the
             constraint (the least violating draw is kept); 0 (the default,
             OMOPSO) keeps the first draw.
+        backtracking: halvings of a step from a feasible position onto one that
+            breaks the constraint (see "Backtracking" in the module docstring);
+            0 (the default, OMOPSO) for none.
         seed: of the PCG64 generator.
     """
 
@@ -265,6 +281,7 @@ class MOPSOSettings:
     epsilon: Optional[float | tuple] = None
     anchor_share: float = 0.0
     init_attempts: int = 0
+    backtracking: int = 0
     seed: int = 0
 
     def __post_init__(self):
@@ -274,8 +291,9 @@ class MOPSOSettings:
         for field in ('n_particles', 'n_iterations', 'archive_size', 'polynomial_period'):
             if not _is_int(getattr(self, field)) or getattr(self, field) < 1:
                 fail(field, 'must be an integer >= 1')
-        if not _is_int(self.init_attempts) or self.init_attempts < 0:
-            fail('init_attempts', 'must be an integer >= 0')
+        for field in ('init_attempts', 'backtracking'):
+            if not _is_int(getattr(self, field)) or getattr(self, field) < 0:
+                fail(field, 'must be an integer >= 0')
         if not _is_real(self.anchor_share) or not 0.0 <= self.anchor_share <= 1.0:
             fail('anchor_share', 'must be a number in [0, 1]')
         if not _is_int(self.seed) or self.seed < 0:
@@ -436,23 +454,6 @@ def _truncate_nearest(objectives: np.ndarray, size: int) -> np.ndarray:
     return np.flatnonzero(alive)
 
 
-def _validated_bounds(lower, upper):
-    try:
-        lo = np.array(lower, dtype=float)
-        hi = np.array(upper, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f'bounds must be numeric arrays: {exc}') from None
-    if lo.ndim != 1 or hi.ndim != 1 or lo.size == 0 or lo.shape != hi.shape:
-        raise ValueError(f'bounds must be 1-D arrays of one shape (d,), got lower {lo.shape} '
-                         f'and upper {hi.shape}')
-    bad = ~(np.isfinite(lo) & np.isfinite(hi) & (hi > lo))
-    if bad.any():
-        j = int(np.flatnonzero(bad)[0])
-        raise ValueError(f'dimension {j}: need finite bounds with upper > lower, '
-                         f'got [{lo[j]}, {hi[j]}]')
-    return lo, hi
-
-
 class MultiObjectiveSwarm:
     """Ask/tell OMOPSO: ``ask()`` positions, evaluate all objectives, ``tell()`` them.
 
@@ -498,10 +499,22 @@ class MultiObjectiveSwarm:
         self._rng = np.random.Generator(np.random.PCG64(settings.seed))
 
         self._x = self._lower + self._rng.random((n, d)) * self._range
-        given = self._validated_initial_positions(initial_positions, n, d)
+        given = validated_initial_positions(initial_positions, self._lower, self._upper, n)
         self._x[:given.shape[0]] = given
-        self._resample_infeasible(given.shape[0])
+        if self._constraint is not None and settings.init_attempts:
+            self._x = redraw_infeasible(self._x, self._violations, given.shape[0],
+                                        settings.init_attempts, self._rng, self._lower,
+                                        self._range)
         self._v = np.zeros((n, d))
+        # objective each particle anchors, -1 for the rest
+        self._anchor_objective = np.full(n, -1)
+        first_anchor = n - settings.anchors * m
+        self._anchor_objective[first_anchor:] = np.arange(n - first_anchor) % m
+        if settings.anchors:
+            # as ucika_optimiser.pso starts its particles: a swarm at rest collapses onto its leader
+            start = (2.0 * self._rng.random((n, d)) - 1.0) * ANCHOR_VELOCITY_CLAMP * self._range
+            anchored = self._anchor_objective >= 0
+            self._v[anchored] = start[anchored]
 
         self._pbest_x = self._x.copy()
         self._pbest_score = np.full((n, m), np.nan)  # sign * objectives (minimised)
@@ -511,55 +524,11 @@ class MultiObjectiveSwarm:
         self._archive_score = np.empty((0, m))
         self._archive_crowding = np.empty(0)
         self._leaders = np.full(n, -1)
-        # objective each particle anchors, -1 for the rest
-        self._anchor_objective = np.full(n, -1)
-        first_anchor = n - settings.anchors * m
-        self._anchor_objective[first_anchor:] = np.arange(n - first_anchor) % m
         self._iteration = 0
         self._last: Optional[dict] = None
 
-    def _validated_initial_positions(self, initial_positions, n: int, d: int) -> np.ndarray:
-        if initial_positions is None:
-            return np.empty((0, d))
-        try:
-            given = np.array(initial_positions, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f'initial_positions must be numeric: {exc}') from None
-        if given.ndim != 2 or given.shape[1] != d or given.shape[0] > n:
-            raise ValueError(f'initial_positions must have shape (k, {d}) with k <= {n}, '
-                             f'got {given.shape}')
-        if not np.all(np.isfinite(given)):
-            raise ValueError('initial_positions must be finite')
-        return np.clip(given, self._lower, self._upper)
-
-    def _resample_infeasible(self, given: int) -> None:
-        """Re-draw the random initial positions that break the constraint, at most
-        ``init_attempts`` times each, keeping the least violating draw (as ucika_optimiser.pso)."""
-        if self._constraint is None or self._settings.init_attempts == 0:
-            return
-        n, d = self._x.shape
-        violation = self._violations(self._x)
-        violation[:given] = 0.0  # given positions are kept, feasible or not
-        for _ in range(self._settings.init_attempts):
-            bad = np.flatnonzero(violation > 0)
-            if bad.size == 0:
-                break
-            trial = self._lower + self._rng.random((bad.size, d)) * self._range
-            candidate = self._x.copy()
-            candidate[bad] = trial
-            trial_violation = self._violations(candidate)[bad]
-            better = trial_violation < violation[bad]
-            self._x[bad[better]] = trial[better]
-            violation[bad[better]] = trial_violation[better]
-
     def _violations(self, x: np.ndarray) -> np.ndarray:
-        if self._constraint is None:
-            return np.zeros(x.shape[0])
-        raw = np.asarray(self._constraint(x.copy()), dtype=float)
-        if raw.shape != (x.shape[0],):
-            raise ValueError(f'constraint must return shape ({x.shape[0]},) for positions '
-                             f'{x.shape}, got {raw.shape}')
-        return np.maximum(np.where(np.isnan(raw), np.inf, raw), 0.0)
+        return constraint_violations(self._constraint, x)
 
     # -------------------------------------------------------------- interface
 
@@ -727,16 +696,7 @@ class MultiObjectiveSwarm:
         swarm = cls(lower, upper, settings, constraint, initial_positions)
         expected = None if positions_sequence is None else iter(positions_sequence)
         for k, objectives in enumerate(objectives_sequence):
-            x = swarm.ask()
-            if expected is not None:
-                try:
-                    recorded = np.asarray(next(expected), dtype=float)
-                except StopIteration:
-                    raise ValueError(f'replay: no recorded positions for iteration {k}') from None
-                if recorded.shape != x.shape or not np.array_equal(recorded, x):
-                    raise ValueError(f'replay: recorded positions of iteration {k} differ '
-                                     'from the replayed ones (seed, settings, bounds or '
-                                     'constraint changed?)')
+            check_replayed_positions(expected, swarm.ask(), k)
             swarm.tell(objectives)
         return swarm
 
@@ -824,7 +784,7 @@ class MultiObjectiveSwarm:
         else:  # no feasible solution yet: the best personal best by (class, violation)
             best = int(np.lexsort((self._pbest_violation, self._pbest_class))[0])
             guide = np.broadcast_to(self._pbest_x[best], (n, d))
-        v = w * v + c1 * r1 * (self._pbest_x - x) + c2 * r2 * (guide - x)
+        v = flight_velocity(x, v, self._pbest_x, guide, w, c1, r1, c2, r2)
         if s.constriction:
             phi = c1 + c2
             with np.errstate(invalid='ignore'):
@@ -848,15 +808,34 @@ class MultiObjectiveSwarm:
             v = np.where(restart, 0.0, v)
         if s.mutation != 'none':
             x = self._mutate(x, *draws)
+        if s.backtracking and self._constraint is not None:
+            start = self._x
+            if s.mutation != 'none' and s.turbulence_at_leader:
+                start = np.where(restart, guide, start)
+            x = self._backtrack(start, x)
         self._x, self._v = x, v
+
+    def _backtrack(self, start: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Halve the step from a feasible start (n, d) to a new position x (n, d) that breaks
+        the constraint, up to ``backtracking`` times; shape (n, d).
+
+        The constraint is known before evaluating, so a position that breaks it would spend an
+        evaluation to learn nothing about the objectives."""
+        feasible_start = self._violations(start) == 0
+        for _ in range(self._settings.backtracking):
+            back = feasible_start & (self._violations(x) > 0)
+            if not back.any():
+                break
+            x = np.where(back[:, None], start + 0.5 * (x - start), x)
+        return x
 
     def _anchor_velocity(self, x, v, guide, r1, r2) -> np.ndarray:
         """The single-objective flight of ucika_optimiser.pso's defaults (see "Anchors"), shape (n, d)."""
         start, end = ANCHOR_INERTIA
         updates = self._settings.n_iterations - 1  # this move follows tell number self._iteration
         w = start if updates <= 1 else start + (end - start) * (self._iteration - 1) / (updates - 1)
-        v = (w * v + ANCHOR_ACCELERATION * r1 * (self._pbest_x - x)
-             + ANCHOR_ACCELERATION * r2 * (guide - x))
+        v = flight_velocity(x, v, self._pbest_x, guide, w, ANCHOR_ACCELERATION, r1,
+                            ANCHOR_ACCELERATION, r2)
         vmax = ANCHOR_VELOCITY_CLAMP * self._range
         return np.clip(v, -vmax, vmax)
 
