@@ -1,12 +1,11 @@
 """The multi-objective swarm (ucika_optimiser.mopso): archive, Deb's rules, directions,
 determinism and replay, and its hypervolume against pymoo's NSGA-II."""
 
-import ast
 import statistics
-from pathlib import Path
 
 import numpy as np
 import pytest
+from import_check import assert_swarm_imports
 
 from ucika_optimiser import mopso, test_problems
 from ucika_optimiser.mopso import (MOPSOSettings, MultiObjectiveSwarm, crowding_distance,
@@ -54,15 +53,7 @@ def test_invalid_settings_name_the_field(field, bad):
 
 def test_module_imports_only_numpy_and_the_standard_library():
     """Of its own package only swarm_core, which imports no more than numpy and the standard library."""
-    allowed = {'__future__', 'dataclasses', 'math', 'numbers', 'typing', 'numpy'}
-    for path in (Path(mopso.__file__), Path(mopso.__file__).with_name('swarm_core.py')):
-        modules = set()
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Import):
-                modules |= {alias.name.split('.')[0] for alias in node.names}
-            elif isinstance(node, ast.ImportFrom):
-                modules.add(('.' * node.level) + node.module.split('.')[0])
-        assert modules <= allowed | {'.swarm_core'}, (path.name, modules)
+    assert_swarm_imports(mopso)
 
 
 # ------------------------------------------------------------------ helpers

@@ -115,8 +115,8 @@ def test_the_front_covers_the_single_objective_optima_of_the_same_total_budget()
     in both speed and cost of transport, or better.
 
     At the default seed 0. It does not hold for every seed at this budget: over seeds 0-9 the
-    front covered 11 of the 20 optima, 7 of the 10 of seeds 0-4 (both of seeds 0, 2 and 4;
-    benchmarks/bench_pareto_coverage.py; see DEFAULT_MOPSO). The timeout is for a shared,
+    front covered 14 of the 20 optima, over seeds 10-19 10 of 20 (both of seeds 0, 4, 6, 7 and 8;
+    benchmarks/bench_pareto_coverage.py --seeds 20; see README). The timeout is for a shared,
     busy machine: the test runs 1 000 physical-model episodes."""
     seed = 0
     settings = ParetoSettings(mopso=DEFAULT_MOPSO.replace(seed=seed))

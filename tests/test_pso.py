@@ -1,12 +1,11 @@
 """The PSO core (ucika_optimiser.pso): settings, ask/tell, equations, walls, determinism."""
 
-import ast
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from import_check import assert_swarm_imports
 
 from ucika_optimiser import pso, test_problems
 from ucika_optimiser.pso import (
@@ -186,15 +185,7 @@ def test_the_function_is_called_once_per_iteration_with_the_whole_swarm():
 
 def test_module_imports_only_numpy_and_the_standard_library():
     """Of its own package only swarm_core, which imports no more than numpy and the standard library."""
-    allowed = {'__future__', 'dataclasses', 'math', 'numbers', 'typing', 'numpy'}
-    for path in (Path(pso.__file__), Path(pso.__file__).with_name('swarm_core.py')):
-        modules = set()
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Import):
-                modules |= {alias.name.split('.')[0] for alias in node.names}
-            elif isinstance(node, ast.ImportFrom):
-                modules.add(('.' * node.level) + node.module.split('.')[0])
-        assert modules <= allowed | {'.swarm_core'}, (path.name, modules)
+    assert_swarm_imports(pso)
 
 
 # ------------------------------------------------------------ the equations

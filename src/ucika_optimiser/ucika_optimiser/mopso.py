@@ -178,20 +178,7 @@ from typing import Iterable, Optional
 
 import numpy as np
 
-from .swarm_core import (
-    FAILED as _FAILED,
-    FEASIBLE as _FEASIBLE,
-    INFEASIBLE as _INFEASIBLE,
-    Constraint,
-    check_replayed_positions,
-    constraint_violations,
-    flight_velocity,
-    is_int as _is_int,
-    is_real as _is_real,
-    redraw_infeasible,
-    validated_bounds as _validated_bounds,
-    validated_initial_positions,
-)
+from . import swarm_core as core
 
 __all__ = [
     'DIRECTIONS',
@@ -289,14 +276,14 @@ class MOPSOSettings:
             raise ValueError(f'MOPSOSettings.{field} = {getattr(self, field)!r}: {why}')
 
         for field in ('n_particles', 'n_iterations', 'archive_size', 'polynomial_period'):
-            if not _is_int(getattr(self, field)) or getattr(self, field) < 1:
+            if not core.is_int(getattr(self, field)) or getattr(self, field) < 1:
                 fail(field, 'must be an integer >= 1')
         for field in ('init_attempts', 'backtracking'):
-            if not _is_int(getattr(self, field)) or getattr(self, field) < 0:
+            if not core.is_int(getattr(self, field)) or getattr(self, field) < 0:
                 fail(field, 'must be an integer >= 0')
-        if not _is_real(self.anchor_share) or not 0.0 <= self.anchor_share <= 1.0:
+        if not core.is_real(self.anchor_share) or not 0.0 <= self.anchor_share <= 1.0:
             fail('anchor_share', 'must be a number in [0, 1]')
-        if not _is_int(self.seed) or self.seed < 0:
+        if not core.is_int(self.seed) or self.seed < 0:
             fail('seed', 'must be a non-negative integer')
         try:
             directions = tuple(self.directions)
@@ -312,7 +299,7 @@ class MOPSOSettings:
                 low, high = value
             except (TypeError, ValueError):
                 fail(field, 'must be a (low, high) pair')
-            if not all(_is_real(v) and math.isfinite(v) and v >= 0 for v in (low, high)) \
+            if not all(core.is_real(v) and math.isfinite(v) and v >= 0 for v in (low, high)) \
                     or low > high:
                 fail(field, 'must be finite numbers 0 <= low <= high')
             object.__setattr__(self, field, (float(low), float(high)))
@@ -322,11 +309,11 @@ class MOPSOSettings:
             if not isinstance(getattr(self, field), bool):
                 fail(field, 'must be a bool')
         if self.velocity_clamp is not None and not (
-                _is_real(self.velocity_clamp) and math.isfinite(self.velocity_clamp)
+                core.is_real(self.velocity_clamp) and math.isfinite(self.velocity_clamp)
                 and self.velocity_clamp > 0):
             fail('velocity_clamp', 'must be None or a finite number > 0')
         value = self.wall_velocity_factor
-        if not _is_real(value) or not -1.0 <= value <= 1.0:
+        if not core.is_real(value) or not -1.0 <= value <= 1.0:
             fail('wall_velocity_factor', 'must be a number in [-1, 1]')
         if not isinstance(self.archive_truncation, str) \
                 or self.archive_truncation not in TRUNCATIONS:
@@ -334,17 +321,17 @@ class MOPSOSettings:
         if not isinstance(self.mutation, str) or self.mutation not in MUTATIONS:
             fail('mutation', f'must be one of {MUTATIONS}')
         p = self.mutation_probability
-        if p is not None and not (_is_real(p) and 0 <= p <= 1):
+        if p is not None and not (core.is_real(p) and 0 <= p <= 1):
             fail('mutation_probability', 'must be None or a number in [0, 1]')
         for field in ('uniform_perturbation', 'non_uniform_exponent',
                       'mutation_distribution_index'):
             value = getattr(self, field)
-            if not _is_real(value) or not math.isfinite(value) or value < 0:
+            if not core.is_real(value) or not math.isfinite(value) or value < 0:
                 fail(field, 'must be a finite number >= 0')
         if self.epsilon is not None:
             values = self.epsilon if isinstance(self.epsilon, (tuple, list)) else [self.epsilon]
             if len(values) not in (1, len(directions)) or not all(
-                    _is_real(e) and math.isfinite(e) and e >= 0 for e in values):
+                    core.is_real(e) and math.isfinite(e) and e >= 0 for e in values):
                 fail('epsilon', f'must be None, a number >= 0 or {len(directions)} of them')
             object.__setattr__(self, 'epsilon', tuple(float(e) for e in values)
                                if len(values) > 1 else float(values[0]))
@@ -477,7 +464,7 @@ class MultiObjectiveSwarm:
     """
 
     def __init__(self, lower, upper, settings: Optional[MOPSOSettings] = None,
-                 constraint: Optional[Constraint] = None, initial_positions=None):
+                 constraint: Optional[core.Constraint] = None, initial_positions=None):
         if settings is None:
             settings = MOPSOSettings()
         if not isinstance(settings, MOPSOSettings):
@@ -486,7 +473,7 @@ class MultiObjectiveSwarm:
             raise TypeError('constraint must be callable (positions (n, d) -> violation (n,))')
         self._settings = settings
         self._constraint = constraint
-        self._lower, self._upper = _validated_bounds(lower, upper)
+        self._lower, self._upper = core.validated_bounds(lower, upper)
         self._range = self._upper - self._lower
         n, d, m = settings.n_particles, self._lower.size, settings.n_objectives
         self._sign = np.array([-1.0 if s == 'maximise' else 1.0 for s in settings.directions])
@@ -499,12 +486,12 @@ class MultiObjectiveSwarm:
         self._rng = np.random.Generator(np.random.PCG64(settings.seed))
 
         self._x = self._lower + self._rng.random((n, d)) * self._range
-        given = validated_initial_positions(initial_positions, self._lower, self._upper, n)
+        given = core.validated_initial_positions(initial_positions, self._lower, self._upper, n)
         self._x[:given.shape[0]] = given
         if self._constraint is not None and settings.init_attempts:
-            self._x = redraw_infeasible(self._x, self._violations, given.shape[0],
-                                        settings.init_attempts, self._rng, self._lower,
-                                        self._range)
+            self._x = core.redraw_infeasible(self._x, self._violations, given.shape[0],
+                                             settings.init_attempts, self._rng, self._lower,
+                                             self._range)
         self._v = np.zeros((n, d))
         # objective each particle anchors, -1 for the rest
         self._anchor_objective = np.full(n, -1)
@@ -519,7 +506,7 @@ class MultiObjectiveSwarm:
         self._pbest_x = self._x.copy()
         self._pbest_score = np.full((n, m), np.nan)  # sign * objectives (minimised)
         self._pbest_violation = np.zeros(n)
-        self._pbest_class = np.full(n, _FAILED, dtype=np.int8)
+        self._pbest_class = np.full(n, core.FAILED, dtype=np.int8)
         self._archive_x = np.empty((0, d))
         self._archive_score = np.empty((0, m))
         self._archive_crowding = np.empty(0)
@@ -528,7 +515,7 @@ class MultiObjectiveSwarm:
         self._last: Optional[dict] = None
 
     def _violations(self, x: np.ndarray) -> np.ndarray:
-        return constraint_violations(self._constraint, x)
+        return core.constraint_violations(self._constraint, x)
 
     # -------------------------------------------------------------- interface
 
@@ -616,11 +603,11 @@ class MultiObjectiveSwarm:
         x = self._x
         violation = self._violations(x)
         finite = np.all(np.isfinite(f), axis=1)
-        cls = np.where(violation > 0, _INFEASIBLE,
-                       np.where(finite, _FEASIBLE, _FAILED)).astype(np.int8)
+        cls = np.where(violation > 0, core.INFEASIBLE,
+                       np.where(finite, core.FEASIBLE, core.FAILED)).astype(np.int8)
         score = np.where(finite[:, None], f * self._sign, np.nan)
 
-        self._update_archive(x[cls == _FEASIBLE], score[cls == _FEASIBLE])
+        self._update_archive(x[cls == core.FEASIBLE], score[cls == core.FEASIBLE])
         # OMOPSO: the new position replaces the personal best unless dominated by it.
         keep = self._dominates(self._pbest_class, self._pbest_violation, self._pbest_score,
                                cls, violation, score)
@@ -680,7 +667,7 @@ class MultiObjectiveSwarm:
 
     @classmethod
     def replay(cls, lower, upper, settings: MOPSOSettings, objectives_sequence: Iterable,
-               constraint: Optional[Constraint] = None,
+               constraint: Optional[core.Constraint] = None,
                positions_sequence: Optional[Iterable] = None,
                initial_positions=None) -> 'MultiObjectiveSwarm':
         """Re-create a swarm and tell it recorded objectives, e.g. to resume a killed run.
@@ -696,7 +683,7 @@ class MultiObjectiveSwarm:
         swarm = cls(lower, upper, settings, constraint, initial_positions)
         expected = None if positions_sequence is None else iter(positions_sequence)
         for k, objectives in enumerate(objectives_sequence):
-            check_replayed_positions(expected, swarm.ask(), k)
+            core.check_replayed_positions(expected, swarm.ask(), k)
             swarm.tell(objectives)
         return swarm
 
@@ -705,11 +692,11 @@ class MultiObjectiveSwarm:
     @staticmethod
     def _dominates(cls_a, viol_a, score_a, cls_b, viol_b, score_b) -> np.ndarray:
         """Deb's constrained dominance of a over b, row by row, shape (n,)."""
-        both_feasible = (cls_a == _FEASIBLE) & (cls_b == _FEASIBLE)
+        both_feasible = (cls_a == core.FEASIBLE) & (cls_b == core.FEASIBLE)
         with np.errstate(invalid='ignore'):
             pareto = (np.all(score_a <= score_b, axis=1) & np.any(score_a < score_b, axis=1))
         return ((cls_a < cls_b)
-                | ((cls_a == _INFEASIBLE) & (cls_b == _INFEASIBLE) & (viol_a < viol_b))
+                | ((cls_a == core.INFEASIBLE) & (cls_b == core.INFEASIBLE) & (viol_a < viol_b))
                 | (both_feasible & pareto))
 
     def _update_archive(self, x: np.ndarray, score: np.ndarray) -> None:
@@ -784,7 +771,7 @@ class MultiObjectiveSwarm:
         else:  # no feasible solution yet: the best personal best by (class, violation)
             best = int(np.lexsort((self._pbest_violation, self._pbest_class))[0])
             guide = np.broadcast_to(self._pbest_x[best], (n, d))
-        v = flight_velocity(x, v, self._pbest_x, guide, w, c1, r1, c2, r2)
+        v = core.flight_velocity(x, v, self._pbest_x, guide, w, c1, r1, c2, r2)
         if s.constriction:
             phi = c1 + c2
             with np.errstate(invalid='ignore'):
@@ -834,8 +821,8 @@ class MultiObjectiveSwarm:
         start, end = ANCHOR_INERTIA
         updates = self._settings.n_iterations - 1  # this move follows tell number self._iteration
         w = start if updates <= 1 else start + (end - start) * (self._iteration - 1) / (updates - 1)
-        v = flight_velocity(x, v, self._pbest_x, guide, w, ANCHOR_ACCELERATION, r1,
-                            ANCHOR_ACCELERATION, r2)
+        v = core.flight_velocity(x, v, self._pbest_x, guide, w, ANCHOR_ACCELERATION, r1,
+                                 ANCHOR_ACCELERATION, r2)
         vmax = ANCHOR_VELOCITY_CLAMP * self._range
         return np.clip(v, -vmax, vmax)
 

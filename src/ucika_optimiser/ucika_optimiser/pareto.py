@@ -47,15 +47,17 @@ OBJECTIVE_UNITS = {
     "eta_paper": "N m/rad",
 }
 #: The swarm for a front of the fish: 20 particles x 25 iterations (500 episodes), half of them
-#: anchors (five per objective searching it alone, mopso's "Anchors"), the random starts re-drawn
-#: until they keep the amplitude limit and span > chord (seven in eight do not), and an archive of
-#: 100 (which 500 episodes do not fill: the front is every non-dominated eligible design found).
+#: anchors (five per objective searching it alone, mopso's "Anchors", starting with random
+#: velocities), the random starts re-drawn until they keep the amplitude limit and span > chord
+#: (seven in eight do not), steps onto designs that break either halved up to three times
+#: (mopso's "Backtracking": one episode in seven went to such designs, which the swarm knows to
+#: be ineligible before simulating), and an archive of 100 (which 500 episodes do not fill: the
+#: front is every non-dominated eligible design found, so truncation never acts).
 #: benchmarks/bench_pareto_coverage.py, speed against cost of transport, against single-objective
-#: PSO runs of half the budget each: the front came within 1% of, or beat, 11 of the 20 optima of
-#: seeds 0-9 (7 of 10 over seeds 0-4), against 6 of 20 (6 of 10) with plain OMOPSO starts, no
-#: anchors and an archive of 20, the default before; an archive of 100 without anchors did worse
-#: (1 of 6 over seeds 0-2, against 3 and 4).
-DEFAULT_MOPSO = MOPSOSettings(n_particles=20, n_iterations=25, archive_size=100, anchor_share=0.5, init_attempts=100)
+#: PSO runs of half the budget each: see README ("The Pareto front") for what it covers.
+DEFAULT_MOPSO = MOPSOSettings(
+    n_particles=20, n_iterations=25, archive_size=100, anchor_share=0.5, init_attempts=100, backtracking=3
+)
 
 
 @dataclass(frozen=True)
