@@ -479,70 +479,29 @@ class OptimiserNode(Node):
             return self.run_front(pareto, folder, bag, pool, events, recorded)
         progress = self._progress_bar(settings)
         episode_values = []
-        started = time.monotonic()
-
-        def on_episode(record, iteration, particle):
-            value = objective_value(record, settings)
-            bag.write(rr.EPISODES_TOPIC, rr.outcome_from_record(record, settings, value), time.time_ns())
 
         def on_iteration(report_):
             stamp = self.get_clock().now().to_msg()
-            swarm = rr.swarm_msg(report_, stamp)
-            progress_msg = rr.progress_msg(report_, settings, stamp)
-            now = time.time_ns()
-            bag.write(rr.SWARM_TOPIC, swarm, now)
-            bag.write(rr.PROGRESS_TOPIC, progress_msg, now)
-            self.swarm_pub.publish(swarm)
-            self.progress_pub.publish(progress_msg)
+            self._publish_iteration(bag, rr.SWARM_TOPIC, rr.swarm_msg(report_, stamp), self.swarm_pub, rr.progress_msg(report_, settings, stamp))
             episode_values.append(report_.values)
             if progress is not None:
                 progress.update(len(report_.records))
                 progress.set_postfix(best=f"{report_.best_value:.4g}", refresh=False)
 
-        try:
-            result = run_optimisation(
-                settings, pool.evaluate, on_episode, on_iteration, recorded=recorded, should_stop=lambda: not self.running()
-            )
-        finally:
-            if progress is not None:
-                progress.close()
-        wall = time.monotonic() - started
-        if not self.running() or result.stopped_early:
-            bag.close()
-            reason = result.stopped_early or "interrupted"
-            self.get_logger().warn(
-                f"{reason}: stopped after {len(result.history)} of {settings.pso.n_iterations} iterations; the bag keeps "
-                f"every finished episode; continue with -p resume:={folder}"
-            )
+        on_episode = self._episode_logger(bag, settings, lambda record: objective_value(record, settings))
+        result, wall, table1 = self._search(
+            lambda should_stop: run_optimisation(settings, pool.evaluate, on_episode, on_iteration, recorded=recorded, should_stop=should_stop),
+            progress, settings.pso.n_iterations, folder, bag, pool,
+        )
+        if table1 is None:
             return 0 if not self.running() else 1
-        try:
-            table1 = pool.evaluate(TABLE1.as_array()[None, :])[0]
-        except EvaluationStopped:  # no worker left, or Ctrl-C: the run itself is complete
-            table1 = EpisodeRecord.failed(TABLE1.as_array(), EpisodeStatus.WORKER_FAILED, "no worker left")
         best_trajectory = table1_trajectory = None
         if self.value("record_best_trajectory") and result.best_design is not None:
-            best_trajectory = self.trajectory(result.best_design, pool)
+            best_trajectory = self._record_trajectory(bag, result.best_design, pool)
             table1_trajectory = self.trajectory(TABLE1.as_array(), pool)
-            if best_trajectory is not None:
-                base = time.time_ns()
-                declare_visual_topics(bag)
-                for t, messages in rr.trajectory_messages(best_trajectory, design=result.best_design, options=settings.model):
-                    for topic, message in messages:
-                        bag.write(topic, message, base + int(round(t * 1e9)))
         bag.close()
         table1_value = objective_value(table1, settings)
-        summary = report.write_summary(
-            folder,
-            result,
-            table1,
-            table1_value,
-            {
-                "wall_time_s": wall,
-                "workers": sorted({record.worker for record in result.records if record.worker}),
-                "worker_events": [event.__dict__ for event in events],
-                "bag": str(bag_folder),
-            },
-        )
+        summary = report.write_summary(folder, result, table1, table1_value, self._run_facts(wall, result, events, folder))
         report.plot_convergence(folder / "convergence.png", result.history, episode_values, table1_value, settings.objective)
         if best_trajectory is not None:
             report.plot_trajectories(folder / "best_trajectory.png", best_trajectory, table1_trajectory)
@@ -557,13 +516,7 @@ class OptimiserNode(Node):
         settings = pareto.run
         progress = self._progress_bar(pareto)
         episode_values = []
-        started = time.monotonic()
         objectives_label = ", ".join(pareto.objectives)
-
-        def on_episode(record, iteration, particle):
-            # EpisodeOutcome has one objective value: the first objective's (NaN when the episode does not count).
-            value = objective_values(record, pareto)[0]
-            bag.write(rr.EPISODES_TOPIC, rr.outcome_from_record(record, settings, value), time.time_ns())
 
         def on_iteration(report_):
             stamp = self.get_clock().now().to_msg()
@@ -579,57 +532,26 @@ class OptimiserNode(Node):
                 best_objective=math.nan,  # no single best on a front; best_design is its knee
                 best_design=conv.design_to_msg(knee if knee is not None else [math.nan] * len(DESIGN_FIELDS)),
             )
-            now = time.time_ns()
-            bag.write(rr.FRONT_TOPIC, front, now)
-            bag.write(rr.PROGRESS_TOPIC, progress_msg, now)
-            self.front_pub.publish(front)
-            self.progress_pub.publish(progress_msg)
+            self._publish_iteration(bag, rr.FRONT_TOPIC, front, self.front_pub, progress_msg)
             episode_values.append(report_.values)
             if progress is not None:
                 progress.update(len(report_.records))
                 progress.set_postfix(front=len(report_.front_values), refresh=False)
 
-        try:
-            result = run_pareto(pareto, pool.evaluate, on_episode, on_iteration, recorded=recorded, should_stop=lambda: not self.running())
-        finally:
-            if progress is not None:
-                progress.close()
-        wall = time.monotonic() - started
-        if not self.running() or result.stopped_early:
-            bag.close()
-            reason = result.stopped_early or "interrupted"
-            self.get_logger().warn(
-                f"{reason}: stopped after {len(result.history)} of {pareto.mopso.n_iterations} iterations; the bag keeps "
-                f"every finished episode; continue with -p resume:={folder}"
-            )
+        # EpisodeOutcome has one objective value: the first objective's (NaN when the episode does not count).
+        on_episode = self._episode_logger(bag, settings, lambda record: objective_values(record, pareto)[0])
+        result, wall, table1 = self._search(
+            lambda should_stop: run_pareto(pareto, pool.evaluate, on_episode, on_iteration, recorded=recorded, should_stop=should_stop),
+            progress, pareto.mopso.n_iterations, folder, bag, pool,
+        )
+        if table1 is None:
             return 0 if not self.running() else 1
-        try:
-            table1 = pool.evaluate(TABLE1.as_array()[None, :])[0]
-        except EvaluationStopped:  # no worker left, or Ctrl-C: the run itself is complete
-            table1 = EpisodeRecord.failed(TABLE1.as_array(), EpisodeStatus.WORKER_FAILED, "no worker left")
         knee = knee_index(result.front_values, pareto.directions) if len(result.front_values) else None
         if self.value("record_best_trajectory") and knee is not None:
-            knee_trajectory = self.trajectory(result.front_designs[knee], pool)
-            if knee_trajectory is not None:
-                base = time.time_ns()
-                declare_visual_topics(bag)
-                for t, messages in rr.trajectory_messages(knee_trajectory, design=result.front_designs[knee], options=settings.model):
-                    for topic, message in messages:
-                        bag.write(topic, message, base + int(round(t * 1e9)))
+            self._record_trajectory(bag, result.front_designs[knee], pool)
         bag.close()
         table1_values = objective_values(table1, pareto)
-        report.write_pareto_summary(
-            folder,
-            result,
-            table1,
-            table1_values,
-            {
-                "wall_time_s": wall,
-                "workers": sorted({record.worker for record in result.records if record.worker}),
-                "worker_events": [event.__dict__ for event in events],
-                "bag": str(folder / "bag"),
-            },
-        )
+        report.write_pareto_summary(folder, result, table1, table1_values, self._run_facts(wall, result, events, folder))
         report.write_front_csv(folder / "front.csv", result)
         all_values = np.concatenate(episode_values) if episode_values else np.empty((0, len(pareto.objectives)))
         report.plot_front(folder / "front.png", result, all_values, table1_values)
@@ -641,6 +563,71 @@ class OptimiserNode(Node):
             f"{result.episodes_evaluated} episodes evaluated, {result.failures} failed; run folder {folder}"
         )
         return 0
+
+    # -- the steps both kinds of run share --------------------------------
+    def _episode_logger(self, bag, settings: RunSettings, value_of):
+        """on_episode of a run loop: each finished episode into the bag, with the value ``value_of(record)`` the search saw."""
+
+        def on_episode(record, iteration, particle):
+            bag.write(rr.EPISODES_TOPIC, rr.outcome_from_record(record, settings, value_of(record)), time.time_ns())
+
+        return on_episode
+
+    def _publish_iteration(self, bag, topic, message, publisher, progress_msg):
+        """One iteration's state (swarm or front) and progress: into the bag, then published."""
+        now = time.time_ns()
+        bag.write(topic, message, now)
+        bag.write(rr.PROGRESS_TOPIC, progress_msg, now)
+        publisher.publish(message)
+        self.progress_pub.publish(progress_msg)
+
+    def _search(self, search, progress, n_iterations, folder, bag, pool):
+        """Runs ``search(should_stop)`` to its end: (result, wall time [s], Table 1's record).
+
+        A run stopped early (Ctrl-C, no worker left) closes the bag and says how to resume it;
+        Table 1's record is then None.
+        """
+        started = time.monotonic()
+        try:
+            result = search(lambda: not self.running())
+        finally:
+            if progress is not None:
+                progress.close()
+        wall = time.monotonic() - started
+        if not self.running() or result.stopped_early:
+            bag.close()
+            reason = result.stopped_early or "interrupted"
+            self.get_logger().warn(
+                f"{reason}: stopped after {len(result.history)} of {n_iterations} iterations; the bag keeps "
+                f"every finished episode; continue with -p resume:={folder}"
+            )
+            return result, wall, None
+        try:
+            table1 = pool.evaluate(TABLE1.as_array()[None, :])[0]
+        except EvaluationStopped:  # no worker left, or Ctrl-C: the run itself is complete
+            table1 = EpisodeRecord.failed(TABLE1.as_array(), EpisodeStatus.WORKER_FAILED, "no worker left")
+        return result, wall, table1
+
+    def _record_trajectory(self, bag, design, pool):
+        """The design's trajectory from a worker, written to the bag with its TF, URDF and markers (None if none answers)."""
+        trajectory = self.trajectory(design, pool)
+        if trajectory is not None:
+            base = time.time_ns()
+            declare_visual_topics(bag)
+            for t, messages in rr.trajectory_messages(trajectory, design=design, options=self.settings.model):
+                for topic, message in messages:
+                    bag.write(topic, message, base + int(round(t * 1e9)))
+        return trajectory
+
+    @staticmethod
+    def _run_facts(wall, result, events, folder) -> dict:
+        """What the summary records of how the run went beside its result."""
+        return {
+            "wall_time_s": wall,
+            "workers": sorted({record.worker for record in result.records if record.worker}),
+            "worker_events": [event.__dict__ for event in events],
+            "bag": str(folder / "bag"),
+        }
 
     def trajectory(self, design, pool):
         """The trajectory of one design from a worker's run_episode service (None if none answers)."""
