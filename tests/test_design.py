@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ucika_sim.design import (
+    CONSTANT_BOUNDS,
     DESIGN_BOUNDS,
     DESIGN_FIELDS,
     TABLE1,
@@ -17,6 +18,8 @@ from ucika_sim.design import (
     validate_design_array,
 )
 from ucika_sim.episode import EpisodeSettings
+from ucika_sim.fields import FieldError
+from ucika_sim.model_options import MODEL_OPTION_BOUNDS, MOTOR_BOUNDS, ModelOptions, MotorParameters
 
 
 def test_table1_masses_are_the_papers():
@@ -100,6 +103,26 @@ def test_validate_design_array_reports_each_row():
 def test_fixed_constants_are_validated():
     with pytest.raises(DesignError, match="water_density_kg_m3"):
         FixedConstants(water_density_kg_m3=-1.0)
+
+
+BOUNDED_FIELDS = (
+    [(FixedConstants, name, limits) for name, limits in CONSTANT_BOUNDS.items()]
+    + [(ModelOptions, name, limits) for name, limits in MODEL_OPTION_BOUNDS.items()]
+    + [(MotorParameters, name, limits) for name, limits in MOTOR_BOUNDS.items()]
+)
+
+
+@pytest.mark.parametrize("kind, name, limits", BOUNDED_FIELDS, ids=[f"{kind.__name__}.{name}" for kind, name, _ in BOUNDED_FIELDS])
+def test_every_bounded_field_refuses_the_same_bad_values_in_one_line_naming_it(kind, name, limits):
+    low, high = limits[:2]
+    for bad in (math.nan, -math.inf, True, "1", None, low - 1.0 - abs(low), high + 1.0 + abs(high)):
+        with pytest.raises(FieldError) as error:
+            kind(**{name: bad})
+        assert str(error.value).startswith(f"{name} = {bad!r} is invalid: must be "), str(error.value)
+        assert "\n" not in str(error.value) and error.value.field == name
+    if kind is not MotorParameters:  # the motor has rules across fields on top
+        assert getattr(kind(**{name: np.int64(round(low)) if low == round(low) else low}), name) == low
+        assert type(getattr(kind(**{name: high}), name)) is float
 
 
 @pytest.mark.parametrize(

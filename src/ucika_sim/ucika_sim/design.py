@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .fields import FieldError, check_fields
+
 #: Field names of a design, in the column order of design arrays.
 DESIGN_FIELDS = (
     "amplitude_rad",
@@ -86,14 +88,8 @@ CONSTANT_BOUNDS = {
 }
 
 
-class DesignError(ValueError):
-    """A design value is invalid; ``field``, ``value`` and ``limit`` say why."""
-
-    def __init__(self, field: str, value: float, limit: str):
-        self.field = field
-        self.value = value
-        self.limit = limit
-        super().__init__(f"{field} = {value!r} is invalid: {limit}")
+class DesignError(FieldError):
+    """A design value (or fixed constant) is invalid; ``field``, ``value`` and ``limit`` say why."""
 
 
 @dataclass(frozen=True)
@@ -115,14 +111,7 @@ class FixedConstants:
     reference_peduncle_length_m: float = 0.140
 
     def __post_init__(self):
-        for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise DesignError(field.name, value, "must be a finite number")
-            low, high = CONSTANT_BOUNDS[field.name]
-            if not low <= value <= high:
-                raise DesignError(field.name, value, f"must be within [{low:g}, {high:g}]")
-            object.__setattr__(self, field.name, float(value))
+        check_fields(self, CONSTANT_BOUNDS, DesignError)
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .fields import check_fields
+
 TAIL_MODELS = ("kinematic", "motor")
 
 #: Gear ratios on offer (a 37 mm gearmotor range) and their gearbox
@@ -57,15 +59,14 @@ def nearest_gear_ratio(gear_ratio):
     return np.array(GEAR_RATIOS)[index]
 
 
-def _check_number(name, value, low, high, allow_inf=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{name} = {value!r} is invalid: must be a real number")
-    value = float(value)
-    if math.isnan(value) or (math.isinf(value) and not (allow_inf and value > 0)):
-        raise ValueError(f"{name} = {value!r} is invalid: must be finite" + (" or +inf" if allow_inf else ""))
-    if not (low <= value <= high or (allow_inf and value == math.inf)):
-        raise ValueError(f"{name} = {value!r} is invalid: must be within [{low:g}, {high:g}]")
-    return value
+#: Bounds of the numeric model options (inclusive).
+MODEL_OPTION_BOUNDS = {
+    "fin_profile_drag_coefficient": (0.0, 1.0),
+    "fin_crossflow_drag_coefficient": (0.0, 5.0),
+    "peduncle_drag_coefficient": (0.0, 5.0),
+    "peduncle_height_m": (0.001, 0.2),
+    "body_drag_factor": (0.1, 10.0),
+}
 
 
 @dataclass(frozen=True)
@@ -93,14 +94,7 @@ class ModelOptions:
     tail_model: str = "kinematic"
 
     def __post_init__(self):
-        for name, low, high in (
-            ("fin_profile_drag_coefficient", 0.0, 1.0),
-            ("fin_crossflow_drag_coefficient", 0.0, 5.0),
-            ("peduncle_drag_coefficient", 0.0, 5.0),
-            ("peduncle_height_m", 0.001, 0.2),
-            ("body_drag_factor", 0.1, 10.0),
-        ):
-            object.__setattr__(self, name, _check_number(name, getattr(self, name), low, high))
+        check_fields(self, MODEL_OPTION_BOUNDS)
         for name in ("helmbold_lift_slope", "fin_force_at_mid_chord"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} = {getattr(self, name)!r} is invalid: must be true or false")
@@ -203,8 +197,7 @@ class MotorParameters:
     servo_damping_ratio: float = 0.8
 
     def __post_init__(self):
-        for name, (low, high, allow_inf) in MOTOR_BOUNDS.items():
-            object.__setattr__(self, name, _check_number(name, getattr(self, name), low, high, allow_inf))
+        check_fields(self, MOTOR_BOUNDS)
         if self.resistance_ohm == 0.0 and (self.back_emf_constant_v_s_per_rad != 0.0 or math.isfinite(self.supply_voltage_v)):
             raise ValueError(
                 "resistance_ohm = 0 is invalid unless back_emf_constant_v_s_per_rad = 0 and supply_voltage_v = inf "
