@@ -1,13 +1,12 @@
 """The multi-objective swarm (ucika_optimiser.mopso): archive, Deb's rules, directions,
 determinism and replay, and its hypervolume against pymoo's NSGA-II."""
 
-import ast
 import statistics
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from module_imports import NUMPY_AND_STANDARD_LIBRARY, imported_libraries
 from ucika_optimiser import mopso, test_problems
 from ucika_optimiser.mopso import (MOPSOSettings, MultiObjectiveSwarm, crowding_distance,
                                    non_dominated)
@@ -53,14 +52,7 @@ def test_invalid_settings_name_the_field(field, bad):
 
 
 def test_module_imports_only_numpy_and_the_standard_library():
-    tree = ast.parse(Path(mopso.__file__).read_text())
-    modules = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            modules |= {alias.name.split('.')[0] for alias in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            modules.add(node.module.split('.')[0])
-    assert modules <= {'__future__', 'dataclasses', 'math', 'numbers', 'typing', 'numpy'}
+    assert imported_libraries(mopso) <= NUMPY_AND_STANDARD_LIBRARY
 
 
 # ------------------------------------------------------------------ helpers

@@ -248,6 +248,11 @@ def test_bad_parameters_and_no_workers_exit_with_a_reason(ros_processes, tmp_pat
     )
     assert wait_exit(bounds, 30) == 2
     assert "need 8 values" in process_log(bounds)  # seven (the gear ratio fixed) or eight are taken
+    lone_cma = ros_processes.run(
+        "ucika_optimiser", "optimiser", "--ros-args", "-p", "strategy:=cma", "-p", "n_particles:=1", "-p", f"run_folder:={tmp_path / 'd'}"
+    )
+    assert wait_exit(lone_cma, 30) == 2
+    assert "n_particles = 1: CMA-ES needs a population of at least 2" in process_log(lone_cma)
     lonely = ros_processes.run("ucika_optimiser", "optimiser", "--ros-args", "-p", "worker_wait_s:=1.0", "-p", f"run_folder:={tmp_path / 'c'}")
     assert wait_exit(lonely, 30) == 1
     assert "no simulator worker" in process_log(lonely)

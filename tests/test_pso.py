@@ -1,13 +1,12 @@
 """The PSO core (ucika_optimiser.pso): settings, ask/tell, equations, walls, determinism."""
 
-import ast
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from module_imports import NUMPY_AND_STANDARD_LIBRARY, imported_libraries
 from ucika_optimiser import pso, test_problems
 from ucika_optimiser.pso import (
     BOUNDARY_MODES,
@@ -185,14 +184,7 @@ def test_the_function_is_called_once_per_iteration_with_the_whole_swarm():
 
 
 def test_module_imports_only_numpy_and_the_standard_library():
-    tree = ast.parse(Path(pso.__file__).read_text())
-    modules = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            modules |= {alias.name.split('.')[0] for alias in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            modules.add(node.module.split('.')[0])
-    assert modules <= {'__future__', 'dataclasses', 'math', 'numbers', 'typing', 'numpy'}
+    assert imported_libraries(pso) <= NUMPY_AND_STANDARD_LIBRARY
 
 
 # ------------------------------------------------------------ the equations

@@ -161,3 +161,48 @@ def test_cma_strategy_ranks_infeasible_designs_below_feasible_ones():
         x = strategy.ask()
         strategy.tell(x.sum(axis=1))
     assert strategy.best_position[0] <= 0.5 and strategy.best_value > 1.4
+
+
+@pytest.mark.parametrize("lower, upper, message", [
+    ([0.0, 0.0], [1.0], "differ in shape"),
+    ([], [], "shape"),
+    ([0.0, 1.0], [1.0, 1.0], "dimension 1"),
+    ([0.0, math.nan], [1.0, 1.0], "dimension 1"),
+    (["a", 0.0], [1.0, 1.0], "numeric"),
+])
+def test_cma_strategy_checks_its_box_as_the_swarm_does(lower, upper, message):
+    from ucika_optimiser.cmaes import CMAESStrategy
+    from ucika_optimiser.pso import ParticleSwarm
+
+    for strategy in (CMAESStrategy, ParticleSwarm):
+        with pytest.raises(ValueError, match=message):
+            strategy(lower, upper, PSOSettings(n_particles=4))
+
+
+@pytest.mark.parametrize("changes, field", [
+    (dict(n_particles=1), "n_particles"),
+    (dict(max_evaluations=30), "max_evaluations"),
+    (dict(stagnation_iterations=5), "stagnation_iterations"),
+])
+def test_cma_strategy_refuses_settings_it_would_ignore_naming_the_field(changes, field):
+    from ucika_optimiser.cmaes import CMAESStrategy
+
+    pso = PSOSettings(**changes)
+    for build in (lambda: CMAESStrategy(np.zeros(2), np.ones(2), pso), lambda: RunSettings(strategy="cma", pso=pso)):
+        with pytest.raises(ValueError, match=f"PSOSettings.{field} = ") as error:
+            build()
+        assert "\n" not in str(error.value)
+    RunSettings(pso=pso)  # the swarm honours them
+
+
+def test_cma_strategy_checks_its_settings_and_constraint_types_and_the_constraint_shape():
+    from ucika_optimiser.cmaes import CMAESStrategy
+
+    with pytest.raises(TypeError, match="PSOSettings"):
+        CMAESStrategy(np.zeros(2), np.ones(2), {"n_particles": 5})
+    with pytest.raises(TypeError, match="callable"):
+        CMAESStrategy(np.zeros(2), np.ones(2), PSOSettings(), constraint=3.0)
+    strategy = CMAESStrategy(np.zeros(2), np.ones(2), PSOSettings(), constraint=lambda x: np.zeros(1))
+    population = strategy.ask()
+    with pytest.raises(ValueError, match=rf"constraint must return shape \({len(population)},\)"):
+        strategy.tell(np.zeros(len(population)))

@@ -20,27 +20,51 @@ resumes by replaying the recorded episodes like a swarm.
 
 from __future__ import annotations
 
-import math
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
+
+from .pso import PSOSettings
+from .strategy import BestSoFar, Constraint, deb_keys, validated_bounds, violations
 
 #: Step size at the start, in the box scaled to [0, 1].
 INITIAL_SIGMA = 0.3
 
 
-class CMAESStrategy:
-    """Ask/tell CMA-ES with Deb's rules, maximising or minimising like ParticleSwarm (see the module docstring)."""
+def check_settings(settings) -> PSOSettings:
+    """The settings of a CMA-ES run: a PSOSettings whose fields CMA-ES honours; ValueError names the field.
 
-    def __init__(self, lower, upper, settings, constraint: Optional[Callable[[np.ndarray], np.ndarray]] = None):
+    PSOSettings has validated every field; CMA-ES also needs a population of at least
+    two, and runs whole generations to ``n_iterations``, so the evaluation cap and the
+    stagnation rule of the swarm are refused rather than ignored.
+    """
+    if not isinstance(settings, PSOSettings):
+        raise TypeError(f'settings must be a PSOSettings, got {type(settings).__name__}')
+    if settings.n_particles < 2:
+        raise ValueError(f'PSOSettings.n_particles = {settings.n_particles!r}: CMA-ES needs a population of at least 2')
+    for field in ('max_evaluations', 'stagnation_iterations'):
+        if getattr(settings, field) is not None:
+            raise ValueError(f'PSOSettings.{field} = {getattr(settings, field)!r}: CMA-ES runs whole generations; must be None')
+    return settings
+
+
+class CMAESStrategy(BestSoFar):
+    """Ask/tell CMA-ES with Deb's rules, maximising or minimising like ParticleSwarm (see the module docstring).
+
+    lower, upper: the search box (d,), checked as ParticleSwarm checks it; settings: see
+    :func:`check_settings`; constraint: as for ParticleSwarm.
+    """
+
+    def __init__(self, lower, upper, settings, constraint: Optional[Constraint] = None):
         import cma
 
-        self._lower = np.asarray(lower, dtype=float)
-        self._upper = np.asarray(upper, dtype=float)
+        self._settings = check_settings(settings)
+        if constraint is not None and not callable(constraint):
+            raise TypeError('constraint must be callable (positions (n, d) -> violation (n,))')
+        self._lower, self._upper = validated_bounds(lower, upper)
         self._span = self._upper - self._lower
-        self._settings = settings
         self._constraint = constraint
-        self._sign = 1.0 if settings.maximize else -1.0
+        self._start_best(settings.maximize)
         dim = self._lower.size
         options = {
             "popsize": settings.n_particles,
@@ -53,37 +77,12 @@ class CMAESStrategy:
             "CMA_diagonal": False,
         }
         self._es = cma.CMAEvolutionStrategy(np.full(dim, 0.5), INITIAL_SIGMA, options)
-        self._iteration = 0
-        self._n_evaluations = 0
         self._asked = None
-        self._best_x = None
-        self._best_value = -math.inf if settings.maximize else math.inf
-        self._history = []
         self._last = None
-
-    @property
-    def iteration(self) -> int:
-        return self._iteration
-
-    @property
-    def n_evaluations(self) -> int:
-        return self._n_evaluations
 
     @property
     def done(self) -> bool:
         return self._iteration >= self._settings.n_iterations
-
-    @property
-    def best_position(self) -> Optional[np.ndarray]:
-        return None if self._best_x is None else self._best_x.copy()
-
-    @property
-    def best_value(self) -> float:
-        return self._best_value
-
-    @property
-    def history(self) -> list:
-        return list(self._history)
 
     def ask(self) -> np.ndarray:
         """A population (n_particles, d) inside the bounds, in design units."""
@@ -102,25 +101,14 @@ class CMAESStrategy:
         values = np.asarray(values, dtype=float)
         if values.shape != (len(positions),):
             raise ValueError(f"tell() expects {len(positions)} values, got shape {values.shape}")
-        violation = np.zeros(len(positions)) if self._constraint is None else np.asarray(self._constraint(positions), dtype=float)
-        violation = np.maximum(np.where(np.isnan(violation), np.inf, violation), 0.0)
-        finite = np.isfinite(values)
-        feasible = (violation == 0) & finite
-        # Deb's rules as one sort key per design: class, then violation, then the objective (minimised).
-        klass = np.where(feasible, 0, np.where(violation > 0, 1, 2))
-        loss = np.where(feasible, -self._sign * values, 0.0)
-        order = np.lexsort((loss, violation, klass))
+        violation = violations(self._constraint, positions)
+        klass, metric = deb_keys(values, violation, self._sign)
         ranks = np.empty(len(positions))
-        ranks[order] = np.arange(len(positions), dtype=float)
+        ranks[np.lexsort((metric, klass))] = np.arange(len(positions), dtype=float)
         self._es.tell(self._asked, ranks.tolist())
         self._asked = None
-        if feasible.any():
-            best = int(order[0])
-            if self._best_x is None or self._sign * values[best] > self._sign * self._best_value:
-                self._best_x, self._best_value = positions[best].copy(), float(values[best])
-        self._iteration += 1
-        self._n_evaluations += len(positions)
-        self._history.append(self._best_value)
+        self._offer_best(positions, values, klass, metric)
+        self._count_tell(len(positions))
         self._last = {"positions": positions, "values": values.copy(), "violations": violation}
 
     def snapshot(self) -> dict:

@@ -106,6 +106,8 @@ from typing import Callable, Iterable, Optional
 
 import numpy as np
 
+from .strategy import FAILED, BestSoFar, Constraint, deb_keys, validated_bounds, violations
+
 __all__ = [
     'BOUNDARY_MODES',
     'INITIAL_VELOCITY_FRACTION',
@@ -128,12 +130,6 @@ STOP_REASONS = ('max_iterations', 'max_evaluations', 'stagnation')
 #: clamp is disabled (equal to the default clamp, so disabling the clamp does
 #: not change the initial swarm).
 INITIAL_VELOCITY_FRACTION = 0.2
-
-# Ranking classes (lower is better); see the module docstring.
-_FEASIBLE, _INFEASIBLE, _FAILED = 0, 1, 2
-
-Constraint = Callable[[np.ndarray], np.ndarray]
-
 
 def _is_int(value) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
@@ -274,29 +270,7 @@ class PSOSettings:
         return np.linspace(float(self.inertia_start), float(self.inertia_end), n_updates)
 
 
-def _validated_bounds(lower, upper):
-    try:
-        lo = np.array(lower, dtype=float)
-        hi = np.array(upper, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f'bounds must be numeric arrays: {exc}') from None
-    if lo.ndim != 1 or hi.ndim != 1 or lo.size == 0:
-        raise ValueError(f'bounds must be 1-D arrays of shape (d,), got lower {lo.shape} '
-                         f'and upper {hi.shape}')
-    if lo.shape != hi.shape:
-        raise ValueError(f'lower {lo.shape} and upper {hi.shape} differ in shape')
-    bad = ~(np.isfinite(lo) & np.isfinite(hi))
-    if bad.any():
-        j = int(np.flatnonzero(bad)[0])
-        raise ValueError(f'bounds of dimension {j} are not finite: [{lo[j]}, {hi[j]}]')
-    bad = ~(hi > lo)
-    if bad.any():
-        j = int(np.flatnonzero(bad)[0])
-        raise ValueError(f'dimension {j}: upper bound {hi[j]} must exceed lower bound {lo[j]}')
-    return lo, hi
-
-
-class ParticleSwarm:
+class ParticleSwarm(BestSoFar):
     """Ask/tell particle swarm: ``ask()`` positions, evaluate them all, ``tell()`` the values.
 
     Args:
@@ -330,11 +304,11 @@ class ParticleSwarm:
             raise TypeError('constraint must be callable (positions (n, d) -> violation (n,))')
         self._settings = settings
         self._constraint = constraint
-        self._lower, self._upper = _validated_bounds(lower, upper)
+        self._lower, self._upper = validated_bounds(lower, upper)
         self._range = self._upper - self._lower
         n, d = settings.n_particles, self._lower.size
         self._rng = np.random.Generator(np.random.PCG64(settings.seed))
-        self._sign = -1.0 if settings.maximize else 1.0  # internal score is minimised
+        self._start_best(settings.maximize)  # internal score sign * value is minimised
         self._weights = settings.inertia_weights()
         if settings.velocity_clamp is None:
             self._vmax = None
@@ -351,12 +325,8 @@ class ParticleSwarm:
         self._pbest_x = self._x.copy()
         self._pbest_value = np.full(n, np.nan)
         self._pbest_violation = np.zeros(n)
-        self._pbest_class = np.full(n, _FAILED, dtype=np.int8)
+        self._pbest_class = np.full(n, FAILED, dtype=np.int8)
         self._pbest_metric = np.zeros(n)
-        self._best_x: Optional[np.ndarray] = None
-        self._best_value = self._worst()
-        self._iteration = 0
-        self._n_evaluations = 0
         self._max_iterations = settings.n_iterations
         self._max_evaluations = settings.max_evaluations
         self._extensions: list[dict] = []
@@ -364,7 +334,6 @@ class ParticleSwarm:
         self._stagnation_reference = math.inf  # internal score of the last real improvement
         self._stagnant_iterations = 0
         self._stagnated = False
-        self._history: list[float] = []
         self._last: Optional[dict] = None
 
     # ------------------------------------------------------------------ set-up
@@ -429,17 +398,7 @@ class ParticleSwarm:
 
     def _violations(self, x: np.ndarray) -> np.ndarray:
         """Constraint violation of positions x (n, d) -> (n,) in [0, inf]."""
-        if self._constraint is None:
-            return np.zeros(x.shape[0])
-        raw = np.asarray(self._constraint(x.copy()), dtype=float)
-        if raw.shape != (x.shape[0],):
-            raise ValueError(f'constraint must return shape ({x.shape[0]},) for positions '
-                             f'{x.shape}, got {raw.shape}')
-        violation = np.where(np.isnan(raw), np.inf, raw)
-        return np.maximum(violation, 0.0)
-
-    def _worst(self) -> float:
-        return -math.inf if self._settings.maximize else math.inf
+        return violations(self._constraint, x)
 
     # -------------------------------------------------------------- interface
 
@@ -460,16 +419,6 @@ class ParticleSwarm:
     @property
     def dim(self) -> int:
         return int(self._lower.size)
-
-    @property
-    def iteration(self) -> int:
-        """Number of completed ``tell()`` calls (swarm evaluations)."""
-        return self._iteration
-
-    @property
-    def n_evaluations(self) -> int:
-        """Objective evaluations told so far (``iteration * n_particles`` unless a cap cut one short)."""
-        return self._n_evaluations
 
     @property
     def max_iterations(self) -> int:
@@ -518,16 +467,6 @@ class ParticleSwarm:
         return None if self._vmax is None else self._vmax.copy()
 
     @property
-    def best_position(self) -> Optional[np.ndarray]:
-        """Best feasible position with a finite value found so far, shape (d,); None if none yet."""
-        return None if self._best_x is None else self._best_x.copy()
-
-    @property
-    def best_value(self) -> float:
-        """Objective value at best_position; -inf (maximising) / +inf (minimising) if none yet."""
-        return self._best_value
-
-    @property
     def personal_best_positions(self) -> np.ndarray:
         """Personal best of each particle (Deb's rules), shape (n_particles, d)."""
         return self._pbest_x.copy()
@@ -541,11 +480,6 @@ class ParticleSwarm:
     def personal_best_violations(self) -> np.ndarray:
         """Constraint violation at each personal best, shape (n,)."""
         return self._pbest_violation.copy()
-
-    @property
-    def history(self) -> list:
-        """Best-so-far value (best_value) after each tell(), a list of floats."""
-        return list(self._history)
 
     def _batch_size(self) -> int:
         """Positions the next ask() returns: n_particles, fewer if max_evaluations cuts in."""
@@ -597,14 +531,11 @@ class ParticleSwarm:
 
         # ranking key of the new evaluations (see the module docstring)
         finite = np.isfinite(f)
-        cls = np.where(violation > 0, _INFEASIBLE, np.where(finite, _FEASIBLE, _FAILED))
-        cls = cls.astype(np.int8)
-        score = self._sign * np.where(finite, f, 0.0)
-        metric = np.where(cls == _FEASIBLE, score, np.where(cls == _INFEASIBLE, violation, 0.0))
+        cls, metric = deb_keys(f, violation, self._sign)
 
         better = ((cls < self._pbest_class)
                   | ((cls == self._pbest_class) & (metric < self._pbest_metric))
-                  | (self._pbest_class == _FAILED))  # no experience yet: follow the particle
+                  | (self._pbest_class == FAILED))  # no experience yet: follow the particle
         better &= asked
         self._pbest_x[better] = x[better]
         self._pbest_value[better] = np.where(finite[better], f[better], np.nan)
@@ -612,17 +543,10 @@ class ParticleSwarm:
         self._pbest_class[better] = cls[better]
         self._pbest_metric[better] = metric[better]
 
-        valid = (cls == _FEASIBLE) & asked
-        if valid.any():
-            i = int(np.flatnonzero(valid)[np.argmin(score[valid])])
-            if self._best_x is None or score[i] < self._sign * self._best_value:
-                self._best_x = x[i].copy()
-                self._best_value = float(f[i])
+        self._offer_best(x, f, cls, metric)  # only asked particles have finite values
 
         neighbourhood_best = self._neighbourhood_best()
-        self._iteration += 1
-        self._n_evaluations += m
-        self._history.append(self._best_value)
+        self._count_tell(m)
         self._update_stagnation()
         self._last = {
             'iteration': self._iteration,

@@ -20,9 +20,11 @@ from typing import Callable, Optional
 import numpy as np
 from ucika_sim.design import DEFAULT_GEAR_RATIO, DESIGN_BOUNDS, DESIGN_FIELDS, FixedConstants, design_error
 from ucika_sim.episode import EpisodeSettings
+from ucika_sim.fields import checked_number
 from ucika_sim.metrics import METRIC_NAMES, OBJECTIVE_DIRECTIONS, OBJECTIVES, EpisodeStatus
 from ucika_sim.model_options import PAPER, PHYSICAL, PRESETS, STAND_IN_MOTOR, ModelOptions, MotorParameters, nearest_gear_ratio
 
+from .cmaes import check_settings as check_cma_settings
 from .pso import ParticleSwarm, PSOSettings
 
 
@@ -81,6 +83,8 @@ class RunSettings:
     def __post_init__(self):
         if self.strategy not in STRATEGIES:
             raise ValueError(f"strategy = {self.strategy!r} is invalid: choose one of {', '.join(STRATEGIES)}")
+        if self.strategy == "cma":
+            check_cma_settings(self.pso)
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective = {self.objective!r} is invalid: choose one of {', '.join(OBJECTIVES)}")
         direction = self.direction or OBJECTIVE_DIRECTIONS[self.objective]
@@ -111,11 +115,7 @@ class RunSettings:
             raise ValueError("lower and upper fix every design field: nothing to search")
         for name in ("min_mean_speed_mps", "max_power_balance_error", "max_rms_current_ratio", "max_tracking_error_ratio",
                      "max_tail_tip_excursion_body_lengths"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"{name} = {value!r} is invalid: must be a finite number")
-            if name != "min_mean_speed_mps" and value < 0:
-                raise ValueError(f"{name} = {value!r} is invalid: must be >= 0")
+            checked_number(name, getattr(self, name), -math.inf if name == "min_mean_speed_mps" else 0.0)
         object.__setattr__(self, "lower", tuple(float(v) for v in lower))
         object.__setattr__(self, "upper", tuple(float(v) for v in upper))
 
