@@ -1,6 +1,7 @@
 """The multi-objective run core: settings, the front against single-objective optima, resume, the run folder's files."""
 
 import csv
+import dataclasses
 import json
 import math
 
@@ -18,7 +19,15 @@ from ucika_optimiser.pareto import (
     run_pareto,
 )
 from ucika_optimiser.pso import PSOSettings
-from ucika_optimiser.run import EpisodeRecord, EvaluationStopped, RunSettings, design_key, in_process_evaluator, run_optimisation
+from ucika_optimiser.run import (
+    EpisodeRecord,
+    EvaluationStopped,
+    RunSettings,
+    design_key,
+    in_process_evaluator,
+    objective_value,
+    run_optimisation,
+)
 from ucika_sim.design import TABLE1
 from ucika_sim.metrics import EpisodeStatus
 from ucika_sim.model_options import nearest_gear_ratio
@@ -150,6 +159,32 @@ def test_run_folder_files(tmp_path):
     assert saved["best_design"] == summary["front"][summary["knee_index"]]["design"]
     assert saved["settings"]["episode"]["duration_s"] == SMALL.run.episode.duration_s
     assert math.isclose(saved["front_ranges"]["speed"][1], result.front_values[:, 0].max())
+
+
+def test_both_kinds_of_summary_record_a_run_alike(tmp_path):
+    from ucika_optimiser import report
+
+    evaluate = in_process_evaluator(SMALL.run)
+    table1 = evaluate(TABLE1.as_array()[None, :])[0]
+    single_settings = dataclasses.replace(SMALL.run, pso=PSOSettings(n_particles=4, n_iterations=3, seed=5))
+    single = run_optimisation(single_settings, evaluate)
+    front = run_pareto(SMALL, evaluate)
+    extra = {"wall_time_s": 2.5, "bag": "bag"}
+    (tmp_path / "single").mkdir()
+    (tmp_path / "front").mkdir()
+    written = {
+        "single": report.write_summary(tmp_path / "single", single, table1, objective_value(table1, single_settings), extra),
+        "front": report.write_pareto_summary(tmp_path / "front", front, table1, objective_values(table1, SMALL), extra),
+    }
+    for kind, result, seed in (("single", single, 5), ("front", front, SMALL.mopso.seed)):
+        summary = written[kind]
+        assert json.loads((tmp_path / kind / "summary.json").read_text()) == summary
+        assert summary["model"] == "physical" and summary["seed"] == seed and summary["wall_time_s"] == 2.5
+        assert summary["table1_metrics"] == report._clean(table1.metrics) and summary["table1_design"]["fin_span_m"] == TABLE1.fin_span_m
+        assert len(summary["history"]) == len(result.history) and summary["failed_episodes"] == result.failures
+        assert summary["episodes_evaluated"] + summary["episodes_reused"] == len(result.records)
+        assert summary["settings"] == report._clean(single_settings.to_dict() if kind == "single" else SMALL.run.to_dict())
+    assert written["front"]["kind"] == "pareto" and "kind" not in written["single"]
 
 
 def test_three_objectives_and_a_direction_of_ones_own(tmp_path):

@@ -35,15 +35,36 @@ def _design_dict(design) -> dict:
     return dict(zip(DESIGN_FIELDS, np.asarray(design, dtype=float).tolist())) if design is not None else None
 
 
+def _write_summary(folder, result, table1: EpisodeRecord, run_settings, seed: int, own: dict, extra: dict, markdown) -> dict:
+    """summary.json and summary.md of either kind of run: what both record (Table 1, history, counts,
+    settings, ``extra``) and the kind's ``own`` entries; ``markdown(summary)`` writes the Markdown."""
+    summary = {
+        "model": "paper" if run_settings.model.is_paper else "physical",
+        **own,
+        "table1_design": _design_dict(table1.design),
+        "table1_metrics": table1.metrics,
+        "history": result.history,
+        "episodes_evaluated": result.episodes_evaluated,
+        "episodes_reused": result.episodes_reused,
+        "failed_episodes": result.failures,
+        "seed": seed,
+        "settings": run_settings.to_dict(),
+        **extra,
+    }
+    summary = _clean(summary)
+    folder = pathlib.Path(folder)
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (folder / "summary.md").write_text(markdown(summary))
+    return summary
+
+
 def write_summary(folder, result: RunResult, table1: EpisodeRecord, table1_value: float, extra: dict) -> dict:
     """summary.json and summary.md: best design and metrics beside Table 1's, every setting."""
-    folder = pathlib.Path(folder)
     best = result.best_record
     settings = result.settings
-    summary = {
+    own = {
         "objective": settings.objective,
         "direction": settings.direction,
-        "model": "paper" if settings.model.is_paper else "physical",
         "optimised_metric": OBJECTIVES[settings.objective],
         "best_binding_limit": binding_limit(best, settings) if best is not None else None,
         "table1_binding_limit": binding_limit(table1, settings) if table1.ok else None,
@@ -51,20 +72,8 @@ def write_summary(folder, result: RunResult, table1: EpisodeRecord, table1_value
         "best_design": _design_dict(result.best_design),
         "best_metrics": best.metrics if best is not None else None,
         "table1_value": table1_value,
-        "table1_design": _design_dict(table1.design),
-        "table1_metrics": table1.metrics,
-        "history": result.history,
-        "episodes_evaluated": result.episodes_evaluated,
-        "episodes_reused": result.episodes_reused,
-        "failed_episodes": result.failures,
-        "seed": result.settings.pso.seed,
-        "settings": result.settings.to_dict(),
-        **extra,
     }
-    summary = _clean(summary)
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (folder / "summary.md").write_text(summary_markdown(summary))
-    return summary
+    return _write_summary(folder, result, table1, settings, settings.pso.seed, own, extra, summary_markdown)
 
 
 def _fmt(value) -> str:
@@ -237,7 +246,6 @@ def write_pareto_summary(folder, result, table1: EpisodeRecord, table1_values, e
     """
     from .pareto import knee_index, representative_indices
 
-    folder = pathlib.Path(folder)
     settings = result.settings
     front = [
         {"design": _design_dict(design), "objectives": dict(zip(settings.objectives, values.tolist())), "metrics": record.metrics,
@@ -246,11 +254,10 @@ def write_pareto_summary(folder, result, table1: EpisodeRecord, table1_values, e
     ]
     knee = knee_index(result.front_values, settings.directions) if front else None
     representatives = representative_indices(result.front_values, settings.directions) if front else []
-    summary = {
+    own = {
         "kind": "pareto",
         "objectives": list(settings.objectives),
         "directions": list(settings.directions),
-        "model": "paper" if settings.run.model.is_paper else "physical",
         "front_size": len(front),
         "front": front,
         "front_ranges": {
@@ -263,21 +270,9 @@ def write_pareto_summary(folder, result, table1: EpisodeRecord, table1_values, e
         "best_metrics": front[knee]["metrics"] if front else None,
         "best_binding_limit": front[knee]["binding_limit"] if front else None,
         "table1_objectives": dict(zip(settings.objectives, np.asarray(table1_values, dtype=float).tolist())),
-        "table1_design": _design_dict(table1.design),
-        "table1_metrics": table1.metrics,
-        "history": result.history,
-        "episodes_evaluated": result.episodes_evaluated,
-        "episodes_reused": result.episodes_reused,
-        "failed_episodes": result.failures,
-        "seed": settings.mopso.seed,
-        "settings": settings.run.to_dict(),
         "pareto_settings": settings.to_dict(),
-        **extra,
     }
-    summary = _clean(summary)
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (folder / "summary.md").write_text(pareto_markdown(summary))
-    return summary
+    return _write_summary(folder, result, table1, settings.run, settings.mopso.seed, own, extra, pareto_markdown)
 
 
 def pareto_markdown(summary: dict) -> str:
