@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import math
 import pathlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from ucika_sim import analysis
 from ucika_sim.design import DESIGN_FIELDS, Design, FixedConstants
@@ -95,23 +95,29 @@ def _position(type_name: str, message):
     return message.pose.position
 
 
-@dataclass
-class SwimRecord:
-    """The arrays of one recorded swim (times [s], SI units); empty arrays where not recorded."""
+#: The arrays a SwimRecord keeps of each stream it reads: the stream's times [s], then its values (SI units).
+STREAM_ARRAYS = {
+    "pose": ("pose_time_s", "x_m", "y_m"),
+    "joint": ("joint_time_s", "tail_angle_rad", "tail_velocity_rad_s", "tail_effort_nm"),
+    "fin": ("fin_time_s", "fin_force_x_n", "fin_force_y_n"),
+    "motor": ("motor_time_s", "electrical_power_w"),
+}
 
-    pose_time_s: list = field(default_factory=list)
-    x_m: list = field(default_factory=list)
-    y_m: list = field(default_factory=list)
-    joint_time_s: list = field(default_factory=list)
-    tail_angle_rad: list = field(default_factory=list)
-    tail_velocity_rad_s: list = field(default_factory=list)
-    tail_effort_nm: list = field(default_factory=list)
-    fin_time_s: list = field(default_factory=list)
-    fin_force_x_n: list = field(default_factory=list)
-    fin_force_y_n: list = field(default_factory=list)
-    motor_time_s: list = field(default_factory=list)
-    electrical_power_w: list = field(default_factory=list)
-    joint_names_seen: set = field(default_factory=set)
+
+class SwimRecord:
+    """The arrays of one recorded swim, as lists named in :data:`STREAM_ARRAYS` (empty where not
+    recorded), and ``joint_names_seen``, the joints the JointState topic named."""
+
+    def __init__(self):
+        for names in STREAM_ARRAYS.values():
+            for name in names:
+                setattr(self, name, [])
+        self.joint_names_seen = set()
+
+    def add(self, stream: str, time_s: float, *values) -> None:
+        """One sample of a stream: its time and its values in the order of STREAM_ARRAYS."""
+        for name, value in zip(STREAM_ARRAYS[stream], (time_s, *values), strict=True):
+            getattr(self, name).append(value)
 
 
 def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_NAME, time_source: str = "stamp") -> SwimRecord:
@@ -122,21 +128,19 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
     effort count only where every message of the joint carried them.
     """
     record = SwimRecord()
-    logged = {name: [] for name in ("pose_time_s", "joint_time_s", "fin_time_s", "motor_time_s")}
+    logged = {stream: [] for stream in STREAM_ARRAYS}
     rate_complete = effort_complete = True
     for topic, type_name, time_ns, message in messages:
         use_stamp = time_source == "stamp" and hasattr(message, "header")
         stamp = _seconds(message.header.stamp) if use_stamp else time_ns * 1e-9
 
-        def add_time(name):
-            getattr(record, name).append(stamp)
-            logged[name].append(time_ns * 1e-9)
+        def add(stream, *values):
+            record.add(stream, stamp, *values)
+            logged[stream].append(time_ns * 1e-9)
 
         if topic == choice.pose:
             position = _position(type_name, message)
-            add_time("pose_time_s")
-            record.x_m.append(position.x)
-            record.y_m.append(position.y)
+            add("pose", position.x, position.y)
         elif topic == choice.joint:
             names = list(message.name)
             record.joint_names_seen.update(names)
@@ -148,23 +152,23 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
                 continue
             if index >= len(message.position):
                 continue
-            add_time("joint_time_s")
-            record.tail_angle_rad.append(message.position[index])
             rate_complete &= index < len(message.velocity)
             effort_complete &= index < len(message.effort)
-            record.tail_velocity_rad_s.append(message.velocity[index] if index < len(message.velocity) else math.nan)
-            record.tail_effort_nm.append(message.effort[index] if index < len(message.effort) else math.nan)
+            add(
+                "joint",
+                message.position[index],
+                message.velocity[index] if index < len(message.velocity) else math.nan,
+                message.effort[index] if index < len(message.effort) else math.nan,
+            )
         elif topic == choice.fin:
-            add_time("fin_time_s")
-            record.fin_force_x_n.append(message.wrench.force.x)
-            record.fin_force_y_n.append(message.wrench.force.y)
+            add("fin", message.wrench.force.x, message.wrench.force.y)
         elif topic == choice.motor:
-            add_time("motor_time_s")
-            record.electrical_power_w.append(message.electrical_power_w)
-    for name, log_times in logged.items():
+            add("motor", message.electrical_power_w)
+    for stream, log_times in logged.items():
         # a driver that never sets the stamp (all zero): when each message was logged
-        if not any(getattr(record, name)):
-            setattr(record, name, log_times)
+        time_name = STREAM_ARRAYS[stream][0]
+        if not any(getattr(record, time_name)):
+            setattr(record, time_name, log_times)
     if not (rate_complete and effort_complete):
         record.tail_velocity_rad_s, record.tail_effort_nm = [], []
     return record
