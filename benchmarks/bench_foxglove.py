@@ -58,7 +58,7 @@ def main() -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from ucika_sim.foxglove_bridge_node import message_class
+    from ucika_sim.bag import message_class
     from websockets.sync.client import connect
 
     port = free_port()

@@ -271,9 +271,14 @@ def test_a_topic_with_only_subscribers_waits_for_its_publisher(in_process):
     assert bridge.forwarded["/late"].latched
 
 
-def test_subscription_qos_matches_every_offer():
+def test_the_bridge_subscribes_with_the_recorders_qos_rule(in_process):
+    """The bridge takes the recorder's QoS (ucika_sim.recording.subscription_qos) with its own queue depth."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from ucika_sim.foxglove_bridge_node import subscription_qos
+    from std_msgs.msg import String
+    from ucika_sim import foxglove_bridge_node as bridge_module
+    from ucika_sim.recording import subscription_qos
+
+    assert bridge_module.subscription_qos is subscription_qos
 
     def offer(reliability, durability):
         return QoSProfile(depth=1, reliability=reliability, durability=durability)
@@ -282,14 +287,20 @@ def test_subscription_qos_matches_every_offer():
     reliable_volatile = offer(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
     best_effort = offer(ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
 
-    qos = subscription_qos([reliable_latched])
-    assert (qos.reliability, qos.durability) == (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
-    qos = subscription_qos([reliable_latched, reliable_volatile])
+    qos = subscription_qos([reliable_latched], bridge_module.QUEUE_DEPTH)
+    assert (qos.reliability, qos.durability, qos.depth) == (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, bridge_module.QUEUE_DEPTH)
+    qos = subscription_qos([reliable_latched, reliable_volatile], bridge_module.QUEUE_DEPTH)
     assert qos.durability == DurabilityPolicy.VOLATILE  # a latched subscription would miss the volatile publisher
-    qos = subscription_qos([reliable_volatile, best_effort])
+    qos = subscription_qos([reliable_volatile, best_effort], bridge_module.QUEUE_DEPTH)
     assert qos.reliability == ReliabilityPolicy.BEST_EFFORT  # a reliable one would miss the best-effort publisher
-    qos = subscription_qos([])
-    assert (qos.reliability, qos.durability) == (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
+
+    bridge, talker, executor = in_process(["mixed"])
+    talker.create_publisher(String, "/mixed", best_effort)  # first: a poll between the two sees best effort too
+    talker.create_publisher(String, "/mixed", reliable_volatile)
+    assert spin_until(executor, lambda: "/mixed" in bridge.forwarded, 20), "never forwarded"
+    forwarded = bridge.forwarded["/mixed"].qos
+    assert (forwarded.reliability, forwarded.durability, forwarded.depth) == (
+        ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE, bridge_module.QUEUE_DEPTH)
 
 
 # ------------------------------------------------------------------ the layout

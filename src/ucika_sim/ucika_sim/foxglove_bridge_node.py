@@ -20,7 +20,6 @@ cannot be found, is skipped with one warning.
 
 from __future__ import annotations
 
-import importlib
 import threading
 
 import foxglove
@@ -28,9 +27,10 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from .bag import message_definition
+from .bag import message_class, message_definition
 from .node_runner import NodeStartupError, run_node
 from .parameters import StrictParameters
+from .recording import subscription_qos
 
 #: The simulator's state topics, its TF tree, robot description and markers.
 DEFAULT_TOPICS = [
@@ -69,28 +69,6 @@ PARAMETERS = [
         "how often the ROS graph is searched for topics not yet forwarded [s]",
         floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0)])),
 ]
-
-
-def message_class(type_name: str):
-    """The Python class of ``pkg/msg/Type``; ImportError or AttributeError when it is not installed."""
-    package, interface, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{package}.{interface}"), name)
-
-
-def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
-    """A subscription QoS compatible with every offered publisher QoS, and latched when they all are.
-
-    Best effort if any publisher is best effort (a reliable subscription would
-    not match it); transient local only if every publisher is (a transient local
-    subscription does not match a volatile publisher).
-    """
-    reliable = all(qos.reliability == ReliabilityPolicy.RELIABLE for qos in offered)
-    latched = bool(offered) and all(qos.durability == DurabilityPolicy.TRANSIENT_LOCAL for qos in offered)
-    return QoSProfile(
-        depth=QUEUE_DEPTH,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
 
 
 class _SubscribeListener(foxglove.ServerListener):
@@ -189,7 +167,8 @@ class FoxgloveBridgeNode(StrictParameters, Node):
         if encoding == "unknown":
             self._skip(topic, type_name, f"no message definition of {type_name} is installed")
             return
-        qos = subscription_qos([info.qos_profile for info in publishers if info.topic_type == type_name])
+        # The recorder's rule: reliable and transient local only where every publisher of the type offers it.
+        qos = subscription_qos([info.qos_profile for info in publishers if info.topic_type == type_name], QUEUE_DEPTH)
         channel = foxglove.Channel(
             topic,
             schema=foxglove.Schema(name=type_name, encoding=encoding, data=definition.encode("utf-8")),
