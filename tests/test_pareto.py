@@ -19,15 +19,7 @@ from ucika_optimiser.pareto import (
     run_pareto,
 )
 from ucika_optimiser.pso import PSOSettings
-from ucika_optimiser.run import (
-    EpisodeRecord,
-    EvaluationStopped,
-    RunSettings,
-    design_key,
-    in_process_evaluator,
-    objective_value,
-    run_optimisation,
-)
+from ucika_optimiser.run import EpisodeRecord, EvaluationStopped, RunSettings, design_key, in_process_evaluator, objective_value, run_optimisation
 from ucika_sim.design import TABLE1
 from ucika_sim.metrics import EpisodeStatus
 from ucika_sim.model_options import nearest_gear_ratio

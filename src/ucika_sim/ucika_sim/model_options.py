@@ -60,13 +60,13 @@ def nearest_gear_ratio(gear_ratio):
 
 
 #: Bounds of the numeric model options (inclusive).
-MODEL_OPTION_BOUNDS = {
-    "fin_profile_drag_coefficient": (0.0, 1.0),
-    "fin_crossflow_drag_coefficient": (0.0, 5.0),
-    "peduncle_drag_coefficient": (0.0, 5.0),
-    "peduncle_height_m": (0.001, 0.2),
-    "body_drag_factor": (0.1, 10.0),
-}
+MODEL_OPTION_BOUNDS = {name: (low, high) for name, low, high in (
+    ("fin_profile_drag_coefficient", 0.0, 1.0),
+    ("fin_crossflow_drag_coefficient", 0.0, 5.0),
+    ("peduncle_drag_coefficient", 0.0, 5.0),
+    ("peduncle_height_m", 0.001, 0.2),
+    ("body_drag_factor", 0.1, 10.0),
+)}
 
 
 @dataclass(frozen=True)
