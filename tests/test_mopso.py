@@ -6,23 +6,13 @@ import statistics
 import numpy as np
 import pytest
 
-from module_imports import NUMPY_AND_STANDARD_LIBRARY, imported_libraries
+from swarm_helpers import NUMPY_AND_STANDARD_LIBRARY, drive, imported_libraries
 from ucika_optimiser import mopso, test_problems
 from ucika_optimiser.mopso import (MOPSOSettings, MultiObjectiveSwarm, crowding_distance,
                                    non_dominated)
 from ucika_optimiser.test_problems import get_problem
 
 ZDT1 = get_problem('zdt1', n_variables=10)
-
-
-def run(swarm, function, steps=None):
-    """Drive a swarm with function (n, d) -> (n, M); returns the list of asked positions."""
-    asked = []
-    while not swarm.done and (steps is None or len(asked) < steps):
-        x = swarm.ask()
-        asked.append(x)
-        swarm.tell(function(x))
-    return asked
 
 
 def small(**changes):
@@ -80,7 +70,7 @@ def test_ask_tell_shapes_and_errors():
     for bad in (np.zeros((20, 3)), np.zeros(20), np.zeros((19, 2))):
         with pytest.raises(ValueError, match=r'shape \(20, 2\)'):
             swarm.tell(bad)
-    run(swarm, ZDT1)
+    drive(swarm, ZDT1)
     assert swarm.done and swarm.n_evaluations == 600
     with pytest.raises(RuntimeError, match='done'):
         swarm.ask()
@@ -94,7 +84,7 @@ def test_positions_stay_in_the_box(mutation):
     s = small(mutation=mutation, constriction=mutation == 'polynomial',
               inertia=(0.9, 1.2), n_iterations=20)
     swarm = MultiObjectiveSwarm(-np.ones(4), np.ones(4), s)
-    for x in run(swarm, lambda p: np.column_stack([p.sum(1), -p.sum(1) + p[:, 0] ** 2])):
+    for x in drive(swarm, lambda p: np.column_stack([p.sum(1), -p.sum(1) + p[:, 0] ** 2])):
         assert np.all(x >= -1) and np.all(x <= 1)
 
 
@@ -133,7 +123,7 @@ def test_init_attempts_redraw_infeasible_initial_positions_but_keep_given_ones()
 def test_the_archive_is_bounded_non_dominated_and_keeps_its_extremes(epsilon):
     swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(archive_size=12, epsilon=epsilon))
     sizes = []
-    for _ in run(swarm, ZDT1):
+    for _ in drive(swarm, ZDT1):
         f = swarm.archive_objectives
         sizes.append(len(f))
         assert len(f) <= 12
@@ -287,7 +277,7 @@ def test_only_feasible_finite_points_enter_the_archive():
 
     swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(), constraint=violation)
     infeasible = failed = 0
-    for x in run(swarm, objectives):
+    for x in drive(swarm, objectives):
         infeasible += np.count_nonzero(violation(x) > 0)
         failed += np.count_nonzero((x[:, 1] > 0.8) & (violation(x) == 0))
         a = swarm.archive_positions
@@ -341,16 +331,16 @@ def test_maximising_the_negated_objectives_gives_the_same_run():
     high = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s.replace(directions=('maximise',) * 2))
     mixed = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper,
                                 s.replace(directions=('minimise', 'maximise')))
-    xl = run(low, ZDT1)
-    xh = run(high, lambda x: -ZDT1(x))
-    xm = run(mixed, lambda x: ZDT1(x) * [1.0, -1.0])
+    xl = drive(low, ZDT1)
+    xh = drive(high, lambda x: -ZDT1(x))
+    xm = drive(mixed, lambda x: ZDT1(x) * [1.0, -1.0])
     assert all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(xl, xh, xm))
     assert np.array_equal(high.archive_objectives, -low.archive_objectives)
     assert np.array_equal(mixed.archive_objectives, low.archive_objectives * [1.0, -1.0])
     assert np.array_equal(high.archive_positions, low.archive_positions)
     # and the direction matters: maximising ZDT1 itself gives another front
     wrong = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s.replace(directions=('maximise',) * 2))
-    run(wrong, ZDT1)
+    drive(wrong, ZDT1)
     assert wrong.archive_objectives[:, 1].max() > 3.0 > low.archive_objectives[:, 1].max()
 
 
@@ -361,11 +351,11 @@ def test_same_seed_gives_bit_identical_runs(mutation):
     s = small(mutation=mutation, turbulence_at_leader=mutation == 'polynomial')
     a = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
     b = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
-    xa, xb = run(a, ZDT1), run(b, ZDT1)
+    xa, xb = drive(a, ZDT1), drive(b, ZDT1)
     assert all(np.array_equal(p, q) for p, q in zip(xa, xb))
     assert np.array_equal(a.archive_positions, b.archive_positions)
     c = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s.replace(seed=4))
-    xc = run(c, ZDT1)
+    xc = drive(c, ZDT1)
     assert not np.array_equal(xa[0], xc[0]) and not np.array_equal(xa[-1], xc[-1])
 
 
@@ -463,7 +453,7 @@ def hypervolume_ratio(name):
     ours, theirs = [], []
     for seed in SEEDS:
         swarm = MultiObjectiveSwarm(problem.lower, problem.upper, settings.replace(seed=seed))
-        run(swarm, problem)
+        drive(swarm, problem)
         assert swarm.n_evaluations == BUDGET
         assert len(swarm.archive_objectives) <= 100
         ours.append(hypervolume(swarm.archive_objectives, problem))

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from module_imports import NUMPY_AND_STANDARD_LIBRARY, imported_libraries
+from swarm_helpers import NUMPY_AND_STANDARD_LIBRARY, drive, imported_libraries
 from ucika_optimiser import pso, test_problems
 from ucika_optimiser.pso import (
     BOUNDARY_MODES,
@@ -21,16 +21,6 @@ from ucika_optimiser.pso import (
 LOWER = np.array([0.0, -1.0, 10.0, -5.0])
 UPPER = np.array([1.0, 1.0, 20.0, 5.0])
 RANGE = UPPER - LOWER
-
-
-def run(swarm, function, steps=None):
-    """Drive a swarm with function (n, d) -> (n,); returns the list of asked positions."""
-    asked = []
-    while not swarm.done and (steps is None or len(asked) < steps):
-        x = swarm.ask()
-        asked.append(x)
-        swarm.tell(function(x))
-    return asked
 
 
 def push_out(x):
@@ -135,7 +125,7 @@ def test_tell_rejects_wrong_input(bad, message):
 
 def test_tell_after_done_and_ask_after_done_raise():
     swarm = ParticleSwarm(LOWER, UPPER, PSOSettings(n_iterations=3))
-    run(swarm, push_out)
+    drive(swarm, push_out)
     assert swarm.done and swarm.iteration == 3 and swarm.n_evaluations == 15
     with pytest.raises(RuntimeError, match='tell'):
         swarm.tell(np.zeros(5))
@@ -277,7 +267,7 @@ def test_positions_stay_inside_the_bounds_after_every_step(boundary, topology, c
                     inertia_end=1.0, seed=5)
     swarm = ParticleSwarm(LOWER, UPPER, s)
     hits = 0
-    for x in run(swarm, lambda p: direction * push_out(p)):
+    for x in drive(swarm, lambda p: direction * push_out(p)):
         assert x.shape == (8, 4)
         assert np.all(x >= LOWER) and np.all(x <= UPPER)
         hits += np.count_nonzero((x == LOWER) | (x == UPPER))
@@ -336,13 +326,13 @@ def test_same_seed_gives_bit_identical_runs(boundary, topology):
     s = PSOSettings(n_particles=6, n_iterations=25, boundary=boundary, topology=topology,
                     seed=42)
     a, b = ParticleSwarm(LOWER, UPPER, s), ParticleSwarm(LOWER, UPPER, s)
-    xa, xb = run(a, f), run(b, f)
+    xa, xb = drive(a, f), drive(b, f)
     assert all(np.array_equal(p, q) for p, q in zip(xa, xb))
     assert a.history == b.history
     assert np.array_equal(a.best_position, b.best_position)
 
     c = ParticleSwarm(LOWER, UPPER, s.replace(seed=43))
-    xc = run(c, f)
+    xc = drive(c, f)
     assert not np.array_equal(xa[0], xc[0])
     assert not np.array_equal(xa[-1], xc[-1])
 
@@ -463,7 +453,7 @@ def test_constant_and_decreasing_inertia_give_different_runs():
     base = PSOSettings(n_particles=10, n_iterations=30, seed=3)
     a = ParticleSwarm(LOWER, UPPER, base)
     b = ParticleSwarm(LOWER, UPPER, base.replace(inertia_end=0.9))
-    xa, xb = run(a, waves), run(b, waves)
+    xa, xb = drive(a, waves), drive(b, waves)
     assert np.array_equal(xa[1], xb[1])  # the first update uses inertia_start in both
     assert not np.array_equal(xa[2], xb[2])
     assert not np.array_equal(xa[-1], xb[-1])
@@ -484,7 +474,7 @@ def test_non_finite_values_never_become_the_best(bad, maximize):
     s = PSOSettings(n_particles=8, n_iterations=40, maximize=maximize, seed=6)
     swarm = ParticleSwarm(LOWER, UPPER, s)
     failed = 0
-    for x in run(swarm, f):
+    for x in drive(swarm, f):
         failed += np.count_nonzero(x[:, 0] > 0.5)
         assert math.isfinite(swarm.best_value)
         assert swarm.best_position[0] <= 0.5
@@ -555,7 +545,7 @@ def test_constraint_keeps_the_best_feasible():
     swarm = ParticleSwarm(lower, upper, s, constraint=span_over_chord)
     assert np.all(span_over_chord(swarm.ask()) == 0)  # initial swarm re-sampled feasible
     infeasible_seen = 0
-    for x in run(swarm, lambda p: p[:, 1] - p[:, 0]):
+    for x in drive(swarm, lambda p: p[:, 1] - p[:, 0]):
         infeasible_seen += np.count_nonzero(span_over_chord(x) > 0)
         best = swarm.snapshot()['global_best_position']
         assert span_over_chord(best[None, :])[0] == 0
@@ -609,7 +599,7 @@ def test_unsatisfiable_constraint_keeps_the_least_violating_initial_samples():
     x = swarm.ask()
     assert np.all(np.abs(x[:, 0]) < 0.5)  # the least violating of 8 draws, for 4 particles
     result_swarm = ParticleSwarm(-np.ones(2), np.ones(2), s, constraint=impossible)
-    run(result_swarm, lambda p: p[:, 1])
+    drive(result_swarm, lambda p: p[:, 1])
     assert result_swarm.best_position is None
 
 
@@ -742,7 +732,7 @@ def test_minimise_reports_values_in_the_callers_sense():
 def test_stagnation_stops_a_flat_run_after_the_given_number_of_tells():
     s = PSOSettings(n_particles=4, n_iterations=100, stagnation_iterations=5, seed=1)
     swarm = ParticleSwarm(LOWER, UPPER, s)
-    run(swarm, lambda x: np.ones(len(x)))
+    drive(swarm, lambda x: np.ones(len(x)))
     # the first tell is an improvement (from nothing); five flat ones follow
     assert swarm.iteration == 6 and swarm.done and swarm.stop_reason == 'stagnation'
     assert swarm.snapshot()['stop_reason'] == 'stagnation'
@@ -762,16 +752,16 @@ def test_stagnation_tolerance_decides_what_counts_as_progress():
     s = PSOSettings(n_particles=3, n_iterations=50, stagnation_iterations=3,
                     stagnation_tolerance=1e-3)
     small = ParticleSwarm(LOWER, UPPER, s)
-    run(small, creeping(1e-4))
+    drive(small, creeping(1e-4))
     assert small.stop_reason == 'stagnation' and small.iteration == 4
     large = ParticleSwarm(LOWER, UPPER, s)
-    run(large, creeping(1e-2))
+    drive(large, creeping(1e-2))
     assert large.stop_reason == 'max_iterations' and large.iteration == 50
 
 
 def test_stagnation_is_off_by_default_and_settings_are_validated():
     swarm = ParticleSwarm(LOWER, UPPER, PSOSettings(n_iterations=30))
-    run(swarm, lambda x: np.zeros(len(x)))
+    drive(swarm, lambda x: np.zeros(len(x)))
     assert swarm.iteration == 30 and swarm.stop_reason == 'max_iterations'
     for field, bad in [('stagnation_iterations', 0), ('stagnation_iterations', 2.0),
                        ('stagnation_tolerance', -1e-9), ('stagnation_tolerance', math.nan),
@@ -784,13 +774,13 @@ def test_max_evaluations_cuts_the_last_iteration_short():
     s = PSOSettings(n_particles=5, n_iterations=1000, max_evaluations=23, seed=5)
     assert s.planned_iterations == 5 and s.inertia_weights().shape == (4,)
     swarm = ParticleSwarm(LOWER, UPPER, s)
-    sizes = [len(x) for x in run(swarm, push_out)]
+    sizes = [len(x) for x in drive(swarm, push_out)]
     assert sizes == [5, 5, 5, 5, 3]
     assert swarm.n_evaluations == 23 and swarm.stop_reason == 'max_evaluations'
     snap = swarm.snapshot()
     assert snap['positions'].shape == (3, 4) and snap['values'].shape == (3,)
     with pytest.raises(ValueError, match=r'shape \(3,\)'):
-        ParticleSwarm.replay(LOWER, UPPER, s, [push_out(x) for x in run(
+        ParticleSwarm.replay(LOWER, UPPER, s, [push_out(x) for x in drive(
             ParticleSwarm(LOWER, UPPER, s), push_out, steps=4)] + [np.zeros(5)])
 
 
@@ -810,17 +800,17 @@ def test_particles_not_asked_keep_their_personal_best():
 def test_extending_early_or_late_gives_the_same_run():
     s = PSOSettings(n_particles=6, n_iterations=10, seed=7, topology='lbest', boundary='reflect')
     plain = ParticleSwarm(LOWER, UPPER, s)
-    short = run(plain, waves)
+    short = drive(plain, waves)
     late = ParticleSwarm(LOWER, UPPER, s)
-    first = run(late, waves)
+    first = drive(late, waves)
     assert late.done and late.stop_reason == 'max_iterations'
     late.extend(iterations=5)
     assert not late.done and late.max_iterations == 15
-    second = run(late, waves)
+    second = drive(late, waves)
     early = ParticleSwarm(LOWER, UPPER, s)
-    head = run(early, waves, steps=3)
+    head = drive(early, waves, steps=3)
     early.extend(5)
-    tail = run(early, waves)
+    tail = drive(early, waves)
     assert len(first) == 10 and len(second) == 5 and len(head) + len(tail) == 15
     assert all(np.array_equal(a, b) for a, b in zip(short, first))
     assert all(np.array_equal(a, b) for a, b in zip(first + second, head + tail))
@@ -848,11 +838,11 @@ def test_updates_beyond_the_plan_use_the_final_inertia():
 def test_extend_clears_a_stagnation_stop_and_checks_its_arguments():
     s = PSOSettings(n_particles=3, n_iterations=50, stagnation_iterations=2)
     swarm = ParticleSwarm(LOWER, UPPER, s)
-    run(swarm, lambda x: np.zeros(len(x)))
+    drive(swarm, lambda x: np.zeros(len(x)))
     assert swarm.stop_reason == 'stagnation' and swarm.iteration == 3
     swarm.extend(iterations=1)
     assert not swarm.done and swarm.stagnant_iterations == 0
-    run(swarm, lambda x: np.zeros(len(x)))
+    drive(swarm, lambda x: np.zeros(len(x)))
     assert swarm.stop_reason == 'stagnation' and swarm.iteration == 5
     with pytest.raises(ValueError, match='no evaluation cap'):
         swarm.extend(evaluations=5)
@@ -861,11 +851,11 @@ def test_extend_clears_a_stagnation_stop_and_checks_its_arguments():
     with pytest.raises(ValueError, match='>= 0'):
         swarm.extend(iterations=-1)
     capped = ParticleSwarm(LOWER, UPPER, PSOSettings(n_particles=5, max_evaluations=10))
-    run(capped, push_out)
+    drive(capped, push_out)
     with pytest.raises(ValueError, match='leaves the swarm done'):
         capped.extend(iterations=3)  # the evaluation cap is the one reached
     capped.extend(evaluations=7)
-    assert [len(x) for x in run(capped, push_out)] == [5, 2]
+    assert [len(x) for x in drive(capped, push_out)] == [5, 2]
     assert capped.n_evaluations == 17
 
 
@@ -878,7 +868,7 @@ def test_replay_re_applies_extensions_and_initial_positions():
     for extension in [None, {'iterations': 2}, {'evaluations': 9}]:
         if extension:
             swarm.extend(**extension)
-        for x in run(swarm, waves):
+        for x in drive(swarm, waves):
             asked.append(x)
             told.append(waves(x))
     # 6 iterations, then 2 more of which the first hits the cap, then 9 evaluations

@@ -1,8 +1,19 @@
-"""The libraries a module imports, its own package's modules followed: for the tests that keep
-a numerical core (the swarms) on numpy and the standard library alone."""
+"""Helpers of the swarm tests (test_pso, test_mopso): driving a swarm through ask/tell, and the
+libraries a module imports, which keep a numerical core on numpy and the standard library alone."""
 
 import ast
 from pathlib import Path
+
+def drive(swarm, function, steps=None) -> list:
+    """Ask and tell until the swarm is done (or for ``steps`` tells), ``function`` mapping the positions
+    (m, d) asked to the values told ((m,) or (m, M)); returns the list of asked positions."""
+    asked = []
+    while not swarm.done and (steps is None or len(asked) < steps):
+        x = swarm.ask()
+        asked.append(x)
+        swarm.tell(function(x))
+    return asked
+
 
 #: What a plain numerical core may import.
 NUMPY_AND_STANDARD_LIBRARY = {'__future__', 'dataclasses', 'math', 'numbers', 'typing', 'numpy'}
