@@ -33,6 +33,20 @@ def test_settings_validate_and_round_trip():
     assert PAPER.episodes_total == 200
 
 
+@pytest.mark.parametrize("field, bad, limit", [
+    ("min_mean_speed_mps", math.nan, "must be finite"),
+    ("max_power_balance_error", -0.1, "must be >= 0"),
+    ("max_rms_current_ratio", True, "must be a real number"),
+    ("max_tracking_error_ratio", "0.1", "must be a real number"),
+    ("max_tail_tip_excursion_body_lengths", math.inf, "must be finite"),
+])
+def test_a_bad_limit_is_refused_in_one_line_naming_it(field, bad, limit):
+    with pytest.raises(ValueError) as error:
+        RunSettings(**{field: bad})
+    assert str(error.value) == f"{field} = {bad!r} is invalid: {limit}"
+    assert RunSettings(min_mean_speed_mps=-0.5).min_mean_speed_mps == -0.5  # a floor below zero is a floor
+
+
 def test_span_chord_violation():
     rows = np.array([TABLE1.as_array()] * 2)
     rows[1, DESIGN_FIELDS.index("fin_span_m")] = 0.1  # chord 0.14 > span
