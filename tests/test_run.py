@@ -165,6 +165,32 @@ def test_cma_strategy_is_deterministic_resumes_and_beats_table1():
     assert resumed.history == first.history and np.array_equal(resumed.best_design, first.best_design)
 
 
+def test_cma_strategies_alive_at_once_draw_as_alone_and_leave_numpy_global_generator_alone():
+    from ucika_optimiser.cmaes import CMAESStrategy
+
+    settings = PSOSettings(n_particles=6, n_iterations=5, seed=3)
+    lower, upper = np.zeros(3), np.ones(3)
+
+    def values(positions):
+        return -np.sum((positions - 0.7) ** 2, axis=1)
+
+    alone = CMAESStrategy(lower, upper, settings)
+    alone_positions = []
+    while not alone.done:
+        positions = alone.ask()
+        alone_positions.append(positions)
+        alone.tell(values(positions))
+    np.random.seed(11)
+    global_state = np.random.get_state()[1].copy()
+    first, second = CMAESStrategy(lower, upper, settings), CMAESStrategy(lower, upper, settings)
+    for expected in alone_positions:  # interleaved asks: each strategy keeps its own stream
+        a, b = first.ask(), second.ask()
+        assert np.array_equal(a, expected) and np.array_equal(b, expected)
+        first.tell(values(a))
+        second.tell(values(b))
+    assert np.array_equal(np.random.get_state()[1], global_state)
+
+
 def test_cma_strategy_ranks_infeasible_designs_below_feasible_ones():
     from ucika_optimiser.cmaes import CMAESStrategy
 

@@ -13,8 +13,11 @@ enter as Deb's rules ranked within the population: feasible designs by
 objective, then infeasible ones by violation, then failed evaluations; the
 rank is what ``cma`` is told. The population size is ``n_particles``, the
 generations ``n_iterations``; ``cma``'s own stopping rules are ignored so the
-budget is exact. ``cma`` draws from a generator seeded once from ``seed``, so
-the same seed and values reproduce a run bit for bit, and a killed run
+budget is exact. ``cma`` draws its samples from the strategy's own
+``numpy.random.RandomState(seed + 1)`` (the stream ``cma``'s own ``seed`` option
+would give, without seeding numpy's global generator), so the same seed and
+values reproduce a run bit for bit, two strategies alive at once do not
+change each other's draws, and a killed run
 resumes by replaying the recorded episodes like a swarm.
 """
 
@@ -66,11 +69,15 @@ class CMAESStrategy(BestSoFar):
         self._constraint = constraint
         self._start_best(settings.maximize)
         dim = self._lower.size
+        # The shift by one keeps the draws of runs recorded when cma's seed option (where 0 means "from the
+        # clock") was given seed + 1.
+        self._random = np.random.RandomState(settings.seed + 1)
         options = {
             "popsize": settings.n_particles,
             "bounds": [0.0, 1.0],
-            # cma's seed 0 means "from the clock": shift by one so that seed 0 is a seed too.
-            "seed": settings.seed + 1,
+            # cma's "seed" option seeds numpy's global generator; NaN leaves it alone and "randn" draws from our own.
+            "seed": np.nan,
+            "randn": self._standard_normal,
             "verbose": -9,
             "verb_log": 0,
             "verb_disp": 0,
@@ -79,6 +86,9 @@ class CMAESStrategy(BestSoFar):
         self._es = cma.CMAEvolutionStrategy(np.full(dim, 0.5), INITIAL_SIGMA, options)
         self._asked = None
         self._last = None
+
+    def _standard_normal(self, *shape) -> np.ndarray:
+        return self._random.standard_normal(shape)
 
     @property
     def done(self) -> bool:
