@@ -105,19 +105,19 @@ from typing import Callable, Iterable, Optional
 
 import numpy as np
 
-from .swarm_core import (
-    FAILED as _FAILED,
-    FEASIBLE as _FEASIBLE,
-    INFEASIBLE as _INFEASIBLE,
+from .strategy import (
+    FAILED,
+    BestSoFar,
     Constraint,
     check_replayed_positions,
-    constraint_violations,
+    deb_keys,
     flight_velocity,
     is_int as _is_int,
     is_real as _is_real,
     redraw_infeasible,
-    validated_bounds as _validated_bounds,
+    validated_bounds,
     validated_initial_positions,
+    violations,
 )
 
 __all__ = [
@@ -142,7 +142,6 @@ STOP_REASONS = ('max_iterations', 'max_evaluations', 'stagnation')
 #: clamp is disabled (equal to the default clamp, so disabling the clamp does
 #: not change the initial swarm).
 INITIAL_VELOCITY_FRACTION = 0.2
-
 
 @dataclass(frozen=True)
 class PSOSettings:
@@ -275,7 +274,7 @@ class PSOSettings:
         return np.linspace(float(self.inertia_start), float(self.inertia_end), n_updates)
 
 
-class ParticleSwarm:
+class ParticleSwarm(BestSoFar):
     """Ask/tell particle swarm: ``ask()`` positions, evaluate them all, ``tell()`` the values.
 
     Args:
@@ -309,11 +308,11 @@ class ParticleSwarm:
             raise TypeError('constraint must be callable (positions (n, d) -> violation (n,))')
         self._settings = settings
         self._constraint = constraint
-        self._lower, self._upper = _validated_bounds(lower, upper)
+        self._lower, self._upper = validated_bounds(lower, upper)
         self._range = self._upper - self._lower
         n, d = settings.n_particles, self._lower.size
         self._rng = np.random.Generator(np.random.PCG64(settings.seed))
-        self._sign = -1.0 if settings.maximize else 1.0  # internal score is minimised
+        self._start_best(settings.maximize)  # internal score sign * value is minimised
         self._weights = settings.inertia_weights()
         if settings.velocity_clamp is None:
             self._vmax = None
@@ -330,12 +329,8 @@ class ParticleSwarm:
         self._pbest_x = self._x.copy()
         self._pbest_value = np.full(n, np.nan)
         self._pbest_violation = np.zeros(n)
-        self._pbest_class = np.full(n, _FAILED, dtype=np.int8)
+        self._pbest_class = np.full(n, FAILED, dtype=np.int8)
         self._pbest_metric = np.zeros(n)
-        self._best_x: Optional[np.ndarray] = None
-        self._best_value = self._worst()
-        self._iteration = 0
-        self._n_evaluations = 0
         self._max_iterations = settings.n_iterations
         self._max_evaluations = settings.max_evaluations
         self._extensions: list[dict] = []
@@ -343,7 +338,6 @@ class ParticleSwarm:
         self._stagnation_reference = math.inf  # internal score of the last real improvement
         self._stagnant_iterations = 0
         self._stagnated = False
-        self._history: list[float] = []
         self._last: Optional[dict] = None
 
     # ------------------------------------------------------------------ set-up
@@ -378,10 +372,7 @@ class ParticleSwarm:
 
     def _violations(self, x: np.ndarray) -> np.ndarray:
         """Constraint violation of positions x (n, d) -> (n,) in [0, inf]."""
-        return constraint_violations(self._constraint, x)
-
-    def _worst(self) -> float:
-        return -math.inf if self._settings.maximize else math.inf
+        return violations(self._constraint, x)
 
     # -------------------------------------------------------------- interface
 
@@ -402,16 +393,6 @@ class ParticleSwarm:
     @property
     def dim(self) -> int:
         return int(self._lower.size)
-
-    @property
-    def iteration(self) -> int:
-        """Number of completed ``tell()`` calls (swarm evaluations)."""
-        return self._iteration
-
-    @property
-    def n_evaluations(self) -> int:
-        """Objective evaluations told so far (``iteration * n_particles`` unless a cap cut one short)."""
-        return self._n_evaluations
 
     @property
     def max_iterations(self) -> int:
@@ -460,16 +441,6 @@ class ParticleSwarm:
         return None if self._vmax is None else self._vmax.copy()
 
     @property
-    def best_position(self) -> Optional[np.ndarray]:
-        """Best feasible position with a finite value found so far, shape (d,); None if none yet."""
-        return None if self._best_x is None else self._best_x.copy()
-
-    @property
-    def best_value(self) -> float:
-        """Objective value at best_position; -inf (maximising) / +inf (minimising) if none yet."""
-        return self._best_value
-
-    @property
     def personal_best_positions(self) -> np.ndarray:
         """Personal best of each particle (Deb's rules), shape (n_particles, d)."""
         return self._pbest_x.copy()
@@ -483,11 +454,6 @@ class ParticleSwarm:
     def personal_best_violations(self) -> np.ndarray:
         """Constraint violation at each personal best, shape (n,)."""
         return self._pbest_violation.copy()
-
-    @property
-    def history(self) -> list:
-        """Best-so-far value (best_value) after each tell(), a list of floats."""
-        return list(self._history)
 
     def _batch_size(self) -> int:
         """Positions the next ask() returns: n_particles, fewer if max_evaluations cuts in."""
@@ -539,14 +505,11 @@ class ParticleSwarm:
 
         # ranking key of the new evaluations (see the module docstring)
         finite = np.isfinite(f)
-        cls = np.where(violation > 0, _INFEASIBLE, np.where(finite, _FEASIBLE, _FAILED))
-        cls = cls.astype(np.int8)
-        score = self._sign * np.where(finite, f, 0.0)
-        metric = np.where(cls == _FEASIBLE, score, np.where(cls == _INFEASIBLE, violation, 0.0))
+        cls, metric = deb_keys(f, violation, self._sign)
 
         better = ((cls < self._pbest_class)
                   | ((cls == self._pbest_class) & (metric < self._pbest_metric))
-                  | (self._pbest_class == _FAILED))  # no experience yet: follow the particle
+                  | (self._pbest_class == FAILED))  # no experience yet: follow the particle
         better &= asked
         self._pbest_x[better] = x[better]
         self._pbest_value[better] = np.where(finite[better], f[better], np.nan)
@@ -554,17 +517,10 @@ class ParticleSwarm:
         self._pbest_class[better] = cls[better]
         self._pbest_metric[better] = metric[better]
 
-        valid = (cls == _FEASIBLE) & asked
-        if valid.any():
-            i = int(np.flatnonzero(valid)[np.argmin(score[valid])])
-            if self._best_x is None or score[i] < self._sign * self._best_value:
-                self._best_x = x[i].copy()
-                self._best_value = float(f[i])
+        self._offer_best(x, f, cls, metric)  # only asked particles have finite values
 
         neighbourhood_best = self._neighbourhood_best()
-        self._iteration += 1
-        self._n_evaluations += m
-        self._history.append(self._best_value)
+        self._count_tell(m)
         self._update_stagnation()
         self._last = {
             'iteration': self._iteration,
