@@ -30,7 +30,17 @@ defaults were chosen on, seeds 10..19 were not):
     zdt3                            0.7247/0.7247 1.0000  0.7252/0.7247 1.0006
     dtlz2                           0.7200/0.7068 1.0187  0.7144/0.7013 1.0186
 
-  (zdt3, seeds 0..9: 0.724743 against 0.724745, a ratio of 0.999997.)
+  (zdt3, seeds 0..9: 0.724743 against 0.724745, a ratio of 0.999997; measured again
+  after the anchors' and backtracking changes, which the defaults do not use: the same.)
+
+    zdt3, single changes of the defaults, 25 000 evaluations, seeds 0..9 (ours only, against
+    NSGA-II's 0.724745): n_particles=20 1.0002, 50 1.0000, non_uniform_exponent=1.0 1.0001,
+    0.25 1.0004, uniform_perturbation=0.3 1.0003, 0.8 1.0005, inertia=(0.1, 0.4) 1.0003,
+    (0.2, 0.6) 1.0002. The two best, uniform_perturbation=0.8 and inertia=(0.1, 0.4), gave
+    1.0000 and 0.9997 over seeds 10..19 (the defaults 1.0006) and dtlz2 0.9955 and 0.9984 at
+    5 000 evaluations, seeds 0..4 (below the test's 1): the seeds that lose a piece of ZDT3's
+    disconnected front (hypervolume 0.722-0.724 against 0.725-0.726) decide the median, and
+    which seeds do moves with any change, so the defaults stay.
 
     published OMOPSO (--omopso), 25 000 evaluations, seeds 0..9:
     zdt1 1.0000, zdt2 1.0010, zdt3 0.9975, dtlz2 0.9566
