@@ -100,13 +100,25 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from dataclasses import dataclass
 from typing import Callable, Iterable, Optional
 
 import numpy as np
 
-from .strategy import FAILED, BestSoFar, Constraint, deb_keys, validated_bounds, violations
+from .strategy import (
+    FAILED,
+    BestSoFar,
+    Constraint,
+    check_replayed_positions,
+    deb_keys,
+    flight_velocity,
+    is_int as _is_int,
+    is_real as _is_real,
+    redraw_infeasible,
+    validated_bounds,
+    validated_initial_positions,
+    violations,
+)
 
 __all__ = [
     'BOUNDARY_MODES',
@@ -130,14 +142,6 @@ STOP_REASONS = ('max_iterations', 'max_evaluations', 'stagnation')
 #: clamp is disabled (equal to the default clamp, so disabling the clamp does
 #: not change the initial swarm).
 INITIAL_VELOCITY_FRACTION = 0.2
-
-def _is_int(value) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
-
-
-def _is_real(value) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
-
 
 @dataclass(frozen=True)
 class PSOSettings:
@@ -318,7 +322,7 @@ class ParticleSwarm(BestSoFar):
             v0 = self._vmax
         self._neighbours = self._neighbour_table(n, settings)
 
-        given = self._validated_initial_positions(initial_positions, n)
+        given = validated_initial_positions(initial_positions, self._lower, self._upper, n)
         self._x = self._initial_positions(n, d, given)
         self._v = (2.0 * self._rng.random((n, d)) - 1.0) * v0
 
@@ -355,23 +359,6 @@ class ParticleSwarm(BestSoFar):
                     offsets.append(offset)
         return (np.arange(n)[:, None] + np.array(offsets)[None, :]) % n
 
-    def _validated_initial_positions(self, initial_positions, n: int) -> np.ndarray:
-        """The caller's starting positions as a (k, d) array clipped onto the bounds."""
-        d = self._lower.size
-        if initial_positions is None:
-            return np.empty((0, d))
-        try:
-            given = np.array(initial_positions, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f'initial_positions must be numeric: {exc}') from None
-        if given.ndim != 2 or given.shape[1] != d or given.shape[0] > n:
-            raise ValueError(f'initial_positions must have shape (k, {d}) with k <= {n} '
-                             f'(n_particles), got {given.shape}')
-        if not np.all(np.isfinite(given)):
-            i = int(np.flatnonzero(~np.all(np.isfinite(given), axis=1))[0])
-            raise ValueError(f'initial_positions[{i}] is not finite: {given[i]}')
-        return np.clip(given, self._lower, self._upper)
-
     def _initial_positions(self, n: int, d: int, given: np.ndarray) -> np.ndarray:
         # The whole (n, d) matrix is drawn whatever k is, so the random
         # particles do not depend on how many positions were given.
@@ -380,21 +367,8 @@ class ParticleSwarm(BestSoFar):
         x[:k] = given
         if self._constraint is None:
             return x
-        violation = self._violations(x)
-        violation[:k] = 0.0  # given positions are kept, feasible or not
-        best_x, best_violation = x.copy(), violation.copy()
-        for _ in range(self._settings.init_attempts):
-            bad = np.flatnonzero(best_violation > 0)
-            if bad.size == 0:
-                break
-            trial = self._lower + self._rng.random((bad.size, d)) * self._range
-            full = best_x.copy()
-            full[bad] = trial
-            trial_violation = self._violations(full)[bad]
-            better = trial_violation < best_violation[bad]
-            best_x[bad[better]] = trial[better]
-            best_violation[bad[better]] = trial_violation[better]
-        return best_x
+        return redraw_infeasible(x, self._violations, k, self._settings.init_attempts, self._rng,
+                                 self._lower, self._range)
 
     def _violations(self, x: np.ndarray) -> np.ndarray:
         """Constraint violation of positions x (n, d) -> (n,) in [0, inf]."""
@@ -692,16 +666,7 @@ class ParticleSwarm(BestSoFar):
         k = 0
         for k, values in enumerate(values_sequence):
             apply_extensions(k)
-            x = swarm.ask()
-            if expected is not None:
-                try:
-                    recorded = np.asarray(next(expected), dtype=float)
-                except StopIteration:
-                    raise ValueError(f'replay: no recorded positions for iteration {k}') from None
-                if recorded.shape != x.shape or not np.array_equal(recorded, x):
-                    raise ValueError(f'replay: recorded positions of iteration {k} differ '
-                                     'from the replayed ones (seed, settings, bounds or '
-                                     'constraint changed?)')
+            check_replayed_positions(expected, swarm.ask(), k)
             swarm.tell(values)
         apply_extensions(swarm.iteration)
         if pending:
@@ -726,8 +691,8 @@ class ParticleSwarm(BestSoFar):
         n, d = x.shape
         r1 = self._rng.random((n, d))
         r2 = self._rng.random((n, d))
-        v = (w * v + s.cognitive * r1 * (self._pbest_x - x)
-             + s.social * r2 * (self._pbest_x[neighbourhood_best] - x))
+        v = flight_velocity(x, v, self._pbest_x, self._pbest_x[neighbourhood_best],
+                            w, s.cognitive, r1, s.social, r2)
         if self._vmax is not None:
             v = np.clip(v, -self._vmax, self._vmax)
         x = x + v

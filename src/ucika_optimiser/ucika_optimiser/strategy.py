@@ -1,6 +1,9 @@
-"""What the single-objective ask/tell strategies share (:class:`ucika_optimiser.pso.ParticleSwarm`,
-:class:`ucika_optimiser.cmaes.CMAESStrategy`): the check of the search box, the constraint's
-violations, Deb's feasibility rules as sort keys, and the best-so-far they report.
+"""What the ask/tell strategies share (:class:`ucika_optimiser.pso.ParticleSwarm`,
+:class:`ucika_optimiser.cmaes.CMAESStrategy`, :class:`ucika_optimiser.mopso.MultiObjectiveSwarm`):
+the checks of the search box, of settings' numbers and of initial positions, the constraint's
+violations, Deb's feasibility rules as sort keys, and the best-so-far the single-objective ones
+report; for the two swarms also the re-drawn infeasible starts, the flight (velocity update) and
+the check of replayed positions.
 
 Deb's rules [K. Deb, Comput. Methods Appl. Mech. Eng. 186, 2000]: a feasible design with a
 finite value beats any infeasible one; among infeasible designs the lower violation wins,
@@ -11,7 +14,8 @@ worst. Plain numpy, no state of its own.
 from __future__ import annotations
 
 import math
-from typing import Callable, Optional
+import numbers
+from typing import Callable, Iterator, Optional
 
 import numpy as np
 
@@ -53,6 +57,80 @@ def violations(constraint: Optional[Constraint], positions: np.ndarray) -> np.nd
         raise ValueError(f'constraint must return shape ({positions.shape[0]},) for positions '
                          f'{positions.shape}, got {raw.shape}')
     return np.maximum(np.where(np.isnan(raw), np.inf, raw), 0.0)
+
+
+def is_int(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def is_real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def validated_initial_positions(initial_positions, lower: np.ndarray, upper: np.ndarray,
+                                n: int) -> np.ndarray:
+    """A caller's starting positions as a (k, d) array, k <= n, clipped onto the bounds."""
+    d = lower.size
+    if initial_positions is None:
+        return np.empty((0, d))
+    try:
+        given = np.array(initial_positions, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'initial_positions must be numeric: {exc}') from None
+    if given.ndim != 2 or given.shape[1] != d or given.shape[0] > n:
+        raise ValueError(f'initial_positions must have shape (k, {d}) with k <= {n} '
+                         f'(n_particles), got {given.shape}')
+    if not np.all(np.isfinite(given)):
+        i = int(np.flatnonzero(~np.all(np.isfinite(given), axis=1))[0])
+        raise ValueError(f'initial_positions[{i}] is not finite: {given[i]}')
+    return np.clip(given, lower, upper)
+
+
+def redraw_infeasible(x: np.ndarray, violation_of: Callable[[np.ndarray], np.ndarray], given: int,
+                      attempts: int, rng: np.random.Generator, lower: np.ndarray,
+                      span: np.ndarray) -> np.ndarray:
+    """Random starts x (n, d) with those that break the constraint drawn again, at most
+    ``attempts`` times each, the least violating draw kept; the first ``given`` rows (the
+    caller's) are kept as they are. Draws ``(k, d)`` per attempt for the k still infeasible."""
+    n, d = x.shape
+    violation = violation_of(x)
+    violation[:given] = 0.0
+    best_x, best_violation = x.copy(), violation.copy()
+    for _ in range(attempts):
+        bad = np.flatnonzero(best_violation > 0)
+        if bad.size == 0:
+            break
+        trial = lower + rng.random((bad.size, d)) * span
+        full = best_x.copy()
+        full[bad] = trial
+        trial_violation = violation_of(full)[bad]
+        better = trial_violation < best_violation[bad]
+        best_x[bad[better]] = trial[better]
+        best_violation[bad[better]] = trial_violation[better]
+    return best_x
+
+
+def flight_velocity(x, v, personal_best, guide, w, c1, r1, c2, r2) -> np.ndarray:
+    """The particle swarm's velocity update ``w v + c1 r1 (p - x) + c2 r2 (g - x)``, shape (n, d).
+
+    x, v, personal_best (p), guide (g): (n, d); w, c1, c2, r1, r2: scalars or arrays that
+    broadcast against (n, d) (per particle ``(n, 1)``, per dimension ``(n, d)``).
+    """
+    return w * v + c1 * r1 * (personal_best - x) + c2 * r2 * (guide - x)
+
+
+def check_replayed_positions(expected: Optional[Iterator], x: np.ndarray, k: int) -> None:
+    """Compare the replayed positions x of iteration k with the next recorded ones, bit for bit."""
+    if expected is None:
+        return
+    try:
+        recorded = np.asarray(next(expected), dtype=float)
+    except StopIteration:
+        raise ValueError(f'replay: no recorded positions for iteration {k}') from None
+    if recorded.shape != x.shape or not np.array_equal(recorded, x):
+        raise ValueError(f'replay: recorded positions of iteration {k} differ '
+                         'from the replayed ones (seed, settings, bounds or '
+                         'constraint changed?)')
 
 
 def deb_keys(values: np.ndarray, violation: np.ndarray, sign: float) -> tuple:
