@@ -1,29 +1,18 @@
 """The multi-objective swarm (ucika_optimiser.mopso): archive, Deb's rules, directions,
 determinism and replay, and its hypervolume against pymoo's NSGA-II."""
 
-import ast
 import statistics
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from swarm_helpers import NUMPY_AND_STANDARD_LIBRARY, drive, imported_libraries
 from ucika_optimiser import mopso, test_problems
 from ucika_optimiser.mopso import (MOPSOSettings, MultiObjectiveSwarm, crowding_distance,
                                    non_dominated)
 from ucika_optimiser.test_problems import get_problem
 
 ZDT1 = get_problem('zdt1', n_variables=10)
-
-
-def run(swarm, function, steps=None):
-    """Drive a swarm with function (n, d) -> (n, M); returns the list of asked positions."""
-    asked = []
-    while not swarm.done and (steps is None or len(asked) < steps):
-        x = swarm.ask()
-        asked.append(x)
-        swarm.tell(function(x))
-    return asked
 
 
 def small(**changes):
@@ -45,7 +34,7 @@ def is_mutually_non_dominated(f):
     ('inertia', (0.5, 0.1)), ('cognitive', (1.0,)), ('social', (-1.0, 1.0)),
     ('velocity_clamp', 0.0), ('mutation', 'gaussian'), ('mutation_probability', 1.5),
     ('epsilon', -0.1), ('epsilon', (0.1, 0.1, 0.1)), ('constriction', 1),
-    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchor_share', -0.1), ('anchor_share', 1.5), ('init_attempts', -1),
+    ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchor_share', -0.1), ('anchor_share', 1.5), ('init_attempts', -1), ('backtracking', -1), ('backtracking', 1.5),
 ])
 def test_invalid_settings_name_the_field(field, bad):
     with pytest.raises(ValueError, match=f'MOPSOSettings.{field}'):
@@ -53,14 +42,7 @@ def test_invalid_settings_name_the_field(field, bad):
 
 
 def test_module_imports_only_numpy_and_the_standard_library():
-    tree = ast.parse(Path(mopso.__file__).read_text())
-    modules = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            modules |= {alias.name.split('.')[0] for alias in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            modules.add(node.module.split('.')[0])
-    assert modules <= {'__future__', 'dataclasses', 'math', 'numbers', 'typing', 'numpy'}
+    assert imported_libraries(mopso) <= NUMPY_AND_STANDARD_LIBRARY
 
 
 # ------------------------------------------------------------------ helpers
@@ -88,7 +70,7 @@ def test_ask_tell_shapes_and_errors():
     for bad in (np.zeros((20, 3)), np.zeros(20), np.zeros((19, 2))):
         with pytest.raises(ValueError, match=r'shape \(20, 2\)'):
             swarm.tell(bad)
-    run(swarm, ZDT1)
+    drive(swarm, ZDT1)
     assert swarm.done and swarm.n_evaluations == 600
     with pytest.raises(RuntimeError, match='done'):
         swarm.ask()
@@ -102,7 +84,7 @@ def test_positions_stay_in_the_box(mutation):
     s = small(mutation=mutation, constriction=mutation == 'polynomial',
               inertia=(0.9, 1.2), n_iterations=20)
     swarm = MultiObjectiveSwarm(-np.ones(4), np.ones(4), s)
-    for x in run(swarm, lambda p: np.column_stack([p.sum(1), -p.sum(1) + p[:, 0] ** 2])):
+    for x in drive(swarm, lambda p: np.column_stack([p.sum(1), -p.sum(1) + p[:, 0] ** 2])):
         assert np.all(x >= -1) and np.all(x <= 1)
 
 
@@ -141,7 +123,7 @@ def test_init_attempts_redraw_infeasible_initial_positions_but_keep_given_ones()
 def test_the_archive_is_bounded_non_dominated_and_keeps_its_extremes(epsilon):
     swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(archive_size=12, epsilon=epsilon))
     sizes = []
-    for _ in run(swarm, ZDT1):
+    for _ in drive(swarm, ZDT1):
         f = swarm.archive_objectives
         sizes.append(len(f))
         assert len(f) <= 12
@@ -250,18 +232,53 @@ def test_anchors_follow_and_remember_the_best_in_their_objective():
 
 def test_anchors_fly_without_turbulence():
     """Each anchor is told the best value of its objective, so it is its own leader and personal
-    best with no velocity yet: it stays, while every particle in a turbulence group moves."""
+    best: it moves by its inertia alone (0.9 of its random initial velocity, ucika_optimiser.pso's
+    first weight), while every particle in a turbulence group moves too."""
     s = MOPSOSettings(n_particles=8, n_iterations=3, archive_size=10, anchor_share=0.25,
                       mutation_probability=1.0)
     swarm = MultiObjectiveSwarm(np.zeros(3), np.ones(3), s)
-    x0 = swarm.ask()
+    x0, v0 = swarm.ask(), swarm.velocities
     f = np.array([[1.0, 5.0]] * 6 + [[0.0, 9.0], [9.0, 0.0]])  # particle 6 best in f1, 7 in f2
     swarm.tell(f)
     x1 = swarm.ask()
     leaders = swarm.snapshot()['leaders'][6:]
     assert np.array_equal(swarm.archive_positions[leaders], x0[6:])
-    assert np.array_equal(x1[6:], x0[6:])
+    assert np.array_equal(x1[6:], np.clip(x0[6:] + 0.9 * v0[6:], 0.0, 1.0))
     assert np.all(np.any(x1[:6] != x0[:6], axis=1)[np.arange(6) % 3 != 2])
+
+
+def test_anchors_start_with_random_velocities_the_others_at_rest():
+    s = small(anchor_share=0.3)
+    v0 = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s).velocities
+    vmax = mopso.ANCHOR_VELOCITY_CLAMP * (ZDT1.upper - ZDT1.lower)
+    assert np.all(v0[:14] == 0.0)
+    assert np.all(np.abs(v0[14:]) <= vmax) and np.all(v0[14:] != 0.0)
+    assert np.any(v0[14:] > 0.5 * vmax) and np.any(v0[14:] < -0.5 * vmax)
+    # without anchors OMOPSO's swarm at rest, and its first draws unchanged
+    plain = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small())
+    assert np.all(plain.velocities == 0.0)
+
+
+@pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5}])
+def test_backtracking_halves_steps_that_break_a_known_constraint(changes):
+    """A step from a feasible position (the particle's last, or the leader it restarts from)
+    onto an infeasible one is halved until feasible, at most ``backtracking`` times: far fewer
+    asked positions break the constraint (ZDT1's front has x2 = 0, where the constraint binds;
+    the anchors' remaining ones come from random starts that break it)."""
+    def violation(x):
+        return np.maximum(0.0, 0.05 - x[:, 1])
+
+    def broken(settings):
+        swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, settings, constraint=violation)
+        asked = drive(swarm, ZDT1)
+        return sum(int(np.sum(violation(x) > 0)) for x in asked[1:]), asked
+
+    plain, _ = broken(small(**changes))
+    halved, asked = broken(small(backtracking=6, **changes))
+    assert plain > 30 and halved < plain / 3
+    # without halvings left the rule does nothing: backtracking=0 is the plain run
+    assert broken(small(backtracking=0, **changes))[0] == plain
+    assert all(np.all((x >= ZDT1.lower) & (x <= ZDT1.upper)) for x in asked)
 
 
 def test_the_published_omopso_configuration():
@@ -295,7 +312,7 @@ def test_only_feasible_finite_points_enter_the_archive():
 
     swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, small(), constraint=violation)
     infeasible = failed = 0
-    for x in run(swarm, objectives):
+    for x in drive(swarm, objectives):
         infeasible += np.count_nonzero(violation(x) > 0)
         failed += np.count_nonzero((x[:, 1] > 0.8) & (violation(x) == 0))
         a = swarm.archive_positions
@@ -349,16 +366,16 @@ def test_maximising_the_negated_objectives_gives_the_same_run():
     high = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s.replace(directions=('maximise',) * 2))
     mixed = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper,
                                 s.replace(directions=('minimise', 'maximise')))
-    xl = run(low, ZDT1)
-    xh = run(high, lambda x: -ZDT1(x))
-    xm = run(mixed, lambda x: ZDT1(x) * [1.0, -1.0])
+    xl = drive(low, ZDT1)
+    xh = drive(high, lambda x: -ZDT1(x))
+    xm = drive(mixed, lambda x: ZDT1(x) * [1.0, -1.0])
     assert all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(xl, xh, xm))
     assert np.array_equal(high.archive_objectives, -low.archive_objectives)
     assert np.array_equal(mixed.archive_objectives, low.archive_objectives * [1.0, -1.0])
     assert np.array_equal(high.archive_positions, low.archive_positions)
     # and the direction matters: maximising ZDT1 itself gives another front
     wrong = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s.replace(directions=('maximise',) * 2))
-    run(wrong, ZDT1)
+    drive(wrong, ZDT1)
     assert wrong.archive_objectives[:, 1].max() > 3.0 > low.archive_objectives[:, 1].max()
 
 
@@ -369,15 +386,16 @@ def test_same_seed_gives_bit_identical_runs(mutation):
     s = small(mutation=mutation, turbulence_at_leader=mutation == 'polynomial')
     a = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
     b = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
-    xa, xb = run(a, ZDT1), run(b, ZDT1)
+    xa, xb = drive(a, ZDT1), drive(b, ZDT1)
     assert all(np.array_equal(p, q) for p, q in zip(xa, xb))
     assert np.array_equal(a.archive_positions, b.archive_positions)
     c = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s.replace(seed=4))
-    xc = run(c, ZDT1)
+    xc = drive(c, ZDT1)
     assert not np.array_equal(xa[0], xc[0]) and not np.array_equal(xa[-1], xc[-1])
 
 
-@pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5, 'init_attempts': 50}])
+@pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5, 'init_attempts': 50},
+                                     {'anchor_share': 0.5, 'init_attempts': 50, 'backtracking': 3}])
 def test_replay_reproduces_the_archive_and_continues_identically(changes):
     rng = np.random.default_rng(5)
     noise = 0.01 * rng.normal(size=(30, 20, 2))  # objectives need not be a function of x
@@ -471,7 +489,7 @@ def hypervolume_ratio(name):
     ours, theirs = [], []
     for seed in SEEDS:
         swarm = MultiObjectiveSwarm(problem.lower, problem.upper, settings.replace(seed=seed))
-        run(swarm, problem)
+        drive(swarm, problem)
         assert swarm.n_evaluations == BUDGET
         assert len(swarm.archive_objectives) <= 100
         ours.append(hypervolume(swarm.archive_objectives, problem))
