@@ -17,8 +17,15 @@ Every piece is then smooth and the method keeps its 4th order. The
 electrical power's positive part is the exception: its dips below zero last
 a fraction of a millisecond, so they are integrated within the piece
 between the located sign changes of the power's two factors (current and
-terminal voltage) instead. The nominal grid (whole tail cycles on step
-boundaries) is kept.
+terminal voltage) instead. The motor friction's tanh is smooth but turns
+within a millisecond or two at every rotor reversal: steps there are cut
+into pieces short against that turn (:func:`_friction_pieces`). The nominal
+grid (whole tail cycles on step boundaries) is kept.
+
+The kernels that allocate nothing run without reference counting
+(``_nrt=False``): the atomic reference-count updates at every call of a
+function with array arguments took more than half the time. They return no
+arrays (a returned array would be released by its caller).
 """
 
 from __future__ import annotations
@@ -51,11 +58,16 @@ _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(4)
 N_PACK = 36
 #: Linear parts whose nominal-step matrices are kept (5 occur: unsaturated, voltage-limited,
 #: each driving or back-driven, and current-limited).
-CACHE_ROWS = 8
-#: Steps per cycle of the motor-driven tail against the paper model's (see :func:`physical_steps_per_cycle`).
-MOTOR_STEP_FACTOR = 2
+CACHE_ROWS = 24
+#: The friction's turn at a rotor reversal (:func:`_friction_pieces`): steps whose rotor speed comes
+#: within FRICTION_BAND omega_f of 0 are cut into up to MAX_FRICTION_PIECES pieces, each with a
+#: rotor-speed change of at most FRICTION_RESOLUTION omega_f. Measured against the DOP853 reference
+#: on 12 designs at 128 steps per cycle: 6.3e-5 worst relative error uncut, 2.1e-5 cut.
+FRICTION_BAND = 3.0
+FRICTION_RESOLUTION = 0.5
+MAX_FRICTION_PIECES = 8
 #: Fewest steps per simulated second of the motor-driven tail at the default 128 per cycle.
-MIN_STEPS_PER_SECOND = 200.0
+MIN_STEPS_PER_SECOND = 100.0
 #: Columns of the per-episode extras array.
 EXTRA_NAMES = ("peak_current_a", "mode_changes", "unlocated_mode_changes")
 N_EXTRAS = len(EXTRA_NAMES)
@@ -114,7 +126,7 @@ def _phi_functions(z):
     return p0, p1, p2, p3, h0, h1, h2
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def exponential_coefficients(stiffness, damping, h, out):
     """The 2x2 matrices of one exponential step of length h [s] for the tail's linear part
     L = [[0, 1], [-stiffness, -damping]], row by row into ``out`` (N_PACK,)."""
@@ -135,14 +147,14 @@ def exponential_coefficients(stiffness, damping, h, out):
             out[4 * m + e] = matrices[m][e]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _note_stage(modes, switches, stage_flags):
     for k in range(modes.shape[0]):
         if (switches[k] >= 0.0) != (modes[k] > 0.0):
             stage_flags[k] = True
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _linear_part(c, modes):
     """(stiffness, damping) of the tail's linear part: the servo's, none for the kinematic tail."""
     if c[13] <= 0.0:
@@ -150,36 +162,45 @@ def _linear_part(c, modes):
     return servo_linear_part(c, modes)
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _step_coefficients(c, modes, h, cache, scratch, keep):
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _step_coefficients(c, modes, h, cache, pack, keep):
     """The linear part and the matrices of :func:`exponential_coefficients` for these modes and step.
 
     ``cache`` (CACHE_ROWS, 3 + N_PACK) holds the matrices per linear part
     (stiffness, damping, h in its first columns; NaN rows free) for the
-    nominal step (``keep``); others (up to a switch) are computed into ``scratch``. Returns (stiffness, damping, matrices).
+    nominal step (``keep``); they are copied into ``pack`` (N_PACK,), others
+    (up to a switch) computed into it. Returns (stiffness, damping). (No
+    array is returned: these kernels run without reference counting.)
+    The nominal steps t_(i+1) - t_i differ from each other by rounding
+    (1e-12 relative at 30 s); within 1e-9 they share the cached matrices, an
+    error of that order in the step's propagator, far below the method's.
     """
     stiffness, damping = _linear_part(c, modes)
     for row in range(cache.shape[0]):
-        if cache[row, 0] == stiffness and cache[row, 1] == damping and abs(cache[row, 2] - h) <= 1e-13 * h:
-            return stiffness, damping, cache[row, 3:]
+        if cache[row, 0] == stiffness and cache[row, 1] == damping and abs(cache[row, 2] - h) <= 1e-9 * h:
+            for e in range(N_PACK):
+                pack[e] = cache[row, 3 + e]
+            return stiffness, damping
         if keep and math.isnan(cache[row, 0]):
+            exponential_coefficients(stiffness, damping, h, pack)
             cache[row, 0] = stiffness
             cache[row, 1] = damping
             cache[row, 2] = h
-            exponential_coefficients(stiffness, damping, h, cache[row, 3:])
-            return stiffness, damping, cache[row, 3:]
-    exponential_coefficients(stiffness, damping, h, scratch)
-    return stiffness, damping, scratch
+            for e in range(N_PACK):
+                cache[row, 3 + e] = pack[e]
+            return stiffness, damping
+    exponential_coefficients(stiffness, damping, h, pack)
+    return stiffness, damping
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _exponential_step(t0, h, command0, s0, k1, c, modes, linear, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _exponential_step(t0, h, command0, s0, k1, c, modes, stiffness, damping, w, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
     """One step of Krogstad's exponential Runge-Kutta method (ETDRK4-B, J. Comput. Phys. 203, 2005) with frozen modes.
 
     The linear part L (:func:`_linear_part`, the servo's) acts on the tracking
     error, so the method is applied to v = (theta2, dtheta2) - (theta_cmd, dtheta_cmd):
-    v' = L v + N, L integrated exactly through the matrices ``w`` of
-    :func:`exponential_coefficients` (``linear`` = (stiffness, damping, matrices)), N = f - L v - (dtheta_cmd, ddtheta_cmd)
+    v' = L v + N, L = [[0, 1], [-stiffness, -damping]] integrated exactly
+    through the matrices ``w`` of :func:`exponential_coefficients`, N = f - L v - (dtheta_cmd, ddtheta_cmd)
     what drives the error (the fluid loads, the command's acceleration, the
     friction), smooth on the tail's time scale. N's first entry is 0 (the
     angle's rate is a state), so only its second, n, is formed. Every other
@@ -191,7 +212,6 @@ def _exponential_step(t0, h, command0, s0, k1, c, modes, linear, s1, k2, k3, k4,
     (mid-step) stage.
     """
     half = 0.5 * h
-    stiffness, damping, w = linear
     command_half = harmonic_tail(t0 + half, c[0], c[1])
     command1 = harmonic_tail(t0 + h, c[0], c[1])
     # The kinematic tail's states stay 0: it follows eq. 1 through the derivative.
@@ -222,7 +242,8 @@ def _exponential_step(t0, h, command0, s0, k1, c, modes, linear, s1, k2, k3, k4,
     stage[ep.P_DTHETA] = rate + shift * command_half[1]
     ep.physical_derivative_commanded(command_half[0], command_half[1], command_half[2], stage, c, modes, k3, switches)
     _note_stage(modes, switches, stage_flags)
-    switches_mid[:] = switches
+    for k in range(switches.shape[0]):
+        switches_mid[k] = switches[k]
     n3 = k3[ep.P_DTHETA] - shift * command_half[2] + stiffness * angle + damping * rate
     for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + h * k3[q]
@@ -239,7 +260,7 @@ def _exponential_step(t0, h, command0, s0, k1, c, modes, linear, s1, k2, k3, k4,
     return command1
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _suspect_extremum(g0, g_mid, g1, mode, flagged):
     """Fraction in (0, 1) where a switch that starts and ends on its mode's side may cross
     and come back (0.0: no suspicion), from the parabola through g(0), g(1/2), g(1)."""
@@ -258,7 +279,7 @@ def _suspect_extremum(g0, g_mid, g1, mode, flagged):
     return 0.0
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, k, stage, scratch, switches):
     """Switching function k at fraction theta of a step, on its Hermite interpolant
     (k = CURRENT, TERMINAL_VOLTAGE: the two factors of the electrical power)."""
@@ -279,13 +300,13 @@ def _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, k, stage, scratch, switch
     return switches[k]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _terminal_voltage(current, rate, c):
     """R i + k_e N_g dtheta2 [V]: with the current, the factors of the electrical power."""
     return c[16] * current + c[18] * c[14] * rate
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, start_positive, low_value, high_value, b, stage, scratch, switches):
     """Fraction of the step in (0, b] where function k of :func:`_switch_at`, of sign
     ``start_positive`` at 0, changes sign (Illinois' regula falsi)."""
@@ -315,7 +336,7 @@ def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, start_positive, low_value, hig
     return b  # the first point known to be past the switch
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _negative_electrical_energy(h, t0, s0, d0, s1, d1, c, modes, current0, current1, stage, scratch, switches):
     """int min(P_el, 0) dt [J] over a piece of a step, on its Hermite interpolant.
 
@@ -351,14 +372,14 @@ def _negative_electrical_energy(h, t0, s0, d0, s1, d1, c, modes, current0, curre
     return negative
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _electrical_power_at(theta, h, t0, s0, d0, s1, d1, c, modes, stage, scratch, switches):
     """P_el [W] at fraction theta of a step, on its Hermite interpolant."""
     _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, 0, stage, scratch, switches)
     return switches[ELECTRICAL]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _emit(ta, tb, sa, da, sb, db, last, window_start, duration, sample_times, samples, next_sample, window_state, window_done, end_state, stage):
     """Write the outputs that fall in [ta, tb] from the piece's interpolant; returns (next_sample, window_done)."""
     h = tb - ta
@@ -370,9 +391,35 @@ def _emit(ta, tb, sa, da, sb, db, last, window_start, duration, sample_times, sa
     n_samples = sample_times.shape[0]
     while next_sample < n_samples and (sample_times[next_sample] <= tb or last):
         _hermite(min(max((sample_times[next_sample] - ta) / h, 0.0), 1.0), h, sa, da, sb, db, stage)
-        samples[next_sample, :] = stage
+        for q in range(stage.shape[0]):
+            samples[next_sample, q] = stage[q]
         next_sample += 1
     return next_sample, window_done
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _friction_pieces(rate, acceleration, h, c):
+    """Pieces (1, 2, 4 or 8) to cut a step of length h [s] into where the motor friction's tanh turns.
+
+    tanh(omega_m / omega_f) turns within a few omega_f of rotor speed; at a
+    reversal the rotor crosses that band in a millisecond or two, shorter than
+    a step, and a step across it loses the method's order. Where the rotor
+    speed, extrapolated from the tail's rate [rad/s] and acceleration [rad/s^2]
+    at the step's start, comes within FRICTION_BAND omega_f of 0, the step is
+    cut so that the rotor speed changes by at most FRICTION_RESOLUTION omega_f
+    per piece (at most MAX_FRICTION_PIECES). A rotor that turns slowly through
+    the band (a small amplitude, a low gear ratio) keeps its whole step.
+    """
+    if c[13] <= 0.0 or c[19] <= 0.0:
+        return 1
+    start = c[14] * rate
+    change = c[14] * acceleration * h
+    end = start + change
+    pieces = 1
+    if (start >= 0.0) != (end >= 0.0) or min(abs(start), abs(end)) < FRICTION_BAND * c[20]:
+        while pieces < MAX_FRICTION_PIECES and abs(change) > FRICTION_RESOLUTION * c[20] * pieces:
+            pieces *= 2
+    return pieces
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -445,103 +492,109 @@ def integrate_physical_one(
     changes = 0
     unlocated = 0
     for i in range(n_steps):
+        # A rotor reversal within the step: the friction's tanh turns within a few omega_f of rotor
+        # speed, in a millisecond or two; the step is cut into pieces short against that turn. The
+        # last step, which may end past the episode, stays whole (its end state is interpolated in it).
+        pieces = _friction_pieces(s0[ep.P_DTHETA], k1[ep.P_DTHETA], dt, c) if i < n_steps - 1 else 1
         t = i * dt
-        t_end = (i + 1) * dt
-        last = i == n_steps - 1
-        events = 0
-        while True:
-            h = t_end - t
-            linear = _step_coefficients(c, modes, h, cache, pack, events == 0)
-            command_end = _exponential_step(t, h, command, s0, k1, c, modes, linear, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
-            for q in range(n_state):
-                if not math.isfinite(s1[q]):
-                    return _NON_FINITE
-            current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
-            first = -1
-            first_fraction = 2.0
-            if events < MAX_EVENTS_PER_STEP:
+        for piece in range(pieces):
+            t_end = (i + 1) * dt if piece == pieces - 1 else i * dt + (piece + 1) * (dt / pieces)
+            last = i == n_steps - 1 and piece == pieces - 1
+            events = 0
+            while True:
+                h = t_end - t
+                stiffness, damping = _step_coefficients(c, modes, h, cache, pack, events == 0)
+                command_end = _exponential_step(t, h, command, s0, k1, c, modes, stiffness, damping, pack, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                for q in range(n_state):
+                    if not math.isfinite(s1[q]):
+                        return _NON_FINITE
+                current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
+                first = -1
+                first_fraction = 2.0
+                if events < MAX_EVENTS_PER_STEP:
+                    for k in range(N_SWITCHES):
+                        fractions[k] = 2.0
+                        if k == ELECTRICAL:
+                            continue
+                        if (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+                            fractions[k] = _crossing(
+                                h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
+                            )
+                        else:
+                            # Out and back within the step (a limit touched briefly): look where the switch
+                            # comes nearest, from a parabola through its start, mid-step and end values.
+                            nearest = _suspect_extremum(switches_start[k], switches_mid[k], switches_end[k], modes[k], stage_flags[k])
+                            if nearest > 0.0:
+                                value = _switch_at(nearest, h, t, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
+                                if (value >= 0.0) != (modes[k] > 0.0):
+                                    fractions[k] = _crossing(
+                                        h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], value, nearest, stage, scratch, switches
+                                    )
+                        if fractions[k] < first_fraction:
+                            first, first_fraction = k, fractions[k]
+                else:
+                    for k in range(N_SWITCHES):
+                        if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+                            unlocated += 1
+                if first < 0 or first_fraction >= 1.0:
+                    break
+                # Redo the step up to the switch, flip that mode, go on from there.
+                t_event = t + first_fraction * h
+                stiffness, damping = _step_coefficients(c, modes, t_event - t, cache, pack, False)
+                command = _exponential_step(t, t_event - t, command, s0, k1, c, modes, stiffness, damping, pack, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
+                s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
+                    t_event - t, t, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
+                )
+                next_sample, window_done = _emit(
+                    t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
+                    sample_times, samples, next_sample, window_state, window_done, end_state, stage,
+                )
+                # Switches that cross together (the rotor power and the joint power at a tail reversal) flip together.
                 for k in range(N_SWITCHES):
-                    fractions[k] = 2.0
-                    if k == ELECTRICAL:
-                        continue
-                    if (switches_end[k] >= 0.0) != (modes[k] > 0.0):
-                        fractions[k] = _crossing(
-                            h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
-                        )
-                    else:
-                        # Out and back within the step (a limit touched briefly): look where the switch
-                        # comes nearest, from a parabola through its start, mid-step and end values.
-                        nearest = _suspect_extremum(switches_start[k], switches_mid[k], switches_end[k], modes[k], stage_flags[k])
-                        if nearest > 0.0:
-                            value = _switch_at(nearest, h, t, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
-                            if (value >= 0.0) != (modes[k] > 0.0):
-                                fractions[k] = _crossing(
-                                    h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], value, nearest, stage, scratch, switches
-                                )
-                    if fractions[k] < first_fraction:
-                        first, first_fraction = k, fractions[k]
-            else:
-                for k in range(N_SWITCHES):
-                    if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
-                        unlocated += 1
-            if first < 0 or first_fraction >= 1.0:
-                break
-            # Redo the step up to the switch, flip that mode, go on from there.
-            t_event = t + first_fraction * h
-            linear = _step_coefficients(c, modes, t_event - t, cache, pack, False)
-            command = _exponential_step(t, t_event - t, command, s0, k1, c, modes, linear, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
-            current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
-            s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-                t_event - t, t, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
+                    if fractions[k] <= first_fraction + 1e-9:
+                        modes[k] = -modes[k]
+                for q in range(n_state):
+                    s0[q] = s_event[q]
+                current_start = ep.physical_derivative_commanded(command[0], command[1], command[2], s0, c, modes, k1, switches_start)
+                peak = max(peak, abs(current_start))
+                t = t_event
+                events += 1
+                changes += 1
+            if abs(s1[ep.P_VX]) > speed_limit or abs(s1[ep.P_VY]) > speed_limit:
+                return _DIVERGED
+            peak = max(peak, abs(current_end))
+            s1[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
+                t_end - t, t, s0, k1, s1, k_end, c, modes, current_start, current_end, stage, scratch, switches
             )
             next_sample, window_done = _emit(
-                t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
+                t, t_end, s0, k1, s1, k_end, last, window_start, duration,
                 sample_times, samples, next_sample, window_state, window_done, end_state, stage,
             )
-            # Switches that cross together (the rotor power and the joint power at a tail reversal) flip together.
+            if piece == pieces - 1 and (i + 1) % steps_per_cycle == 0 and not (last and t_end > duration * (1.0 + 1e-12)):
+                cycle = (i + 1) // steps_per_cycle
+                if cycle < cycle_x.shape[0]:
+                    cycle_x[cycle] = s1[ep.P_X]
+            # Modes that flipped exactly at the step's end (or unlocated ones) take effect now.
+            mismatch = False
             for k in range(N_SWITCHES):
-                if fractions[k] <= first_fraction + 1e-9:
-                    modes[k] = -modes[k]
+                if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+                    mismatch = True
+            if mismatch:
+                if c[13] > 0.0:
+                    consistent_modes(s1[ep.P_THETA], s1[ep.P_DTHETA], command_end[0], command_end[1], c, modes)
+                    modes[ELECTRICAL] = 1.0
+                else:
+                    modes[6] = 1.0 if switches_end[6] >= 0.0 else -1.0
+                current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
+            current_start = current_end
+            for k in range(N_SWITCHES):
+                switches_start[k] = switches_end[k]
             for q in range(n_state):
-                s0[q] = s_event[q]
-            current_start = ep.physical_derivative_commanded(command[0], command[1], command[2], s0, c, modes, k1, switches_start)
-            peak = max(peak, abs(current_start))
-            t = t_event
-            events += 1
-            changes += 1
-        if abs(s1[ep.P_VX]) > speed_limit or abs(s1[ep.P_VY]) > speed_limit:
-            return _DIVERGED
-        peak = max(peak, abs(current_end))
-        s1[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-            t_end - t, t, s0, k1, s1, k_end, c, modes, current_start, current_end, stage, scratch, switches
-        )
-        next_sample, window_done = _emit(
-            t, t_end, s0, k1, s1, k_end, last, window_start, duration,
-            sample_times, samples, next_sample, window_state, window_done, end_state, stage,
-        )
-        if (i + 1) % steps_per_cycle == 0 and not (last and t_end > duration * (1.0 + 1e-12)):
-            cycle = (i + 1) // steps_per_cycle
-            if cycle < cycle_x.shape[0]:
-                cycle_x[cycle] = s1[ep.P_X]
-        # Modes that flipped exactly at the step's end (or unlocated ones) take effect now.
-        mismatch = False
-        for k in range(N_SWITCHES):
-            if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
-                mismatch = True
-        if mismatch:
-            if c[13] > 0.0:
-                consistent_modes(s1[ep.P_THETA], s1[ep.P_DTHETA], command_end[0], command_end[1], c, modes)
-                modes[ELECTRICAL] = 1.0
-            else:
-                modes[6] = 1.0 if switches_end[6] >= 0.0 else -1.0
-            current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
-        current_start = current_end
-        for k in range(N_SWITCHES):
-            switches_start[k] = switches_end[k]
-        for q in range(n_state):
-            s0[q] = s1[q]
-            k1[q] = k_end[q]
-        command = command_end
+                s0[q] = s1[q]
+                k1[q] = k_end[q]
+            command = command_end
+            t = t_end
     extras[0] = peak
     extras[1] = changes
     extras[2] = unlocated
@@ -573,25 +626,25 @@ def integrate_physical_batch(
 
 
 def physical_steps_per_cycle(coefficients, motor, steps_per_cycle: int) -> np.ndarray:
-    """Steps per tail cycle of each row: ``steps_per_cycle``, more for the motor-driven tail.
+    """Steps per tail cycle of each row: ``steps_per_cycle``, more for a slow motor-driven tail.
 
     The exponential step integrates the servo's ringing exactly, so the step no
     longer follows the servo's natural frequency (5 to 9 times the tail's);
-    what limits it is what happens within a millisecond or two (the voltage
-    and current limits the servo crosses in clusters at every stroke, the
-    motor friction's tanh at every reversal). Measured against the DOP853
-    reference on 27 designs: 2e-5 relative in mean speed and electrical power
-    takes MOTOR_STEP_FACTOR = 2 times the paper model's steps per cycle, and
-    at least MIN_STEPS_PER_SECOND per simulated second for a slow tail (both
-    scaled by ``steps_per_cycle`` / 128). ``motor`` stays in the signature: the
-    policy no longer depends on the servo's bandwidth.
+    the switches (the voltage and current limits the servo crosses in clusters
+    at every stroke) are located, and the friction's turn at every reversal is
+    cut finer (:func:`_friction_pieces`). The motor-driven tail then takes the
+    paper model's steps per cycle, and at least MIN_STEPS_PER_SECOND per
+    simulated second for a slow tail (scaled by ``steps_per_cycle`` / 128):
+    measured against the DOP853 reference on 12 designs, 2.1e-5 worst relative
+    error in mean speed and electrical power at 128, 4.6e-7 at 512. ``motor``
+    stays in the signature: the policy does not depend on the servo's bandwidth.
     """
     coefficients = np.atleast_2d(coefficients)
     frequency = coefficients[:, 1] / (2.0 * np.pi)
     steps = np.full(len(coefficients), int(steps_per_cycle), dtype=np.int64)
     motor_rows = coefficients[:, 13] > 0
     per_second = np.ceil(MIN_STEPS_PER_SECOND * steps_per_cycle / 128.0 / frequency).astype(np.int64)
-    needed = np.maximum(MOTOR_STEP_FACTOR * int(steps_per_cycle), per_second)
+    needed = np.maximum(int(steps_per_cycle), per_second)
     steps[motor_rows] = needed[motor_rows]
     return steps
 
