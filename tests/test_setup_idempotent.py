@@ -42,3 +42,28 @@ def test_second_setup_run_changes_nothing():
     assert after[0] == before[0], 'install/ changed on a no-op setup run'
     assert after[1] == before[1], 'log/ changed: colcon ran on a no-op setup run'
     assert after[2] == before[2], 'pip stamp rewritten on a no-op setup run'
+
+
+CACHE_PROBE = """
+import numba
+from numba.core.registry import CPUDispatcher
+from ucika_sim import batch, live, physical_batch
+from ucika_sim.warm_up import warm_kernels
+warm_kernels()
+compiled = [
+    f"{module.__name__}.{name}"
+    for module in (batch, live, physical_batch)
+    for name, value in vars(module).items()
+    if isinstance(value, CPUDispatcher) and value._cache.__class__.__name__ != "NullCache" and value.stats.cache_misses
+]
+print("compiled:", compiled)
+"""
+
+
+@pytest.mark.timeout(120)
+def test_setup_leaves_numbas_cache_warm():
+    """After setup, a fresh process loads every cached kernel the simulator starts with: none is compiled."""
+    assert (REPO_ROOT / 'install' / '.ucika-kernels-stamp').is_file(), 'run scripts/setup.sh first'
+    result = subprocess.run(['python', '-c', CACHE_PROBE], capture_output=True, text=True, timeout=110)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert 'compiled: []' in result.stdout, result.stdout

@@ -55,6 +55,7 @@ from .parameters import StrictParameters
 from .live import DEFAULT_MAX_BODY_SPEED_MPS, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
 from .ros_visuals import FishMarkers, MovingTransforms, static_transforms, trail_point
 from .urdf import LinkNames, robot_urdf
+from .warm_up import warm_kernels
 from . import visual_topics as vt
 from .model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, TAIL_MODELS, ModelOptions, MotorParameters
 from .stamp_grid import StampGrid
@@ -241,15 +242,7 @@ class SimulatorNode(StrictParameters, Node):
 
     def _warm_up(self):
         """Compile (or load from numba's cache) every kernel now, not inside the first call."""
-        started = time.monotonic()
-        short = EpisodeSettings(duration_s=1.0, steady_start_s=0.5)
-        from .model_options import PHYSICAL
-
-        for options in (ModelOptions(), PHYSICAL, PHYSICAL.replace(tail_model="kinematic")):
-            evaluate_batch([self.design], short, self.constants, options=options)
-            simulate_trajectory(self.design, short, 0.5, self.constants, options=options)
-            LiveSimulation(self.design, self.constants, options=options).advance_to(0.01, (0.0, 0.0, 0.0, 0.0))
-        self.get_logger().info(f"numerical kernels ready in {time.monotonic() - started:.1f} s")
+        self.get_logger().info(f"numerical kernels ready in {warm_kernels(self.design, self.constants):.1f} s")
 
     @staticmethod
     def _episode_worker_count() -> int:
