@@ -8,7 +8,8 @@
    front of speed against cost of transport, 20 particles x 25 iterations),
    which leaves a run folder with its bag, summary and plots;
 3. replays the best design (of a front: its knee) live (simulator + tail
-   driver, recorded into the run folder);
+   driver, recorded into the run folder; the two are started, held, while
+   the optimiser runs);
 4. stops the workers.
 """
 
@@ -23,7 +24,7 @@ import time
 
 from . import processes
 from .disk import check_writable, describe
-from .replay import replay
+from .replay import ReplayProcesses, replay
 
 
 def main(argv=None) -> int:
@@ -90,6 +91,7 @@ def _main(argv=None) -> int:
     namespaces = [f"/worker{index}" for index in range(1, args.workers + 1)]
     workers = []
     optimiser = None
+    replay_processes = None
     # SIGTERM (a test run or a supervisor stopping us) stops the job like Ctrl-C does.
     signal.signal(signal.SIGTERM, _interrupt)
     try:
@@ -118,6 +120,9 @@ def _main(argv=None) -> int:
             "-p", f"min_workers:={len(namespaces)}",
             inherit_output=True,
         )
+        if not args.no_replay:
+            # Started now, held paused, so their start-up overlaps the optimisation instead of following it.
+            replay_processes = ReplayProcesses(logs, namespace="/replay", log_prefix=f"{stamp}-")
         code = optimiser.wait()
         if code != 0:
             print(f"ucika-main: the optimiser exited with {code}", file=sys.stderr)
@@ -135,7 +140,7 @@ def _main(argv=None) -> int:
             # to stop now and waited for afterwards.
             for worker in workers:
                 worker.send_signal(signal.SIGINT)
-            result = replay(run_folder)
+            result, replay_processes = replay(run_folder, started=replay_processes), None
             print(
                 f"ucika-main: replayed the best design live into {result['bag']}: "
                 f"{result['live_mean_speed_mps']:.4f} m/s (episode: {result['episode_mean_speed_mps']:.4f} m/s)"
@@ -156,6 +161,8 @@ def _main(argv=None) -> int:
         return 130
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        if replay_processes is not None:
+            replay_processes.stop()
         for worker in workers:
             processes.stop(worker)
     summary = json.loads((run_folder / "summary.json").read_text())

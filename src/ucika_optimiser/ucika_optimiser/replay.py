@@ -1,12 +1,17 @@
 """``ucika-replay RUN_FOLDER``: swim a run's best design live and record it.
 
-Starts a ``simulator`` and a ``tail_driver`` for the best design (from the
-run's summary.json) in their own namespace, as ``ros2 run`` would, and records
+Starts a ``simulator`` (held paused) and a ``tail_driver`` in their own
+namespace, as ``ros2 run`` would, gives them the best design (from the run's
+summary.json) through their parameter services, and records
 their topics (the fish drawn too: ``/tf``, ``/tf_static``, ``robot_description``,
 ``markers``) into ``RUN_FOLDER/replay`` (an MCAP bag; ``replay_2`` and so on for later replays) until the episode's
 duration has passed on the simulator's clock. By default the pair runs on
 simulated time, lock-stepped and as fast as possible; ``--real-time`` swims
-in real time instead. The exact bytes of every message are recorded
+in real time instead. The tail driver sends each command ``LOOKAHEAD_S``
+ahead of its stamp and the simulator buffers them by stamp, so the
+lock-stepped swim needs no round trip per step. The main job starts the two
+processes (:class:`ReplayProcesses`) while the optimiser runs, so their
+start-up is not waited for afterwards. The exact bytes of every message are recorded
 (raw subscriptions, ucika_sim.recording), with each topic's offered QoS and
 ``/clock``; log times are simulated time, so ``ros2 bag play`` plays the bag
 at the speed the fish swam.
@@ -25,8 +30,10 @@ import time
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.serialization import deserialize_message
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 from ucika_sim import visual_topics as vt
 from ucika_sim.bag import BagWriter
 from ucika_sim.design import DESIGN_FIELDS
@@ -38,6 +45,9 @@ from . import processes
 #: Steps (and publishing) of the replay: 200 Hz keeps the extrapolation of each tail command
 #: within 5 ms (a fast tail of 5 Hz moves 0.16 rad of phase in that time).
 STEP_RATE_HZ = 200.0
+#: The tail driver sends each command this long before its stamp [s, simulated]: the lock-stepped
+#: simulator steps through 20 buffered commands before it would wait for the driver.
+LOOKAHEAD_S = 0.1
 #: Wall time for the replayed nodes' publishers to discover the recording once it has seen them [s].
 DISCOVERY_SETTLE_S = 0.3
 #: The replayed nodes' topics in the bag, and their types (beside /clock).
@@ -74,8 +84,9 @@ class ReplayRecorder(Node):
     within the episode is recorded, each /clock once; :attr:`done` once every
     topic has reached the episode's end."""
 
-    def __init__(self, namespace: str, duration_s: float, step_s: float, bag=None):
+    def __init__(self, namespace: str, duration_s: float, step_s: float):
         super().__init__("replay_recorder")
+        self.namespace = namespace
         self.pose_topic = f"{namespace}/pose"
         self.command_topic = f"{namespace}/tail_command"
         self.end_s = duration_s - 0.5 * step_s  # the last step's stamp, whatever its rounding
@@ -84,21 +95,26 @@ class ReplayRecorder(Node):
         self.samples = []  # (stamp_s, x) of the poses
         self.recorder = None
         self.clock_ns = 0  # the newest /clock: the log time of what carries no stamp of its own
-        if bag is not None:
-            # Subscribed before the replayed nodes start, so their first messages are recorded too.
-            def resolved(name):
-                return name if name.startswith("/") else f"{namespace}/{name}"  # /tf and /tf_static are global
+        self.stamped = {self.pose_topic}
 
-            known = {resolved(name): type_name for name, type_name in TOPICS.items()}
-            known["/clock"] = "rosgraph_msgs/msg/Clock"
-            self.stamped = {resolved(name) for name in STAMPED} | {"/clock"}
-            self.recorder = TopicRecorder(
-                self, bag, list(known), accept=self._accept, known_types=known, log_time=self._log_time,
-                request_qos={resolved(name): vt.LATCHED_QOS for name in LATCHED},
-            )
-        else:
-            self.stamped = {self.pose_topic}
-            self.create_subscription(PoseStamped, self.pose_topic, lambda raw: self._accept(self.pose_topic, raw), 1000, raw=True)
+    def record_into(self, bag) -> None:
+        """Subscribe the recording (before the swim starts, so its first messages are recorded too)."""
+        namespace = self.namespace
+
+        def resolved(name):
+            return name if name.startswith("/") else f"{namespace}/{name}"  # /tf and /tf_static are global
+
+        known = {resolved(name): type_name for name, type_name in TOPICS.items()}
+        known["/clock"] = "rosgraph_msgs/msg/Clock"
+        self.stamped = {resolved(name) for name in STAMPED} | {"/clock"}
+        self.recorder = TopicRecorder(
+            self, bag, list(known), accept=self._accept, known_types=known, log_time=self._log_time,
+            request_qos={resolved(name): vt.LATCHED_QOS for name in LATCHED},
+        )
+
+    def follow_poses(self) -> None:
+        """Without a recording: only the poses, to measure the swim."""
+        self.create_subscription(PoseStamped, self.pose_topic, lambda raw: self._accept(self.pose_topic, raw), 1000, raw=True)
 
     def _log_time(self, topic: str, raw: bytes) -> int:
         return header_stamp_ns(raw) if topic in self.stamped else self.clock_ns
@@ -129,15 +145,28 @@ class ReplayRecorder(Node):
         # Every topic that has a publisher (motor_state only with the motor-driven tail) reached the end too.
         return all(stamp >= self.end_s for stamp in self.last_stamp_s.values())
 
-    def hold(self, executor, service: str, paused: bool, deadline: float, processes_: list):
-        """Pause or resume the replayed simulator through its ``pause`` service."""
-        client = self.create_client(SetBool, service)
+    def call(self, executor, srv_type, service: str, request, deadline: float, processes_: list):
+        """Call a service of a replayed node and wait for its answer."""
+        client = self.create_client(srv_type, service)
         while not client.service_is_ready():
-            _spin_a_little(executor, deadline, processes_, f"the simulator's {service} service")
-        future = client.call_async(SetBool.Request(data=paused))
+            _spin_a_little(executor, deadline, processes_, f"the {service} service")
+        future = client.call_async(request)
         while not future.done():
             _spin_a_little(executor, deadline, processes_, f"an answer of {service}")
         self.destroy_client(client)
+        return future.result()
+
+    def set_parameters(self, executor, node_name: str, parameters: list, deadline: float, processes_: list):
+        """Set a replayed node's parameters at once; RuntimeError with the node's reason if it refuses."""
+        client = AsyncParameterClient(self, node_name)
+        while not client.services_are_ready():
+            _spin_a_little(executor, deadline, processes_, f"the parameter services of {node_name}")
+        future = client.set_parameters_atomically(parameters)
+        while not future.done():
+            _spin_a_little(executor, deadline, processes_, f"an answer of {node_name}/set_parameters_atomically")
+        result = future.result().result
+        if not result.successful:
+            raise RuntimeError(f"{node_name} refused the design: {result.reason}")
 
     def wait_for_publishers(self, executor, deadline: float, processes_: list):
         """Until the recording's subscriptions are matched to every publisher the graph shows, the swim's own among them."""
@@ -168,88 +197,131 @@ def _spin_a_little(executor, deadline: float, processes_: list, what: str):
     if time.monotonic() > deadline or not rclpy.ok():
         raise RuntimeError(f"the replay timed out waiting for {what}")
     if any(process.poll() is not None for process in processes_):
-        raise RuntimeError("a replay process exited early; see the replay_*.log files in the run folder")
+        raise RuntimeError("a replay process exited early; see its replay_*.log file")
     executor.spin_once(timeout_sec=0.02)
 
 
 def design_parameters(design: dict) -> list:
-    return [f"{name}:={design[name]!r}" for name in DESIGN_FIELDS if name in design]
+    return [Parameter(name, value=float(design[name])) for name in DESIGN_FIELDS if name in design]
 
 
 def model_parameters(settings: dict) -> list:
     """Simulator parameters of the run's model options and motor (none for a run of the paper's model)."""
     parameters = []
     for name, value in {**settings.get("model", {}), **settings.get("motor", {})}.items():
-        if isinstance(value, bool):
-            parameters.append(f"{name}:={'true' if value else 'false'}")
-        elif isinstance(value, str) and name == "tail_model":
-            parameters.append(f"{name}:={value}")
+        if isinstance(value, bool) or (isinstance(value, str) and name == "tail_model"):
+            parameters.append(Parameter(name, value=value))
         else:
-            parameters.append(f"{name}:={float(value)!r}")
+            parameters.append(Parameter(name, value=float(value)))
     return parameters
 
 
-def replay(run_folder, real_time: bool = False, namespace: str = "/replay", timeout_s: float = 600.0, record: bool = True) -> dict:
+class ReplayProcesses:
+    """The replay's ``simulator`` (started paused) and ``tail_driver`` (not commanding yet), before any design is known.
+
+    :func:`replay` gives them the design through their parameter services;
+    started early (the main job does while its optimiser runs), their start-up
+    (imports, numba's cached kernels, discovery) is over by then."""
+
+    def __init__(self, log_folder, real_time: bool = False, namespace: str = "/replay", log_prefix: str = ""):
+        self.namespace = namespace
+        self.real_time = real_time
+        log_folder = pathlib.Path(log_folder)
+        # Lock-stepped, the driver commands once per step (as each step uses only the newest
+        # command), LOOKAHEAD_S ahead; the simulator's deep publisher history lets the recording
+        # fall behind and catch up without losing a message, while the swim goes on at its own pace.
+        clock = [
+            "-p", "clock_mode:=simulated", "-p", f"real_time_factor:={1.0 if real_time else 0.0}", "-p", "lockstep:=true",
+            "-p", f"publish_rate_hz:={STEP_RATE_HZ!r}", "-p", "publisher_depth:=1000", "-p", "start_paused:=true",
+        ]
+        driver = [
+            "-p", "use_sim_time:=true", "-p", f"publish_rate_hz:={STEP_RATE_HZ!r}", "-p", "autostart:=false",
+            "-p", f"lookahead_s:={LOOKAHEAD_S!r}",
+        ]
+        self.started = []
+        try:
+            self.started.append(
+                processes.start("ucika_sim", "simulator", "--ros-args", "-r", f"__ns:={namespace}", *clock, log_path=log_folder / f"{log_prefix}replay_simulator.log")
+            )
+            self.started.append(
+                processes.start("ucika_sim", "tail_driver", "--ros-args", "-r", f"__ns:={namespace}", *driver, log_path=log_folder / f"{log_prefix}replay_tail_driver.log")
+            )
+        except BaseException:
+            self.stop()
+            raise
+        self.log_folder = log_folder
+
+    def stop(self) -> None:
+        for process in self.started:
+            processes.stop(process)
+
+
+def replay(
+    run_folder, real_time: bool = False, namespace: str = "/replay", timeout_s: float = 600.0, record: bool = True,
+    started: ReplayProcesses = None,
+) -> dict:
     """Replay the best design of a run (recorded into a bag unless ``record`` is false); returns what was measured.
 
+    ``started``: the replay's processes, started earlier (their ``real_time``
+    and ``namespace`` count then); they are stopped when the replay ends.
     ``real_time_factor`` is simulated seconds per wall second from the first pose on."""
     run_folder = pathlib.Path(run_folder)
     summary = json.loads((run_folder / "summary.json").read_text())
     design = summary["best_design"]
     if design is None:
+        if started is not None:
+            started.stop()
         raise ValueError(f"{run_folder}: the run found no valid design to replay")
     episode = summary["settings"]["episode"]
     duration, steady_start = episode["duration_s"], episode["steady_start_s"]
-    # Lock-stepped, the driver commands once per step, as each step uses only the newest
-    # command; the simulator's deep publisher history lets the recording fall behind and
-    # catch up without losing a message, while the swim goes on at its own pace.
-    clock = [
-        "-p", "clock_mode:=simulated", "-p", f"real_time_factor:={1.0 if real_time else 0.0}", "-p", "lockstep:=true",
-        "-p", f"publish_rate_hz:={STEP_RATE_HZ!r}", "-p", "publisher_depth:=1000",
-    ]
-    sim_args = ["--ros-args", "-r", f"__ns:={namespace}", *clock]
-    for parameter in design_parameters(design) + model_parameters(summary["settings"]):
-        sim_args += ["-p", parameter]
-    driver_args = [
-        "--ros-args", "-r", f"__ns:={namespace}", "-p", "use_sim_time:=true", "-p", f"publish_rate_hz:={STEP_RATE_HZ!r}",
-        "-p", f"amplitude_rad:={design['amplitude_rad']!r}", "-p", f"frequency_hz:={design['frequency_hz']!r}",
-    ]
     bag_folder = run_folder / "replay"
     for count in range(2, 1000):  # a second replay goes into replay_2, and so on
         if not bag_folder.exists():
             break
         bag_folder = run_folder / f"replay_{count}"
     rclpy.init()
-    started = []
     bag = None
     try:
-        bag = BagWriter(bag_folder, flush_period_s=1.0) if record else None
-        recorder = ReplayRecorder(namespace, duration, 1.0 / STEP_RATE_HZ, bag)
-        executor = events_executor()
-        executor.add_node(recorder)
         began = time.monotonic()
         deadline = began + timeout_s
-        started.append(processes.start("ucika_sim", "simulator", *sim_args, log_path=run_folder / "replay_simulator.log"))
-        if recorder.recorder is not None:
-            # Held until the recording hears every publisher, so the bag starts at the first step.
-            recorder.hold(executor, f"{namespace}/pause", True, deadline, started)
-        started.append(processes.start("ucika_sim", "tail_driver", *driver_args, log_path=run_folder / "replay_tail_driver.log"))
-        if recorder.recorder is not None:
-            recorder.wait_for_publishers(executor, deadline, started)
-            recorder.hold(executor, f"{namespace}/pause", False, deadline, started)
+        if started is None:
+            started = ReplayProcesses(run_folder, real_time, namespace)
+        namespace = started.namespace
+        recorder = ReplayRecorder(namespace, duration, 1.0 / STEP_RATE_HZ)
+        executor = events_executor()
+        executor.add_node(recorder)
+        running = started.started
+        recorder.set_parameters(
+            executor, f"{namespace}/simulator", design_parameters(design) + model_parameters(summary["settings"]), deadline, running
+        )
+        recorder.set_parameters(
+            executor, f"{namespace}/tail_driver",
+            [Parameter("amplitude_rad", value=float(design["amplitude_rad"])), Parameter("frequency_hz", value=float(design["frequency_hz"]))],
+            deadline, running,
+        )
+        # Subscribed once the design is set: the latched drawing is the design's, not the start-up one's.
+        if record:
+            bag = BagWriter(bag_folder, flush_period_s=1.0)
+            recorder.record_into(bag)
+            # The simulator stays paused until the recording hears every publisher, so the bag starts at the first step.
+            recorder.wait_for_publishers(executor, deadline, running)
+        else:
+            recorder.follow_poses()
+        recorder.call(executor, Trigger, f"{namespace}/tail_driver/start", Trigger.Request(), deadline, running)
+        recorder.call(executor, SetBool, f"{namespace}/pause", SetBool.Request(data=False), deadline, running)
         swim_started = None
         while not recorder.done and time.monotonic() < deadline and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
             if swim_started is None and recorder.samples:
                 swim_started = time.monotonic()
-            if any(process.poll() is not None for process in started):
-                raise RuntimeError(f"a replay process exited early; see the replay_*.log files in {run_folder}")
+            if any(process.poll() is not None for process in running):
+                raise RuntimeError(f"a replay process exited early; see the replay_*.log files in {started.log_folder}")
         swum = time.monotonic() - (swim_started or began)
         executor.shutdown()
         recorder.destroy_node()
     finally:
-        for process in started:
-            processes.stop(process)
+        if started is not None:
+            started.stop()
         if bag is not None:
             bag.close()
         rclpy.try_shutdown()

@@ -5,9 +5,11 @@
   with its derivatives, or a held angle). The physics is :mod:`ucika_sim.model`.
 - :class:`TailInput` turns incoming tail samples (a TailCommand, or a
   measured joint state from a real motor's encoder) into the tail motion:
-  it rejects non-finite, out-of-range and stale samples (counting each
-  reason), extrapolates the latest sample to the current time, and holds the
-  tail still when samples stop for longer than a timeout (the watchdog).
+  it rejects non-finite, out-of-range, stale and out-of-order samples
+  (counting each reason), keeps samples stamped ahead of now until their
+  time comes (a command stream sent ahead, see ``tail_driver``'s
+  ``lookahead_s``), extrapolates the latest due sample to the current time,
+  and holds the tail still when samples stop for longer than a timeout (the watchdog).
 
 Times are seconds on the simulator's clock (ROS time or simulated time).
 """
@@ -15,7 +17,7 @@ Times are seconds on the simulator's clock (ROS time or simulated time).
 from __future__ import annotations
 
 import math
-from collections import namedtuple
+from collections import deque, namedtuple
 from dataclasses import dataclass, field
 
 import numba
@@ -317,6 +319,12 @@ class LiveSimulation:
 #: Longest frame_id a tail sample may carry; the tail's is ``tail_joint``, and an
 #: unbounded string would be copied and logged with every rejection.
 MAX_FRAME_ID_LENGTH = 256
+#: Most samples kept ahead of their time: a stream sent max_age_s (0.5 s) ahead at the
+#: tail driver's top rate (1000 Hz) fits, a flood of future stamps does not grow memory.
+MAX_PENDING_SAMPLES = 1000
+#: A sample stamped within this of now is due now: ROS stamps are whole nanoseconds and
+#: simulated time is a sum of steps, so the two land a rounding error apart [s].
+DUE_TOLERANCE_S = 1e-6
 
 
 @dataclass(frozen=True)
@@ -349,16 +357,31 @@ class TailInput:
 
     timeout_s: float = 0.2
     limits: TailLimits = TailLimits()
-    counts: dict = field(default_factory=lambda: {"accepted": 0, "non_finite": 0, "out_of_range": 0, "stale": 0, "bad_frame_id": 0})
-    #: (t0, theta, dtheta, ddtheta, max_angle) of the latest accepted sample (see :func:`tail_at`)
+    counts: dict = field(
+        default_factory=lambda: {"accepted": 0, "non_finite": 0, "out_of_range": 0, "stale": 0, "bad_frame_id": 0, "buffer_full": 0}
+    )
+    #: (t0, theta, dtheta, ddtheta, max_angle) of the latest accepted sample that is due (see :func:`tail_at`)
     sample: np.ndarray | None = None
+    #: accepted samples stamped ahead of now, oldest first; each becomes ``sample`` when its time comes
+    pending: deque = field(default_factory=deque)
     last_accepted_at: float | None = None
     holding: bool = False
     held_angle_rad: float = 0.0
     _previous_measurement: tuple | None = None
 
+    @property
+    def newest_stamp_s(self) -> float | None:
+        """Stamp of the newest accepted sample, due or not [s] (None before the first)."""
+        if self.pending:
+            return float(self.pending[-1][0])
+        return None if self.sample is None else float(self.sample[0])
+
     def offer(self, stamp_s: float, theta: float, dtheta: float, ddtheta: float, now_s: float) -> str | None:
-        """Validate and take a sample; returns None if accepted, else the reason it was rejected."""
+        """Validate and take a sample; returns None if accepted, else the reason it was rejected.
+
+        A sample stamped ahead of now (by at most ``limits.max_age_s``) waits in
+        :attr:`pending` until :meth:`tail` reaches its stamp; stamps must not go back."""
+        self.take_due(now_s)
         values = (stamp_s, theta, dtheta, ddtheta)
         if not all(math.isfinite(value) for value in values):
             return self._reject("non_finite", f"non-finite value in tail sample {values}")
@@ -374,9 +397,18 @@ class TailInput:
             return self._reject(
                 "stale", f"tail sample stamped {stamp_s:.3f} s is {now_s - stamp_s:+.3f} s away from now ({now_s:.3f} s)"
             )
-        if self.sample is not None and stamp_s < self.sample[0]:
-            return self._reject("stale", f"tail sample stamped {stamp_s:.3f} s is older than the last one")
-        self.sample = np.array((*values, limits.max_angle_rad), dtype=float)
+        newest = self.newest_stamp_s
+        if newest is not None and stamp_s < newest:
+            return self._reject("stale", f"tail sample stamped {stamp_s:.6f} s is older than the last one ({newest:.6f} s)")
+        sample = np.array((*values, limits.max_angle_rad), dtype=float)
+        if stamp_s <= now_s + DUE_TOLERANCE_S:
+            self.sample = sample
+        elif self.pending and stamp_s == self.pending[-1][0]:
+            self.pending[-1] = sample  # the same stamp said again: the newer word wins, as for a due sample
+        elif len(self.pending) >= MAX_PENDING_SAMPLES:
+            return self._reject("buffer_full", f"{MAX_PENDING_SAMPLES} tail samples are already waiting for their time")
+        else:
+            self.pending.append(sample)
         self.last_accepted_at = now_s
         self.counts["accepted"] += 1
         return None
@@ -400,6 +432,12 @@ class TailInput:
             self._previous_measurement = (stamp_s, position, velocity)
         return reason
 
+    def take_due(self, now_s: float) -> None:
+        """The newest pending sample whose stamp has come becomes the sample; older ones are passed over."""
+        pending = self.pending
+        while pending and pending[0][0] <= now_s + DUE_TOLERANCE_S:
+            self.sample = pending.popleft()
+
     def check_frame_id(self, frame_id: str) -> str | None:
         """None if a sample's frame_id is acceptable, else the reason (counted)."""
         if len(frame_id) > MAX_FRAME_ID_LENGTH:
@@ -415,6 +453,7 @@ class TailInput:
 
         Returns (tail sample (4,), event) where event is None, "stopped" or "resumed".
         """
+        self.take_due(now_s)
         stale = self.last_accepted_at is None or now_s - self.last_accepted_at > self.timeout_s
         event = None
         if stale and not self.holding:

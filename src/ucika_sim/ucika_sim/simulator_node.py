@@ -52,7 +52,7 @@ from .episode import EpisodeSettings
 from .fish_geometry import FishGeometry, fin_trailing_edge_xy
 from .node_runner import NodeStartupError, run_node
 from .parameters import StrictParameters
-from .live import DEFAULT_MAX_BODY_SPEED_MPS, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
+from .live import DEFAULT_MAX_BODY_SPEED_MPS, DUE_TOLERANCE_S, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
 from .ros_visuals import FishMarkers, MovingTransforms, static_transforms, trail_point
 from .urdf import LinkNames, robot_urdf
 from .warm_up import warm_kernels
@@ -89,8 +89,9 @@ STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: Samples per second of the fin tip's trail: about 17 a cycle of the fastest tail in the bounds
 #: is smooth enough to draw, and keeps a marker message small whatever the publish rate.
 TRAIL_SAMPLE_RATE_HZ = 25.0
-#: Tail commands: reliable so that no command of a lock-stepped run is lost.
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Tail commands: reliable so that no command of a lock-stepped run is lost, and deep enough for
+#: a stream sent ahead of its stamps (tail_driver's lookahead_s) arriving in a burst.
+COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: /clock as rclpy's time source subscribes to it (best effort, depth 1) accepts a reliable publisher.
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -152,7 +153,7 @@ class SimulatorNode(StrictParameters, Node):
             raise NodeStartupError(self.get_name(), str(error)) from None
         self.clock_mode = self.get_parameter("clock_mode").value
         self.simulated = self.clock_mode == "simulated"
-        self.paused = False
+        self.paused = self.get_parameter("start_paused").value
         self._lockstep_waiting_since = None
         self.current_tail = None  # the tail sample the last advance used
         self.publish_grid = StampGrid(max_lag_s=1.0)  # real-time publishing stamps
@@ -327,6 +328,14 @@ class SimulatorNode(StrictParameters, Node):
             "lockstep",
             False,
             ParameterDescriptor(description="simulated mode: advance only once a tail sample stamped at the current time has arrived"),
+        )
+        self.declare(
+            "start_paused",
+            False,
+            ParameterDescriptor(
+                description="start paused: nothing is simulated until the pause service resumes (set the design, let a recorder get ready first)",
+                read_only=True,
+            ),
         )
         self.declare("lockstep_timeout_s", 1.0, float_descriptor("lockstep: longest wait for a tail sample [s, wall time]", 0.001, 60.0))
         self.declare(
@@ -524,11 +533,13 @@ class SimulatorNode(StrictParameters, Node):
         return self.simulated and self.get_parameter("lockstep").value and self.get_parameter("real_time_factor").value == 0.0
 
     def _lockstep_ready(self) -> bool:
-        sample = self.tail_input.sample
-        if sample is not None and sample[0] >= self.sim.time_s - 1e-9:
+        # A sample stamped at the current time or later has arrived (one sent ahead waits in the
+        # tail input's buffer until its stamp): the step from now on is known.
+        newest = self.tail_input.newest_stamp_s
+        if newest is not None and newest >= self.sim.time_s - 1e-9:
             self._lockstep_waiting_since = None
             return True
-        if sample is None and self.sim.time_s == 0.0:
+        if newest is None and self.sim.time_s == 0.0:
             # The run starts once the tail's publisher is up (it waits for /clock to move, so the
             # first step goes without a sample); until then nothing moves, however long it takes.
             self._lockstep_waiting_since = None
@@ -550,7 +561,17 @@ class SimulatorNode(StrictParameters, Node):
         return True
 
     def _advance(self, until_s: float):
-        """Integrate to ``until_s`` with the current tail input (watchdog applied)."""
+        """Integrate to ``until_s`` with the tail input (watchdog applied); a sample sent ahead
+        takes over at its own stamp, not at the start of the next step."""
+        pending = self.tail_input.pending
+        while True:
+            self.tail_input.take_due(self.sim.time_s)  # what is left waits for a stamp after now
+            if not (pending and pending[0][0] < until_s - DUE_TOLERANCE_S):
+                break
+            self._advance_with_tail(float(pending[0][0]))
+        self._advance_with_tail(until_s)
+
+    def _advance_with_tail(self, until_s: float):
         tail, event = self.tail_input.tail(self.sim.time_s)
         if event == "stopped":
             self.get_logger().warn(

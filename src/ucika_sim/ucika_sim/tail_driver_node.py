@@ -8,6 +8,12 @@ publishes the angle as std_msgs/Float64MultiArray on
 forward_position_controller, so a ros2_control hardware stack takes it
 unchanged. ``~/start`` and ``~/stop`` (std_srvs/Trigger) start and stop it;
 stopping sends one last command holding the current angle.
+
+With ``lookahead_s`` > 0 each command goes out that long before its stamp
+(the same TailCommand, the same stamps): a simulator buffers them by stamp
+and applies each at its time, so a lock-stepped simulator on simulated time
+steps through the buffered commands instead of waiting for a round trip
+/clock -> tail_driver -> tail_command at every step.
 """
 
 from __future__ import annotations
@@ -23,13 +29,17 @@ from ucika_msgs.msg import TailCommand
 
 from .design import DESCRIPTIONS, DESIGN_BOUNDS, TABLE1
 from .model import harmonic_tail
-from .node_runner import run_node
+from .node_runner import NodeStartupError, events_executor, run_node
 from .parameters import StrictParameters
 from .stamp_grid import StampGrid
 from .ros_conversions import seconds_to_time
 
-#: Reliable, so a lock-stepped simulator or a motor driver misses no command.
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Reliable, so a lock-stepped simulator or a motor driver misses no command; deep enough for a
+#: lookahead's worth of commands sent at once.
+COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: Longest lookahead: under the simulator's default max_command_age_s (0.5 s), past which a
+#: command counts as stale, with room for the delivery.
+MAX_LOOKAHEAD_S = 0.25
 
 
 def float_descriptor(description, low, high):
@@ -49,6 +59,16 @@ class TailDriverNode(StrictParameters, Node):
         self.declare("publish_rate_hz", 100.0, float_descriptor("command rate [Hz]", 1.0, 1000.0))
         self.declare("autostart", True, ParameterDescriptor(description="start commanding at once"))
         self.declare(
+            "lookahead_s",
+            0.0,
+            ParameterDescriptor(
+                description="send each command this long before its stamp, for a receiver that buffers commands by stamp "
+                "(the simulator); 0 = at its stamp [s]",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=MAX_LOOKAHEAD_S, step=0.0)],
+                read_only=True,
+            ),
+        )
+        self.declare(
             "forward_position_controller",
             False,
             ParameterDescriptor(description="also publish the angle as Float64MultiArray for a ros2_control forward_position_controller"),
@@ -58,6 +78,12 @@ class TailDriverNode(StrictParameters, Node):
             "/forward_position_controller/commands",
             ParameterDescriptor(description="topic of the forward_position_controller's ~/commands input", read_only=True),
         )
+        self.lookahead_s = self.get_parameter("lookahead_s").value
+        if self.lookahead_s > 0 and self.get_parameter("forward_position_controller").value:
+            raise NodeStartupError(
+                self.get_name(),
+                "lookahead_s > 0 needs forward_position_controller:=false: a forward_position_controller applies each command as it arrives",
+            )
         self.amplitude_rad = self.get_parameter("amplitude_rad").value
         self.omega_rad_s = 2 * math.pi * self.get_parameter("frequency_hz").value
         self.phase_origin_s = 0.0  # t0 of theta2 = -A sin(omega (t - t0))
@@ -104,6 +130,8 @@ class TailDriverNode(StrictParameters, Node):
             response.success, response.message = False, "not running"
             return response
         now = self._now()
+        if self.lookahead_s > 0 and self.command_grid.next_s is not None:
+            now = max(now, self.command_grid.next_s)  # after the commands already sent ahead, or it would be out of order
         theta, _, _ = harmonic_tail(now - self.phase_origin_s, self.amplitude_rad, self.omega_rad_s)
         self.running = False
         self._publish(now, float(theta), 0.0, 0.0)  # hold where the tail is
@@ -122,8 +150,10 @@ class TailDriverNode(StrictParameters, Node):
             if parameter.name == "amplitude_rad":
                 self.amplitude_rad = parameter.value
             elif parameter.name == "frequency_hz":
-                # Keep the phase continuous across a frequency change.
+                # Keep the phase continuous across a frequency change, from the first command not yet sent.
                 now = self._now()
+                if self.lookahead_s > 0 and self.running and self.command_grid.next_s is not None:
+                    now = max(now, self.command_grid.next_s)
                 phase = self.omega_rad_s * (now - self.phase_origin_s)
                 self.omega_rad_s = 2 * math.pi * parameter.value
                 self.phase_origin_s = now - phase / self.omega_rad_s
@@ -143,7 +173,7 @@ class TailDriverNode(StrictParameters, Node):
             return
         now = self._now()
         period = 1.0 / self.get_parameter("publish_rate_hz").value
-        for stamp in self.command_grid.due(now, period):
+        for stamp in self.command_grid.due(now + self.lookahead_s, period):
             theta, dtheta, ddtheta = harmonic_tail(stamp - self.phase_origin_s, self.amplitude_rad, self.omega_rad_s)
             self._publish(stamp, float(theta), float(dtheta), float(ddtheta))
 
@@ -157,7 +187,9 @@ class TailDriverNode(StrictParameters, Node):
 
 
 def main(args=None):
-    return run_node(TailDriverNode, args)
+    # rclpy's C++ events executor: a command per simulated step on simulated time costs a
+    # fraction of the Python executor's wait per /clock message.
+    return run_node(TailDriverNode, args, make_executor=events_executor)
 
 
 if __name__ == "__main__":
