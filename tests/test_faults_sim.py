@@ -340,6 +340,67 @@ def test_bad_parameter_sets_and_tail_frames_are_refused_by_name(probe, ros_proce
     assert still_serving(probe, proc)
 
 
+@pytest.mark.timeout(120)
+def test_bad_commands_sent_ahead_are_refused_by_name_and_never_buffered(probe, ros_processes):
+    """A lock-stepped simulator on simulated time, held paused at t = 0, given a stream sent ahead of its stamps
+    (what tail_driver's lookahead_s sends) with a NaN, an out-of-order and a too-far-ahead command in it."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import SetBool
+    from ucika_msgs.msg import TailCommand
+
+    proc = start_simulator(
+        ros_processes, probe, "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true",
+        "-p", "publish_rate_hz:=200.0", "-p", "start_paused:=true",
+    )
+    diagnostics = probe.listen(DiagnosticArray, "/diagnostics")
+    clocks = probe.listen(Clock, "/clock")
+    publisher = probe.node.create_publisher(TailCommand, "/tail_command", 100)
+    probe.spin_until(lambda: probe.node.count_subscribers("/tail_command") > 0, 10, "the simulator's subscription")
+
+    def command(stamp_ns, angle=0.0):
+        msg = TailCommand(angle_rad=angle)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        msg.header.frame_id = "tail_joint"
+        return msg
+
+    step_ns = 5_000_000
+    for msg in [command(k * step_ns, 0.01) for k in range(5)]:  # t = 0 to 20 ms: taken, 4 of them ahead
+        publisher.publish(msg)
+    for msg in (command(25_000_000, math.nan), command(10_000_000), command(900_000_000)):
+        publisher.publish(msg)
+        probe.spin_for(1.1)  # the simulator logs a rejection at most once a second
+    _, values = diagnostics_status(probe, diagnostics)
+    log = process_log(proc)
+    clear = (
+        values["accepted"] == "5" and values["non_finite"] == "1" and values["stale"] == "2"
+        and "non-finite value in tail sample" in log and "is older than the last one (0.020000 s)" in log
+        and "0.900 s is -0.900 s away from now" in log
+    )
+    record(clear)
+    assert clear, (values, log)
+    # Resumed, the simulator steps through what it buffered (five steps) and then waits for more.
+    assert call_case(probe, proc, SetBool, "/pause", SetBool.Request(data=False)).success
+    probe.spin_for(1.5)
+    stepped = {msg.clock.nanosec for msg in clocks}
+    clear = {step_ns * k for k in range(1, 6)} <= stepped and max(stepped) <= 6 * step_ns
+    record(clear and proc.poll() is None)
+    assert clear, sorted(stepped)
+    assert still_serving(probe, proc)
+
+
+@pytest.mark.timeout(60)
+def test_the_tail_driver_refuses_a_lookahead_with_a_forward_position_controller():
+    result = subprocess.run(
+        [installed_executable("ucika_sim", "tail_driver"), "--ros-args", "-p", "lookahead_s:=0.1", "-p", "forward_position_controller:=true"],
+        capture_output=True, text=True, timeout=START_TIMEOUT_S,
+    )
+    output = (result.stdout + result.stderr).strip()
+    clear = result.returncode == 2 and one_line(output) and "cannot start" in output and "lookahead_s > 0 needs forward_position_controller:=false" in output
+    record(clear, crashed="Traceback" in output)
+    assert clear, output
+
+
 STARTUP_REFUSALS = [
     (["-p", "episode_steps_per_cycle:=1000000000000"], "episode_steps_per_cycle = 1000000000000 is invalid: out of range [8, 4096]"),
     (["-p", "physics_rate_hz:=1e12"], "physics_rate_hz"),

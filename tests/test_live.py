@@ -7,7 +7,8 @@ import pytest
 
 from ucika_sim.batch import evaluate_batch
 from ucika_sim.design import TABLE1
-from ucika_sim.live import MAX_EXTRAPOLATION_S, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
+from ucika_sim.live import MAX_EXTRAPOLATION_S, MAX_PENDING_SAMPLES, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
+from ucika_sim.model_options import PHYSICAL
 from ucika_sim.model import harmonic_tail
 
 OMEGA = 2 * math.pi * TABLE1.frequency_hz
@@ -34,8 +35,60 @@ def test_valid_samples_are_taken_and_bad_ones_counted():
     assert "away from now" in tail.offer(0.2, 0.0, 0.0, 0.0, now_s=1.03)  # too old
     assert "away from now" in tail.offer(2.0, 0.0, 0.0, 0.0, now_s=1.03)  # from the future
     assert "older than the last" in tail.offer(1.015, 0.0, 0.0, 0.0, now_s=1.03)
-    assert tail.counts == {"accepted": 2, "non_finite": 2, "out_of_range": 1, "stale": 3, "bad_frame_id": 0}
+    assert tail.counts == {"accepted": 2, "non_finite": 2, "out_of_range": 1, "stale": 3, "bad_frame_id": 0, "buffer_full": 0}
     assert tail.sample[0] == 1.02  # rejected samples never replaced the latest valid one
+
+
+def test_samples_sent_ahead_wait_for_their_stamp():
+    tail = TailInput(limits=TailLimits(max_age_s=0.5))
+    assert tail.offer(1.0, 0.1, 0.0, 0.0, now_s=1.0) is None
+    assert tail.offer(1.01, 0.2, 0.0, 0.0, now_s=1.0) is None  # ahead of now: buffered
+    assert tail.offer(1.02, 0.3, 0.0, 0.0, now_s=1.0) is None
+    assert tail.sample[1] == 0.1 and len(tail.pending) == 2 and tail.newest_stamp_s == 1.02
+    assert tail.tail(1.005)[0][1] == 0.1  # not yet
+    assert tail.tail(1.01)[0][1] == 0.2  # at its stamp
+    assert tail.tail(1.05)[0][1] == 0.3 and not tail.pending  # a step past two stamps lands on the newer
+    assert tail.counts["accepted"] == 3
+
+
+def test_bad_samples_sent_ahead_are_refused_and_never_buffered():
+    tail = TailInput(limits=TailLimits(max_age_s=0.5))
+    assert tail.offer(1.02, 0.3, 0.0, 0.0, now_s=1.0) is None
+    assert "non-finite" in tail.offer(1.03, math.nan, 0.0, 0.0, now_s=1.0)
+    assert "older than the last one (1.020000 s)" in tail.offer(1.015, 0.0, 0.0, 0.0, now_s=1.0)  # out of order
+    assert "away from now" in tail.offer(1.6, 0.0, 0.0, 0.0, now_s=1.0)  # further ahead than max_age_s
+    assert [sample[0] for sample in tail.pending] == [1.02]
+    flood = TailInput(limits=TailLimits(max_age_s=0.5))
+    for k in range(1, MAX_PENDING_SAMPLES + 1):
+        assert flood.offer(1e-4 * k, 0.0, 0.0, 0.0, now_s=0.0) is None
+    assert "already waiting" in flood.offer(0.2, 0.0, 0.0, 0.0, now_s=0.0)
+    assert len(flood.pending) == MAX_PENDING_SAMPLES and flood.counts["buffer_full"] == 1
+
+
+@pytest.mark.parametrize("lookahead_steps", [1, 20])
+def test_a_buffered_command_stream_swims_exactly_as_one_command_per_step(lookahead_steps):
+    """The lock-stepped replay's two ways of feeding the simulator, 200 Hz steps of the motor-driven
+    tail: a command arriving at its step, or commands sent ``lookahead_steps`` ahead. Tolerance: none."""
+    step, steps = 0.005, 400
+
+    def command(k):
+        t = k * step
+        return (t, *harmonic_tail(t, TABLE1.amplitude_rad, OMEGA))
+
+    def swim(ahead):
+        sim, tail = LiveSimulation(TABLE1, options=PHYSICAL), TailInput()
+        sent = 0
+        for k in range(steps):
+            now = k * step
+            while sent <= k + ahead:
+                assert tail.offer(*command(sent), now_s=now) is None
+                sent += 1
+            sample, _ = tail.tail(now)
+            assert sample[0] == pytest.approx(now)  # the step's own command, not a later one
+            sim.advance_to((k + 1) * step, sample)
+        return sim.state.copy()
+
+    assert np.array_equal(swim(0), swim(lookahead_steps))
 
 
 def test_watchdog_holds_the_tail_and_resumes():

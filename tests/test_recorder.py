@@ -93,6 +93,43 @@ def test_bad_output_is_one_line_and_exit_2(tmp_path):
     assert len(lines) == 1 and "exists and is not empty" in lines[0], done.stderr
 
 
+@pytest.mark.timeout(240)
+def test_commands_sent_ahead_swim_exactly_as_one_command_per_step(tmp_path):
+    """The replay's tail driver sends each command LOOKAHEAD_S ahead and the simulator buffers them by stamp:
+    the recorded swim (physical model, motor-driven tail) is the one of a command sent at each step, to 1e-12 m."""
+    import dataclasses
+    import json
+
+    from ucika_optimiser.replay import LOOKAHEAD_S, ReplayProcesses, replay
+    from ucika_sim.bag import read_bag
+    from ucika_sim.design import TABLE1
+    from ucika_sim.model_options import PHYSICAL, STAND_IN_MOTOR
+
+    run = tmp_path / "run"
+    run.mkdir()
+    summary = {
+        "best_design": {name: float(value) for name, value in dataclasses.asdict(TABLE1).items()},
+        "best_metrics": {"mean_speed": 0.0},
+        "settings": {
+            "episode": {"duration_s": 2.0, "steady_start_s": 1.0},
+            "model": dataclasses.asdict(PHYSICAL),
+            "motor": dataclasses.asdict(STAND_IN_MOTOR),
+        },
+    }
+    (run / "summary.json").write_text(json.dumps(summary))
+    poses = {}
+    for lookahead_s in (0.0, LOOKAHEAD_S):
+        result = replay(run, timeout_s=120.0, started=ReplayProcesses(run, lookahead_s=lookahead_s))
+        poses[lookahead_s] = {
+            (m.message.header.stamp.sec, m.message.header.stamp.nanosec): (m.message.pose.position.x, m.message.pose.position.y)
+            for m in read_bag(result["bag"], topics=["/replay/pose"])
+        }
+    assert len(poses[0.0]) == len(poses[LOOKAHEAD_S]) == 400 and poses[0.0].keys() == poses[LOOKAHEAD_S].keys()
+    worst = max(max(abs(a - b) for a, b in zip(poses[0.0][stamp], poses[LOOKAHEAD_S][stamp])) for stamp in poses[0.0])
+    assert worst <= 1e-12, worst
+    assert poses[0.0][(2, 0)][0] > 0.1  # it swam (about 0.1 m/s from 0.05 m/s)
+
+
 @pytest.mark.timeout(180)
 def test_the_replay_bag_holds_every_step_and_clock_on_simulated_time(tmp_path):
     """The replay records through the recorder's machinery: every step of every topic, /clock, log time = sim time."""

@@ -223,7 +223,9 @@ class ReplayProcesses:
     started early (the main job does while its optimiser runs), their start-up
     (imports, numba's cached kernels, discovery) is over by then."""
 
-    def __init__(self, log_folder, real_time: bool = False, namespace: str = "/replay", log_prefix: str = ""):
+    def __init__(
+        self, log_folder, real_time: bool = False, namespace: str = "/replay", log_prefix: str = "", lookahead_s: float = LOOKAHEAD_S
+    ):
         self.namespace = namespace
         self.real_time = real_time
         log_folder = pathlib.Path(log_folder)
@@ -236,7 +238,7 @@ class ReplayProcesses:
         ]
         driver = [
             "-p", "use_sim_time:=true", "-p", f"publish_rate_hz:={STEP_RATE_HZ!r}", "-p", "autostart:=false",
-            "-p", f"lookahead_s:={LOOKAHEAD_S!r}",
+            "-p", f"lookahead_s:={float(lookahead_s)!r}",
         ]
         self.started = []
         try:
