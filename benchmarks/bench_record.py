@@ -12,12 +12,14 @@ domain, and prints, measured side by side in one run:
    a gap of whole periods between recorded stamps is messages published and
    lost, a gap off the grid none published; target 1.0;
 2. the main job end to end (``ucika-main``, setup done, numba's cache warm),
-   wall time;
+   wall time of ``--main-runs`` runs;
 3. the lock-stepped replay of that run's best design (30 simulated seconds):
-   its real-time factor without recording and with recording (alternated,
-   ``--repeats`` each, median), the messages in the replay bag, and its log
-   time span against the simulated span (equal: ``ros2 bag play`` plays it at
-   the speed it swam).
+   its real-time factor without recording, with recording, and with
+   recording but the tail driver's commands sent at their stamps (no
+   lookahead: a round trip simulator -> /clock -> tail driver -> command per
+   step, as before the lookahead), alternated, ``--repeats`` each, median;
+   the messages in the replay bag, and its log time span against the
+   simulated span (equal: ``ros2 bag play`` plays it at the speed it swam).
 """
 
 from __future__ import annotations
@@ -116,23 +118,27 @@ def main_job(folder: Path, replay: bool = True):
     return wall, next(path.parent for path in runs.glob("*/summary.json"))
 
 
+#: The replays compared: (recorded, the tail driver's lookahead [s]; None: the replay's own).
+REPLAY_VARIANTS = {"without recording": (False, None), "with recording": (True, None), "with recording, no lookahead": (True, 0.0)}
+
+
 def replay_figures(run: Path, repeats: int) -> dict:
-    from ucika_optimiser.replay import replay
+    from ucika_optimiser.replay import LOOKAHEAD_S, ReplayProcesses, replay
     from ucika_sim.bag import bag_info
 
-    factors = {False: [], True: []}
+    factors = {name: [] for name in REPLAY_VARIANTS}
     last_bag = None
     for _ in range(repeats):
-        for record in (False, True):
-            result = replay(run, record=record)
-            factors[record].append(result["real_time_factor"])
-            if record:
+        for name, (record, lookahead_s) in REPLAY_VARIANTS.items():
+            started = ReplayProcesses(run, lookahead_s=LOOKAHEAD_S if lookahead_s is None else lookahead_s)
+            result = replay(run, record=record, started=started)
+            factors[name].append(result["real_time_factor"])
+            if record and lookahead_s is None:
                 last_bag = result["bag"]
     info = bag_info(last_bag)
     counts = {t["name"]: t["message_count"] for t in info["topics"]}
     return {
-        "without": statistics.median(factors[False]),
-        "with": statistics.median(factors[True]),
+        "median": {name: statistics.median(values) for name, values in factors.items()},
         "all": factors,
         "counts": counts,
         "log_span_s": info["duration_ns"] * 1e-9,
@@ -144,6 +150,7 @@ def main():
     parser.add_argument("--seconds", type=float, default=20.0, help="length of the 200 Hz recording [s] (default 20)")
     parser.add_argument("--repeats", type=int, default=3, help="replays with and without recording (default 3 each)")
     parser.add_argument("--skip-main", action="store_true", help="run the main job without its replay, untimed")
+    parser.add_argument("--main-runs", type=int, default=3, help="timed runs of the main job (default 3)")
     args = parser.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", "43")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -157,13 +164,19 @@ def main():
               f"{written} written / {published} published = {written / published:.4f}")
         for topic, (w, p, restarts) in ratios.items():
             print(f"   {topic:22s} {w:6d} / {p:6d} = {w / p:.4f}" + (f" (the simulator stalled and restarted its grid {restarts}x)" if restarts else ""))
-        wall, run = main_job(folder, replay=not args.skip_main)
-        if not args.skip_main:
-            print(f"2. main job (ucika-main: a worker, 5 x 40 on the physical model, the recorded replay): {wall:.1f} s wall")
+        if args.skip_main:
+            _, run = main_job(folder, replay=False)
+        else:
+            walls = []
+            for _ in range(max(1, args.main_runs)):
+                wall, run = main_job(folder)
+                walls.append(wall)
+            print(f"2. main job (ucika-main: a worker, 5 x 40 on the physical model, the recorded replay): "
+                  f"{', '.join(f'{wall:.1f}' for wall in walls)} s wall (load average {os.getloadavg()[0]:.1f})")
         figures = replay_figures(run, args.repeats)
-        print(f"3. lock-stepped replay of 30 simulated s: real-time factor {figures['without']:.2f} without recording, "
-              f"{figures['with']:.2f} with recording (median of {args.repeats}; all: "
-              f"{[round(f, 2) for f in figures['all'][False]]} / {[round(f, 2) for f in figures['all'][True]]})")
+        print(f"3. lock-stepped replay of 30 simulated s, real-time factor (median of {args.repeats}; all runs):")
+        for name, median in figures["median"].items():
+            print(f"   {name:30s} {median:5.2f}  {[round(f, 2) for f in figures['all'][name]]}")
         print(f"   replay bag: {sum(figures['counts'].values())} messages "
               f"({figures['counts'].get('/replay/pose', 0)} poses, 6000 at 200 Hz; {figures['counts'].get('/clock', 0)} /clock), "
               f"log time span {figures['log_span_s']:.2f} s for 30 s simulated")

@@ -166,3 +166,18 @@ def test_the_replay_bag_holds_every_step_and_clock_on_simulated_time(tmp_path):
     for message in read_bag(result["bag"], topics=["/replay/pose", "/replay/tail_command", "/clock"]):
         stamp = message.message.header.stamp if message.topic != "/clock" else message.message.clock
         assert message.time_ns == stamp.sec * 1_000_000_000 + stamp.nanosec, message.topic  # logged at its own stamp
+
+
+@pytest.mark.parametrize("frame_id", ["", "o", "odom", "odom_", "a_longer_frame_id"])
+def test_the_replay_reads_a_poses_x_and_stamp_from_its_bytes_as_rclpy_decodes_them(frame_id):
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+    from ucika_optimiser.replay import header_stamp_ns, pose_x
+
+    pose = PoseStamped()
+    pose.header.frame_id = frame_id
+    pose.header.stamp.sec, pose.header.stamp.nanosec = 29, 995_000_000
+    pose.pose.position.x, pose.pose.position.y = -1.2345678901234567, 7.0
+    raw = serialize_message(pose)
+    assert pose_x(raw) == pose.pose.position.x
+    assert header_stamp_ns(raw) == 29_995_000_000

@@ -32,7 +32,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.serialization import deserialize_message
+from rclpy.task import Future
 from std_srvs.srv import SetBool, Trigger
 from ucika_sim import visual_topics as vt
 from ucika_sim.bag import BagWriter
@@ -76,6 +76,15 @@ def header_stamp_ns(raw: bytes) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
+def pose_x(raw: bytes) -> float:
+    """``pose.position.x`` of a serialized PoseStamped [m], read from the bytes (rclpy's deserialize_message
+    costs more than all the rest of the recording's work on a pose)."""
+    (length,) = struct.unpack_from("<I", raw, 12)  # header.frame_id's length, after the encapsulation and the stamp
+    offset = 16 + length  # past the string and its NUL
+    offset += -(offset - 4) % 8  # a double is aligned to 8 from the start of the CDR payload
+    return struct.unpack_from("<d", raw, offset)[0]
+
+
 class ReplayRecorder(Node):
     """Follows the replay on its poses and, given a bag, records its topics and /clock, byte for byte.
 
@@ -96,6 +105,8 @@ class ReplayRecorder(Node):
         self.recorder = None
         self.clock_ns = 0  # the newest /clock: the log time of what carries no stamp of its own
         self.stamped = {self.pose_topic}
+        self.first_pose_wall_s = None  # time.monotonic() at the first pose
+        self.finished = Future()  # done once every topic has reached the episode's end
 
     def record_into(self, bag) -> None:
         """Subscribe the recording (before the swim starts, so its first messages are recorded too)."""
@@ -129,8 +140,11 @@ class ReplayRecorder(Node):
             self.clock_ns = header_stamp_ns(raw)
         self.last_stamp_s[topic] = max(stamp, self.last_stamp_s.get(topic, stamp))
         if topic == self.pose_topic:
-            pose = deserialize_message(raw, PoseStamped)
-            self.samples.append((stamp, pose.pose.position.x))
+            if not self.samples:
+                self.first_pose_wall_s = time.monotonic()
+            self.samples.append((stamp, pose_x(raw)))
+        if stamp >= self.end_s and not self.finished.done() and self.done:
+            self.finished.set_result(True)
         return True
 
     @property
@@ -311,14 +325,12 @@ def replay(
             recorder.follow_poses()
         recorder.call(executor, Trigger, f"{namespace}/tail_driver/start", Trigger.Request(), deadline, running)
         recorder.call(executor, SetBool, f"{namespace}/pause", SetBool.Request(data=False), deadline, running)
-        swim_started = None
-        while not recorder.done and time.monotonic() < deadline and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
-            if swim_started is None and recorder.samples:
-                swim_started = time.monotonic()
+        # The swim's messages are taken in the executor's C++ loop; it hands back only to check on the processes.
+        while not recorder.finished.done() and time.monotonic() < deadline and rclpy.ok():
+            executor.spin_until_future_complete(recorder.finished, timeout_sec=0.1)
             if any(process.poll() is not None for process in running):
                 raise RuntimeError(f"a replay process exited early; see the replay_*.log files in {started.log_folder}")
-        swum = time.monotonic() - (swim_started or began)
+        swum = time.monotonic() - (recorder.first_pose_wall_s or began)
         executor.shutdown()
         recorder.destroy_node()
     finally:
