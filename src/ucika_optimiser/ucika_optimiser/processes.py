@@ -38,14 +38,17 @@ def die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
 
 
-def start(package: str, executable: str, *args: str, log_path=None, inherit_output=False) -> subprocess.Popen:
-    """Start an installed executable with the current environment; it gets SIGTERM if this process dies."""
+def start(package: str, executable: str, *args: str, log_path=None, inherit_output=False, env=None) -> subprocess.Popen:
+    """Start an installed executable with the current environment (updated with ``env``); it gets SIGTERM if this process dies."""
     argv = [str(executable_path(package, executable)), *args]
+    environment = {**os.environ, **env} if env else None
     if inherit_output:
-        return subprocess.Popen(argv, stdin=subprocess.DEVNULL, preexec_fn=die_with_parent)
+        return subprocess.Popen(argv, stdin=subprocess.DEVNULL, preexec_fn=die_with_parent, env=environment)
     log = open(log_path, "wb") if log_path else subprocess.DEVNULL
     try:
-        return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, preexec_fn=die_with_parent)
+        return subprocess.Popen(
+            argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, preexec_fn=die_with_parent, env=environment
+        )
     finally:
         if log_path:
             log.close()

@@ -48,6 +48,10 @@ STEP_RATE_HZ = 200.0
 #: The tail driver sends each command this long before its stamp [s, simulated]: the lock-stepped
 #: simulator steps through 20 buffered commands before it would wait for the driver.
 LOOKAHEAD_S = 0.1
+#: The replay's simulator publishes asynchronously (rmw_fastrtps: a Fast DDS thread sends each
+#: message): delivering every step of every topic to the recording then runs beside the swim's
+#: Python thread instead of inside it (real-time factor with recording 4.1 against 3.6, same load).
+SIMULATOR_ENV = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}
 #: Wall time for the replayed nodes' publishers to discover the recording once it has seen them [s].
 DISCOVERY_SETTLE_S = 0.3
 #: The replayed nodes' topics in the bag, and their types (beside /clock).
@@ -256,11 +260,14 @@ class ReplayProcesses:
         ]
         self.started = []
         try:
+            ros_args = ["--ros-args", "-r", f"__ns:={namespace}"]
             self.started.append(
-                processes.start("ucika_sim", "simulator", "--ros-args", "-r", f"__ns:={namespace}", *clock, log_path=log_folder / f"{log_prefix}replay_simulator.log")
+                processes.start(
+                    "ucika_sim", "simulator", *ros_args, *clock, log_path=log_folder / f"{log_prefix}replay_simulator.log", env=SIMULATOR_ENV
+                )
             )
             self.started.append(
-                processes.start("ucika_sim", "tail_driver", "--ros-args", "-r", f"__ns:={namespace}", *driver, log_path=log_folder / f"{log_prefix}replay_tail_driver.log")
+                processes.start("ucika_sim", "tail_driver", *ros_args, *driver, log_path=log_folder / f"{log_prefix}replay_tail_driver.log")
             )
         except BaseException:
             self.stop()
