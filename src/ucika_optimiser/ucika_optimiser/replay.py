@@ -30,6 +30,7 @@ import time
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
@@ -97,13 +98,16 @@ class ReplayRecorder(Node):
     within the episode is recorded, each /clock once; :attr:`done` once every
     topic has reached the episode's end."""
 
-    def __init__(self, namespace: str, duration_s: float, step_s: float):
-        super().__init__("replay_recorder")
+    def __init__(self, namespace: str, context=None):
+        super().__init__("replay_recorder", context=context)
         self.namespace = namespace
         self.pose_topic = f"{namespace}/pose"
         self.command_topic = f"{namespace}/tail_command"
-        self.end_s = duration_s - 0.5 * step_s  # the last step's stamp, whatever its rounding
-        self.keep_until_s = duration_s + 0.5 * step_s
+        self.end_s = self.keep_until_s = math.inf
+        # Made now, so they have discovered the replayed nodes' services by the time the design is known.
+        self.parameter_clients = {name: AsyncParameterClient(self, f"{namespace}/{name}") for name in ("simulator", "tail_driver")}
+        self.pause_client = self.create_client(SetBool, f"{namespace}/pause")
+        self.start_client = self.create_client(Trigger, f"{namespace}/tail_driver/start")
         self.last_stamp_s = {}  # topic: newest stamp recorded
         self.samples = []  # (stamp_s, x) of the poses
         self.recorder = None
@@ -111,6 +115,11 @@ class ReplayRecorder(Node):
         self.stamped = {self.pose_topic}
         self.first_pose_wall_s = None  # time.monotonic() at the first pose
         self.finished = Future()  # done once every topic has reached the episode's end
+
+    def set_episode(self, duration_s: float, step_s: float) -> None:
+        """The swim to follow: ``duration_s`` of simulated time in steps of ``step_s``."""
+        self.end_s = duration_s - 0.5 * step_s  # the last step's stamp, whatever its rounding
+        self.keep_until_s = duration_s + 0.5 * step_s
 
     def record_into(self, bag) -> None:
         """Subscribe the recording (before the swim starts, so its first messages are recorded too)."""
@@ -163,28 +172,26 @@ class ReplayRecorder(Node):
         # Every topic that has a publisher (motor_state only with the motor-driven tail) reached the end too.
         return all(stamp >= self.end_s for stamp in self.last_stamp_s.values())
 
-    def call(self, executor, srv_type, service: str, request, deadline: float, processes_: list):
+    def call(self, executor, client, request, deadline: float, processes_: list):
         """Call a service of a replayed node and wait for its answer."""
-        client = self.create_client(srv_type, service)
         while not client.service_is_ready():
-            _spin_a_little(executor, deadline, processes_, f"the {service} service")
+            _spin_a_little(executor, self.context, deadline, processes_, f"the {client.srv_name} service")
         future = client.call_async(request)
         while not future.done():
-            _spin_a_little(executor, deadline, processes_, f"an answer of {service}")
-        self.destroy_client(client)
+            _spin_a_little(executor, self.context, deadline, processes_, f"an answer of {client.srv_name}")
         return future.result()
 
-    def set_parameters(self, executor, node_name: str, parameters: list, deadline: float, processes_: list):
+    def set_parameters(self, executor, node: str, parameters: list, deadline: float, processes_: list):
         """Set a replayed node's parameters at once; RuntimeError with the node's reason if it refuses."""
-        client = AsyncParameterClient(self, node_name)
+        client = self.parameter_clients[node]
         while not client.services_are_ready():
-            _spin_a_little(executor, deadline, processes_, f"the parameter services of {node_name}")
+            _spin_a_little(executor, self.context, deadline, processes_, f"the parameter services of {self.namespace}/{node}")
         future = client.set_parameters_atomically(parameters)
         while not future.done():
-            _spin_a_little(executor, deadline, processes_, f"an answer of {node_name}/set_parameters_atomically")
+            _spin_a_little(executor, self.context, deadline, processes_, f"an answer of {self.namespace}/{node}/set_parameters_atomically")
         result = future.result().result
         if not result.successful:
-            raise RuntimeError(f"{node_name} refused the design: {result.reason}")
+            raise RuntimeError(f"{self.namespace}/{node} refused the design: {result.reason}")
 
     def wait_for_publishers(self, executor, deadline: float, processes_: list):
         """Until the recording's subscriptions are matched to every publisher the graph shows, the swim's own among them."""
@@ -196,11 +203,11 @@ class ReplayRecorder(Node):
             return all(subscriptions[topic].get_publisher_count() for topic in (self.pose_topic, self.command_topic, "/clock"))
 
         while not matched():
-            _spin_a_little(executor, deadline, processes_, "the replayed nodes' publishers")
+            _spin_a_little(executor, self.context, deadline, processes_, "the replayed nodes' publishers")
         # Matching is one-sided until the publishers have discovered this subscriber too.
         settled = time.monotonic() + DISCOVERY_SETTLE_S
         while time.monotonic() < settled:
-            _spin_a_little(executor, deadline, processes_, "the replayed nodes' publishers")
+            _spin_a_little(executor, self.context, deadline, processes_, "the replayed nodes' publishers")
 
     def mean_speed(self, start_s: float, end_s: float) -> float:
         """Mean forward speed between the poses nearest to start_s and end_s [m/s]."""
@@ -211,8 +218,8 @@ class ReplayRecorder(Node):
         return (last[1] - first[1]) / (last[0] - first[0]) if last[0] > first[0] else math.nan
 
 
-def _spin_a_little(executor, deadline: float, processes_: list, what: str):
-    if time.monotonic() > deadline or not rclpy.ok():
+def _spin_a_little(executor, context, deadline: float, processes_: list, what: str):
+    if time.monotonic() > deadline or not context.ok():
         raise RuntimeError(f"the replay timed out waiting for {what}")
     if any(process.poll() is not None for process in processes_):
         raise RuntimeError("a replay process exited early; see its replay_*.log file")
@@ -259,6 +266,10 @@ class ReplayProcesses:
             "-p", f"lookahead_s:={float(lookahead_s)!r}",
         ]
         self.started = []
+        # A context of its own without rclpy's signal handlers: the caller (the main job) handles Ctrl-C.
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = None
         try:
             ros_args = ["--ros-args", "-r", f"__ns:={namespace}"]
             self.started.append(
@@ -269,14 +280,20 @@ class ReplayProcesses:
             self.started.append(
                 processes.start("ucika_sim", "tail_driver", *ros_args, *driver, log_path=log_folder / f"{log_prefix}replay_tail_driver.log")
             )
+            self.node = ReplayRecorder(namespace, context=self.context)
         except BaseException:
             self.stop()
             raise
         self.log_folder = log_folder
 
     def stop(self) -> None:
+        """Stop the processes and this side's node; safe to call again."""
         for process in self.started:
             processes.stop(process)
+        if self.node is not None:
+            self.node.destroy_node()
+            self.node = None
+        rclpy.try_shutdown(context=self.context)
 
 
 def replay(
@@ -302,23 +319,20 @@ def replay(
         if not bag_folder.exists():
             break
         bag_folder = run_folder / f"replay_{count}"
-    rclpy.init()
     bag = None
     try:
         began = time.monotonic()
         deadline = began + timeout_s
         if started is None:
             started = ReplayProcesses(run_folder, real_time, namespace)
-        namespace = started.namespace
-        recorder = ReplayRecorder(namespace, duration, 1.0 / STEP_RATE_HZ)
-        executor = events_executor()
+        recorder = started.node
+        recorder.set_episode(duration, 1.0 / STEP_RATE_HZ)
+        executor = events_executor(started.context)
         executor.add_node(recorder)
         running = started.started
+        recorder.set_parameters(executor, "simulator", design_parameters(design) + model_parameters(summary["settings"]), deadline, running)
         recorder.set_parameters(
-            executor, f"{namespace}/simulator", design_parameters(design) + model_parameters(summary["settings"]), deadline, running
-        )
-        recorder.set_parameters(
-            executor, f"{namespace}/tail_driver",
+            executor, "tail_driver",
             [Parameter("amplitude_rad", value=float(design["amplitude_rad"])), Parameter("frequency_hz", value=float(design["frequency_hz"]))],
             deadline, running,
         )
@@ -330,28 +344,28 @@ def replay(
             recorder.wait_for_publishers(executor, deadline, running)
         else:
             recorder.follow_poses()
-        recorder.call(executor, Trigger, f"{namespace}/tail_driver/start", Trigger.Request(), deadline, running)
-        recorder.call(executor, SetBool, f"{namespace}/pause", SetBool.Request(data=False), deadline, running)
+        recorder.call(executor, recorder.start_client, Trigger.Request(), deadline, running)
+        recorder.call(executor, recorder.pause_client, SetBool.Request(data=False), deadline, running)
         # The swim's messages are taken in the executor's C++ loop; it hands back only to check on the processes.
-        while not recorder.finished.done() and time.monotonic() < deadline and rclpy.ok():
+        while not recorder.finished.done() and time.monotonic() < deadline and started.context.ok():
             executor.spin_until_future_complete(recorder.finished, timeout_sec=0.1)
             if any(process.poll() is not None for process in running):
                 raise RuntimeError(f"a replay process exited early; see the replay_*.log files in {started.log_folder}")
         swum = time.monotonic() - (recorder.first_pose_wall_s or began)
         executor.shutdown()
-        recorder.destroy_node()
+        measured = recorder.simulated_s, recorder.mean_speed(steady_start, duration)
     finally:
         if started is not None:
             started.stop()
         if bag is not None:
             bag.close()
-        rclpy.try_shutdown()
+    simulated_s, live_mean_speed = measured
     return {
         "bag": str(bag_folder) if record else None,
-        "simulated_s": recorder.simulated_s,
+        "simulated_s": simulated_s,
         "wall_s": swum,
-        "real_time_factor": recorder.simulated_s / swum if swum > 0 else math.nan,
-        "live_mean_speed_mps": recorder.mean_speed(steady_start, duration),
+        "real_time_factor": simulated_s / swum if swum > 0 else math.nan,
+        "live_mean_speed_mps": live_mean_speed,
         "episode_mean_speed_mps": summary["best_metrics"]["mean_speed"],
     }
 
@@ -367,6 +381,9 @@ def main(argv=None) -> int:
     except (OSError, ValueError, RuntimeError, KeyError) as error:
         print(f"ucika-replay: error: {error}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("ucika-replay: interrupted; the replay's processes are stopped and its bag closed", file=sys.stderr)
+        return 130
     print(
         f"replayed {result['simulated_s']:.1f} s of the best design into {result['bag']}: mean speed "
         f"{result['live_mean_speed_mps']:.4f} m/s live, {result['episode_mean_speed_mps']:.4f} m/s in the episode"

@@ -92,14 +92,14 @@ def run_node(make_node: Callable[[], Node], args: Optional[Sequence[str]] = None
     return code
 
 
-def events_executor():
+def events_executor(context=None):
     """rclpy's C++ events executor where this rclpy has it (a fraction of the Python executor's cost
-    per callback), else the single-threaded one."""
+    per callback), else the single-threaded one; on ``context`` (default: rclpy's)."""
     try:
         from rclpy.experimental import EventsExecutor
     except ImportError:
-        return SingleThreadedExecutor()
-    return EventsExecutor()
+        return SingleThreadedExecutor(context=context)
+    return EventsExecutor(context=context)
 
 
 def _spin(executor, poll_period_s, stop):
