@@ -33,6 +33,20 @@ def test_settings_validate_and_round_trip():
     assert PAPER.episodes_total == 200
 
 
+@pytest.mark.parametrize("field, bad, limit", [
+    ("min_mean_speed_mps", math.nan, "must be finite"),
+    ("max_power_balance_error", -0.1, "must be >= 0"),
+    ("max_rms_current_ratio", True, "must be a real number"),
+    ("max_tracking_error_ratio", "0.1", "must be a real number"),
+    ("max_tail_tip_excursion_body_lengths", math.inf, "must be finite"),
+])
+def test_a_bad_limit_is_refused_in_one_line_naming_it(field, bad, limit):
+    with pytest.raises(ValueError) as error:
+        RunSettings(**{field: bad})
+    assert str(error.value) == f"{field} = {bad!r} is invalid: {limit}"
+    assert RunSettings(min_mean_speed_mps=-0.5).min_mean_speed_mps == -0.5  # a floor below zero is a floor
+
+
 def test_span_chord_violation():
     rows = np.array([TABLE1.as_array()] * 2)
     rows[1, DESIGN_FIELDS.index("fin_span_m")] = 0.1  # chord 0.14 > span
@@ -151,6 +165,32 @@ def test_cma_strategy_is_deterministic_resumes_and_beats_table1():
     assert resumed.history == first.history and np.array_equal(resumed.best_design, first.best_design)
 
 
+def test_cma_strategies_alive_at_once_draw_as_alone_and_leave_numpy_global_generator_alone():
+    from ucika_optimiser.cmaes import CMAESStrategy
+
+    settings = PSOSettings(n_particles=6, n_iterations=5, seed=3)
+    lower, upper = np.zeros(3), np.ones(3)
+
+    def values(positions):
+        return -np.sum((positions - 0.7) ** 2, axis=1)
+
+    alone = CMAESStrategy(lower, upper, settings)
+    alone_positions = []
+    while not alone.done:
+        positions = alone.ask()
+        alone_positions.append(positions)
+        alone.tell(values(positions))
+    np.random.seed(11)
+    global_state = np.random.get_state()[1].copy()
+    first, second = CMAESStrategy(lower, upper, settings), CMAESStrategy(lower, upper, settings)
+    for expected in alone_positions:  # interleaved asks: each strategy keeps its own stream
+        a, b = first.ask(), second.ask()
+        assert np.array_equal(a, expected) and np.array_equal(b, expected)
+        first.tell(values(a))
+        second.tell(values(b))
+    assert np.array_equal(np.random.get_state()[1], global_state)
+
+
 def test_cma_strategy_ranks_infeasible_designs_below_feasible_ones():
     from ucika_optimiser.cmaes import CMAESStrategy
 
@@ -161,3 +201,48 @@ def test_cma_strategy_ranks_infeasible_designs_below_feasible_ones():
         x = strategy.ask()
         strategy.tell(x.sum(axis=1))
     assert strategy.best_position[0] <= 0.5 and strategy.best_value > 1.4
+
+
+@pytest.mark.parametrize("lower, upper, message", [
+    ([0.0, 0.0], [1.0], "differ in shape"),
+    ([], [], "shape"),
+    ([0.0, 1.0], [1.0, 1.0], "dimension 1"),
+    ([0.0, math.nan], [1.0, 1.0], "dimension 1"),
+    (["a", 0.0], [1.0, 1.0], "numeric"),
+])
+def test_cma_strategy_checks_its_box_as_the_swarm_does(lower, upper, message):
+    from ucika_optimiser.cmaes import CMAESStrategy
+    from ucika_optimiser.pso import ParticleSwarm
+
+    for strategy in (CMAESStrategy, ParticleSwarm):
+        with pytest.raises(ValueError, match=message):
+            strategy(lower, upper, PSOSettings(n_particles=4))
+
+
+@pytest.mark.parametrize("changes, field", [
+    (dict(n_particles=1), "n_particles"),
+    (dict(max_evaluations=30), "max_evaluations"),
+    (dict(stagnation_iterations=5), "stagnation_iterations"),
+])
+def test_cma_strategy_refuses_settings_it_would_ignore_naming_the_field(changes, field):
+    from ucika_optimiser.cmaes import CMAESStrategy
+
+    pso = PSOSettings(**changes)
+    for build in (lambda: CMAESStrategy(np.zeros(2), np.ones(2), pso), lambda: RunSettings(strategy="cma", pso=pso)):
+        with pytest.raises(ValueError, match=f"PSOSettings.{field} = ") as error:
+            build()
+        assert "\n" not in str(error.value)
+    RunSettings(pso=pso)  # the swarm honours them
+
+
+def test_cma_strategy_checks_its_settings_and_constraint_types_and_the_constraint_shape():
+    from ucika_optimiser.cmaes import CMAESStrategy
+
+    with pytest.raises(TypeError, match="PSOSettings"):
+        CMAESStrategy(np.zeros(2), np.ones(2), {"n_particles": 5})
+    with pytest.raises(TypeError, match="callable"):
+        CMAESStrategy(np.zeros(2), np.ones(2), PSOSettings(), constraint=3.0)
+    strategy = CMAESStrategy(np.zeros(2), np.ones(2), PSOSettings(), constraint=lambda x: np.zeros(1))
+    population = strategy.ask()
+    with pytest.raises(ValueError, match=rf"constraint must return shape \({len(population)},\)"):
+        strategy.tell(np.zeros(len(population)))
