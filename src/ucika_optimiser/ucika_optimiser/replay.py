@@ -51,7 +51,7 @@ STEP_RATE_HZ = 200.0
 LOOKAHEAD_S = 0.1
 #: The replay's simulator publishes asynchronously (rmw_fastrtps: a Fast DDS thread sends each
 #: message): delivering every step of every topic to the recording then runs beside the swim's
-#: Python thread instead of inside it (real-time factor with recording 4.1 against 3.6, same load).
+#: Python thread instead of inside it (real-time factor with recording 4.26 against 3.64, same load).
 SIMULATOR_ENV = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}
 #: Wall time for the replayed nodes' publishers to discover the recording once it has seen them [s].
 DISCOVERY_SETTLE_S = 0.3
