@@ -9,7 +9,8 @@ Run: ``python benchmarks/bench_batch.py`` (after ``source scripts/env.sh``).
 3. Throughput, side by side in this run: the batch evaluator on all 64
    designs (best of 3) and the solve_ivp loop at that tolerance on all 64.
 4. The physical model (losses, motor-driven tail): its batch throughput on
-   the same 64 designs beside the paper model's (target: at least half), its
+   the same 64 designs beside the paper model's, the two timed alternately,
+   best of 5 (target: at least half), its
    worst relative error in mean speed and electrical power against a tight
    DOP853 reference (rtol 1e-11, every motor switch an end point) on a few
    designs, at the default and at 512 steps per cycle, and the DOP853 loop
@@ -124,13 +125,19 @@ def physical_section(designs, paper_batch_time, args) -> None:
     print()
     print("physical model (PHYSICAL preset: losses on, motor-driven tail)")
     evaluate_batch(designs[:2], options=PHYSICAL)  # JIT warm-up (or cache load)
-    times = []
-    for _ in range(3):
+    # Alternated, best of 5: a 0.1 s paper batch timed once beside the loop varies by half on a shared machine.
+    paper_times, times = [], []
+    for _ in range(5):
+        start = time.perf_counter()
+        evaluate_batch(designs, steps_per_cycle=args.steps_per_cycle)
+        paper_times.append(time.perf_counter() - start)
         start = time.perf_counter()
         result = evaluate_batch(designs, options=PHYSICAL, steps_per_cycle=args.steps_per_cycle)
         times.append(time.perf_counter() - start)
     physical_time = min(times)
+    paper_batch_time = min(paper_batch_time, min(paper_times))
     n = len(designs)
+    print(f"paper batch     : {paper_batch_time:8.3f} s  {n / paper_batch_time:9.1f} episodes/s (alternated with the next, best of 5)")
     print(f"physical batch  : {physical_time:8.3f} s  {n / physical_time:9.1f} episodes/s "
           f"({paper_batch_time / physical_time:.2f} of the paper model's {n / paper_batch_time:.1f}; target >= 0.5)")
     paper_cpu, physical_cpu = single_thread_cpu_seconds(designs, args.steps_per_cycle)
