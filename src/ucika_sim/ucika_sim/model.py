@@ -16,6 +16,7 @@ physical model optionally a state. Equation numbers are the paper's.
 
 from __future__ import annotations
 
+import math
 from collections import namedtuple
 
 import numpy as np
@@ -462,6 +463,24 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
 
 
 @register_jitable(_nrt=False)
+def friction_tanh(x):
+    """tanh(x), within an ulp of libm's.
+
+    Written out because glibc's tanh goes through expm1 up to |x| = 22 and
+    the friction's argument omega_m / omega_f is mostly far past its turn: in
+    double precision tanh is +/-1 beyond |x| = 19.1 (1 - tanh x < 2^-54), and
+    (1 - e^-2|x|) / (1 + e^-2|x|) has no cancellation for |x| >= 0.55.
+    """
+    magnitude = abs(x)
+    if magnitude >= 19.1:
+        return math.copysign(1.0, x)
+    if magnitude >= 0.55:
+        decay = math.exp(-2.0 * magnitude)
+        return math.copysign((1.0 - decay) / (1.0 + decay), x)
+    return math.tanh(x)
+
+
+@register_jitable(_nrt=False)
 def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
     """The servo, driver, motor and gearbox at one instant.
 
@@ -511,7 +530,7 @@ def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
         current = -c[23]
     else:
         current = current_raw
-    friction_torque = c[19] * np.tanh(rotor_speed / c[20])
+    friction_torque = c[19] * friction_tanh(rotor_speed / c[20])
     rotor_torque = c[17] * current - friction_torque
     rotor_power = rotor_torque * rotor_speed
     switches[4] = rotor_power

@@ -38,7 +38,7 @@ import numpy as np
 from . import episode as ep
 from .batch import _hermite, hermite_weights
 from .metrics import EpisodeStatus
-from .model import N_SWITCHES, SWITCH_NAMES, consistent_modes, harmonic_tail, motor_drive, servo_linear_part
+from .model import N_SWITCHES, SWITCH_NAMES, consistent_modes, motor_drive, servo_linear_part
 
 _OK = int(EpisodeStatus.OK)
 _DIVERGED = int(EpisodeStatus.DIVERGED)
@@ -50,6 +50,9 @@ MAX_EVENTS_PER_STEP = 8
 #: The electrical power's switch: the batch holds its mode at +1 and subtracts the dips
 #: below 0 (:func:`_negative_electrical_energy`) instead of stepping to them.
 ELECTRICAL = SWITCH_NAMES.index("electrical_power")
+#: The rotor power's and the joint power's switches: of one sign for the motor-driven tail.
+ROTOR = SWITCH_NAMES.index("rotor_power")
+JOINT = SWITCH_NAMES.index("joint_power")
 #: Codes of :func:`_switch_at` beyond the switches: the electrical power's two factors.
 CURRENT = N_SWITCHES
 TERMINAL_VOLTAGE = N_SWITCHES + 1
@@ -88,6 +91,39 @@ def _lin(p, a, q, b, r, c):
         p * a[2] + q * b[2] + r * c[2],
         p * a[3] + q * b[3] + r * c[3],
     )
+
+
+#: Largest phase advance [rad] whose cosine and sine :func:`_turn` sums as series (truncation below 1e-22).
+SERIES_ANGLE = 0.1
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _turn(x):
+    """(cos x, sin x) for a phase advance x [rad]: Taylor series up to SERIES_ANGLE, libm beyond.
+
+    A step advances eq. 1's phase by 2 pi / steps_per_cycle or less (0.05 rad
+    at 128): the series replaces two libm calls per command evaluation.
+    """
+    if abs(x) > SERIES_ANGLE:
+        return math.cos(x), math.sin(x)
+    x2 = x * x
+    sine = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0)))))
+    cosine = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0))))
+    return cosine, sine
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _advance(phase, x):
+    """(sin, cos) of eq. 1's phase omega t advanced by x [rad] from ``phase`` = (sin, cos)."""
+    cosine, sine = _turn(x)
+    return (phase[0] * cosine + phase[1] * sine, phase[1] * cosine - phase[0] * sine)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _command(phase, c):
+    """Eq. 1 (theta_cmd [rad], its rate, its acceleration) from ``phase`` = (sin, cos) of omega t
+    (:func:`ucika_sim.model.harmonic_tail`'s formulas)."""
+    return -c[0] * phase[0], -c[0] * c[1] * phase[1], c[0] * c[1] ** 2 * phase[0]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -194,7 +230,7 @@ def _step_coefficients(c, modes, h, cache, pack, keep):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _exponential_step(t0, h, command0, s0, k1, c, modes, stiffness, damping, w, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
+def _exponential_step(t0, h, phase0, s0, k1, c, modes, stiffness, damping, w, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
     """One step of Krogstad's exponential Runge-Kutta method (ETDRK4-B, J. Comput. Phys. 203, 2005) with frozen modes.
 
     The linear part L (:func:`_linear_part`, the servo's) acts on the tracking
@@ -206,14 +242,17 @@ def _exponential_step(t0, h, command0, s0, k1, c, modes, stiffness, damping, w, 
     angle's rate is a state), so only its second, n, is formed. Every other
     component (L = 0) takes the classical RK4 step the method reduces to.
 
-    ``command0`` is eq. 1 at t0 (:func:`ucika_sim.model.harmonic_tail`), k1 the
-    derivative there; returns eq. 1 at t0 + h. stage_flags[k] is set where a
+    ``phase0`` is (sin, cos) of eq. 1's phase at t0, k1 the derivative there;
+    returns the phase at t0 + h (:func:`_advance`: no libm call). stage_flags[k] is set where a
     stage saw switch k flipped, switches_mid gets the switches at the third
     (mid-step) stage.
     """
     half = 0.5 * h
-    command_half = harmonic_tail(t0 + half, c[0], c[1])
-    command1 = harmonic_tail(t0 + h, c[0], c[1])
+    command0 = _command(phase0, c)
+    phase_half = _advance(phase0, c[1] * half)
+    phase1 = _advance(phase0, c[1] * h)
+    command_half = _command(phase_half, c)
+    command1 = _command(phase1, c)
     # The kinematic tail's states stay 0: it follows eq. 1 through the derivative.
     shift = 1.0 if c[13] > 0.0 else 0.0
     angle = s0[ep.P_THETA] - shift * command0[0]
@@ -257,7 +296,7 @@ def _exponential_step(t0, h, command0, s0, k1, c, modes, stiffness, damping, w, 
         s1[q] = s0[q] + h / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q])
     s1[ep.P_THETA] = full_angle + w[25] * n1 + w[29] * (n2 + n3) + w[33] * n4 + shift * command1[0]
     s1[ep.P_DTHETA] = full_rate + w[27] * n1 + w[31] * (n2 + n3) + w[35] * n4 + shift * command1[1]
-    return command1
+    return phase1
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -280,7 +319,7 @@ def _suspect_extremum(g0, g_mid, g1, mode, flagged):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, k, stage, scratch, switches):
+def _switch_at(theta, h, t0, phase0, s0, d0, s1, d1, c, modes, k, stage, scratch, switches):
     """Switching function k at fraction theta of a step, on its Hermite interpolant
     (k = CURRENT, TERMINAL_VOLTAGE: the two factors of the electrical power)."""
     if c[13] > 0.0:
@@ -288,7 +327,7 @@ def _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, k, stage, scratch, switch
         h00, h10, h01, h11 = hermite_weights(theta)
         angle = h00 * s0[ep.P_THETA] + h10 * h * d0[ep.P_THETA] + h01 * s1[ep.P_THETA] + h11 * h * d1[ep.P_THETA]
         rate = h00 * s0[ep.P_DTHETA] + h10 * h * d0[ep.P_DTHETA] + h01 * s1[ep.P_DTHETA] + h11 * h * d1[ep.P_DTHETA]
-        command, command_rate, _ = harmonic_tail(t0 + theta * h, c[0], c[1])
+        command, command_rate, _ = _command(_advance(phase0, c[1] * theta * h), c)
         current = motor_drive(angle, rate, command, command_rate, c, modes, switches)[1]
         if k == CURRENT:
             return current
@@ -307,7 +346,7 @@ def _terminal_voltage(current, rate, c):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, start_positive, low_value, high_value, b, stage, scratch, switches):
+def _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, k, start_positive, low_value, high_value, b, stage, scratch, switches):
     """Fraction of the step in (0, b] where function k of :func:`_switch_at`, of sign
     ``start_positive`` at 0, changes sign (Illinois' regula falsi)."""
     a = 0.0
@@ -320,7 +359,7 @@ def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, start_positive, low_value, hig
             x = (a * fb - b * fa) / (fb - fa)
             if not (a < x < b):
                 x = 0.5 * (a + b)
-        fx = _switch_at(x, h, t0, s0, d0, s1, d1, c, modes, k, stage, scratch, switches)
+        fx = _switch_at(x, h, t0, phase0, s0, d0, s1, d1, c, modes, k, stage, scratch, switches)
         if (fx >= 0.0) == start_positive:
             a, fa = x, fx
             if side == -1:
@@ -337,7 +376,7 @@ def _crossing(h, t0, s0, d0, s1, d1, c, modes, k, start_positive, low_value, hig
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _negative_electrical_energy(h, t0, s0, d0, s1, d1, c, modes, current0, current1, stage, scratch, switches):
+def _negative_electrical_energy(h, t0, phase0, s0, d0, s1, d1, c, modes, current0, current1, stage, scratch, switches):
     """int min(P_el, 0) dt [J] over a piece of a step, on its Hermite interpolant.
 
     P_el = i (R i + k_e N_g dtheta2) dips below 0 for a fraction of a
@@ -355,8 +394,8 @@ def _negative_electrical_energy(h, t0, s0, d0, s1, d1, c, modes, current0, curre
     voltage_flips = (voltage0 >= 0.0) != (voltage1 >= 0.0)
     if not current_flips and not voltage_flips and current0 * voltage0 >= 0.0:
         return 0.0
-    first = _crossing(h, t0, s0, d0, s1, d1, c, modes, CURRENT, current0 >= 0.0, current0, current1, 1.0, stage, scratch, switches) if current_flips else 1.0
-    second = _crossing(h, t0, s0, d0, s1, d1, c, modes, TERMINAL_VOLTAGE, voltage0 >= 0.0, voltage0, voltage1, 1.0, stage, scratch, switches) if voltage_flips else 1.0
+    first = _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, CURRENT, current0 >= 0.0, current0, current1, 1.0, stage, scratch, switches) if current_flips else 1.0
+    second = _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, TERMINAL_VOLTAGE, voltage0 >= 0.0, voltage0, voltage1, 1.0, stage, scratch, switches) if voltage_flips else 1.0
     if second < first:
         first, second = second, first
     negative = 0.0
@@ -364,18 +403,18 @@ def _negative_electrical_energy(h, t0, s0, d0, s1, d1, c, modes, current0, curre
         if high <= low:
             continue
         width = high - low
-        if _electrical_power_at(low + 0.5 * width, h, t0, s0, d0, s1, d1, c, modes, stage, scratch, switches) >= 0.0:
+        if _electrical_power_at(low + 0.5 * width, h, t0, phase0, s0, d0, s1, d1, c, modes, stage, scratch, switches) >= 0.0:
             continue
         for g in range(_GAUSS_NODES.shape[0]):
-            power = _electrical_power_at(low + 0.5 * width * (1.0 + _GAUSS_NODES[g]), h, t0, s0, d0, s1, d1, c, modes, stage, scratch, switches)
+            power = _electrical_power_at(low + 0.5 * width * (1.0 + _GAUSS_NODES[g]), h, t0, phase0, s0, d0, s1, d1, c, modes, stage, scratch, switches)
             negative += 0.5 * width * h * _GAUSS_WEIGHTS[g] * min(power, 0.0)
     return negative
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _electrical_power_at(theta, h, t0, s0, d0, s1, d1, c, modes, stage, scratch, switches):
+def _electrical_power_at(theta, h, t0, phase0, s0, d0, s1, d1, c, modes, stage, scratch, switches):
     """P_el [W] at fraction theta of a step, on its Hermite interpolant."""
-    _switch_at(theta, h, t0, s0, d0, s1, d1, c, modes, 0, stage, scratch, switches)
+    _switch_at(theta, h, t0, phase0, s0, d0, s1, d1, c, modes, 0, stage, scratch, switches)
     return switches[ELECTRICAL]
 
 
@@ -468,7 +507,8 @@ def integrate_physical_one(
     fractions = np.empty(N_SWITCHES)
     cache = np.full((CACHE_ROWS, 3 + N_PACK), np.nan)
     pack = np.empty(N_PACK)
-    command = harmonic_tail(0.0, c[0], c[1])
+    phase = (0.0, 1.0)  # (sin, cos) of eq. 1's phase omega t
+    command = _command(phase, c)
     regeneration_loss = 1.0 - c[28]
     if c[13] > 0.0:
         consistent_modes(s0[ep.P_THETA], s0[ep.P_DTHETA], command[0], command[1], c, modes)
@@ -504,10 +544,11 @@ def integrate_physical_one(
             while True:
                 h = t_end - t
                 stiffness, damping = _step_coefficients(c, modes, h, cache, pack, events == 0)
-                command_end = _exponential_step(t, h, command, s0, k1, c, modes, stiffness, damping, pack, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                phase_end = _exponential_step(t, h, phase, s0, k1, c, modes, stiffness, damping, pack, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
                 for q in range(n_state):
                     if not math.isfinite(s1[q]):
                         return _NON_FINITE
+                command_end = _command(phase_end, c)
                 current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
                 first = -1
                 first_fraction = 2.0
@@ -516,19 +557,22 @@ def integrate_physical_one(
                         fractions[k] = 2.0
                         if k == ELECTRICAL:
                             continue
-                        if (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+                        if k == JOINT and c[13] > 0.0 and modes[JOINT] == modes[ROTOR]:
+                            # tau_j dtheta2 = N_g eta tau_m dtheta2 has the rotor power's sign: the same crossing.
+                            fractions[k] = fractions[ROTOR]
+                        elif (switches_end[k] >= 0.0) != (modes[k] > 0.0):
                             fractions[k] = _crossing(
-                                h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
+                                h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
                             )
                         else:
                             # Out and back within the step (a limit touched briefly): look where the switch
                             # comes nearest, from a parabola through its start, mid-step and end values.
                             nearest = _suspect_extremum(switches_start[k], switches_mid[k], switches_end[k], modes[k], stage_flags[k])
                             if nearest > 0.0:
-                                value = _switch_at(nearest, h, t, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
+                                value = _switch_at(nearest, h, t, phase, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
                                 if (value >= 0.0) != (modes[k] > 0.0):
                                     fractions[k] = _crossing(
-                                        h, t, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], value, nearest, stage, scratch, switches
+                                        h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], value, nearest, stage, scratch, switches
                                     )
                         if fractions[k] < first_fraction:
                             first, first_fraction = k, fractions[k]
@@ -541,10 +585,11 @@ def integrate_physical_one(
                 # Redo the step up to the switch, flip that mode, go on from there.
                 t_event = t + first_fraction * h
                 stiffness, damping = _step_coefficients(c, modes, t_event - t, cache, pack, False)
-                command = _exponential_step(t, t_event - t, command, s0, k1, c, modes, stiffness, damping, pack, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                phase_event = _exponential_step(t, t_event - t, phase, s0, k1, c, modes, stiffness, damping, pack, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                command = _command(phase_event, c)
                 current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
                 s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-                    t_event - t, t, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
+                    t_event - t, t, phase, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
                 )
                 next_sample, window_done = _emit(
                     t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
@@ -559,13 +604,14 @@ def integrate_physical_one(
                 current_start = ep.physical_derivative_commanded(command[0], command[1], command[2], s0, c, modes, k1, switches_start)
                 peak = max(peak, abs(current_start))
                 t = t_event
+                phase = phase_event
                 events += 1
                 changes += 1
             if abs(s1[ep.P_VX]) > speed_limit or abs(s1[ep.P_VY]) > speed_limit:
                 return _DIVERGED
             peak = max(peak, abs(current_end))
             s1[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-                t_end - t, t, s0, k1, s1, k_end, c, modes, current_start, current_end, stage, scratch, switches
+                t_end - t, t, phase, s0, k1, s1, k_end, c, modes, current_start, current_end, stage, scratch, switches
             )
             next_sample, window_done = _emit(
                 t, t_end, s0, k1, s1, k_end, last, window_start, duration,
@@ -593,7 +639,11 @@ def integrate_physical_one(
             for q in range(n_state):
                 s0[q] = s1[q]
                 k1[q] = k_end[q]
-            command = command_end
+            phase = phase_end
+            if piece == pieces - 1 and (i + 1) % steps_per_cycle == 0:
+                # The phase is carried by rotations (:func:`_advance`); libm resets their rounding once a cycle.
+                phase = (math.sin(c[1] * t_end), math.cos(c[1] * t_end))
+            command = _command(phase, c)
             t = t_end
     extras[0] = peak
     extras[1] = changes
