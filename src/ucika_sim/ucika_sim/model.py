@@ -447,8 +447,9 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
         rhs_tail = tail_drive + arm * n0 + ped_moment
         inertia = c[21] + added * arm * arm
         determinant = (mass + added) * inertia - added * added * arm * arm
-        a_n = (inertia * rhs_body + added * arm * rhs_tail) / determinant
-        ddtheta = (added * arm * rhs_body + (mass + added) * rhs_tail) / determinant
+        inverse = 1.0 / determinant  # one division for both (a division costs several multiplications)
+        a_n = (inertia * rhs_body + added * arm * rhs_tail) * inverse
+        ddtheta = (added * arm * rhs_body + (mass + added) * rhs_tail) * inverse
     else:
         ddtheta = tail_drive
         a_n = (-n0 + other_normal + added * arm * ddtheta) / (mass + added)

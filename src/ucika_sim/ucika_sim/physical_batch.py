@@ -50,6 +50,8 @@ MAX_EVENTS_PER_STEP = 8
 #: The electrical power's switch: the batch holds its mode at +1 and subtracts the dips
 #: below 0 (:func:`_negative_electrical_energy`) instead of stepping to them.
 ELECTRICAL = SWITCH_NAMES.index("electrical_power")
+#: Switches located within this fraction of a step of the first flip with it.
+SIMULTANEOUS = 1e-9
 #: The rotor power's and the joint power's switches: of one sign for the motor-driven tail.
 ROTOR = SWITCH_NAMES.index("rotor_power")
 JOINT = SWITCH_NAMES.index("joint_power")
@@ -561,9 +563,19 @@ def integrate_physical_one(
                             # tau_j dtheta2 = N_g eta tau_m dtheta2 has the rotor power's sign: the same crossing.
                             fractions[k] = fractions[ROTOR]
                         elif (switches_end[k] >= 0.0) != (modes[k] > 0.0):
-                            fractions[k] = _crossing(
-                                h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
-                            )
+                            # Only the first crossing is stepped to: a switch still on its mode's side just past
+                            # the first one found crosses after it, and is looked for again in the rest of the step.
+                            upper = first_fraction + SIMULTANEOUS
+                            if upper >= 1.0:
+                                fractions[k] = _crossing(
+                                    h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
+                                )
+                            else:
+                                value = _switch_at(upper, h, t, phase, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
+                                if (value >= 0.0) != (modes[k] > 0.0):
+                                    fractions[k] = _crossing(
+                                        h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], value, upper, stage, scratch, switches
+                                    )
                         else:
                             # Out and back within the step (a limit touched briefly): look where the switch
                             # comes nearest, from a parabola through its start, mid-step and end values.
@@ -597,7 +609,7 @@ def integrate_physical_one(
                 )
                 # Switches that cross together (the rotor power and the joint power at a tail reversal) flip together.
                 for k in range(N_SWITCHES):
-                    if fractions[k] <= first_fraction + 1e-9:
+                    if fractions[k] <= first_fraction + SIMULTANEOUS:
                         modes[k] = -modes[k]
                 for q in range(n_state):
                     s0[q] = s_event[q]
