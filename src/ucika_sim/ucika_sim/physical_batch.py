@@ -20,7 +20,9 @@ between the located sign changes of the power's two factors (current and
 terminal voltage) instead. The motor friction's tanh is smooth but turns
 within a millisecond or two at every rotor reversal: steps there are cut
 into pieces short against that turn (:func:`_friction_pieces`). The nominal
-grid (whole tail cycles on step boundaries) is kept.
+grid (whole tail cycles on step boundaries) is kept. Eq. 1's phase is
+carried from stage to stage by rotations (:func:`_advance`), reset from
+libm once a cycle.
 
 The kernels that allocate nothing run without reference counting
 (``_nrt=False``): the atomic reference-count updates at every call of a
@@ -307,11 +309,10 @@ def _suspect_extremum(g0, g_mid, g1, mode, flagged):
     and come back (0.0: no suspicion), from the parabola through g(0), g(1/2), g(1)."""
     a = 2.0 * g0 - 4.0 * g_mid + 2.0 * g1
     b = -3.0 * g0 + 4.0 * g_mid - g1
-    if a == 0.0:
+    # x = -b / (2a) in (0, 1), tested without dividing: most steps' switches are monotone.
+    if not 0.0 < -b * a < 2.0 * a * a:
         return 0.5 if flagged else 0.0
     x = -b / (2.0 * a)
-    if not 0.0 < x < 1.0:
-        return 0.5 if flagged else 0.0
     extreme = g0 + b * x + a * x * x
     depth = abs(g0 - extreme) + abs(g1 - extreme)
     wrong_side = (extreme >= 0.0) != (mode > 0.0)
