@@ -2,6 +2,7 @@
 
 import math
 
+import numba
 import numpy as np
 import pytest
 from ucika_sim import episode as ep
@@ -10,7 +11,7 @@ from ucika_sim.batch import evaluate_batch
 from ucika_sim.design import TABLE1, Design, random_designs
 from ucika_sim.episode import EpisodeSettings
 from ucika_sim.metrics import EpisodeStatus, whole_cycle_window_start
-from ucika_sim.model import lift_slope_per_rad, physical_coefficients
+from ucika_sim.model import friction_tanh, lift_slope_per_rad, physical_coefficients
 from ucika_sim.model_options import (
     IDEAL_MOTOR,
     PAPER,
@@ -201,6 +202,32 @@ def test_the_friction_turn_is_cut_finer_only_where_the_rotor_reverses_fast():
     frictionless[19] = 0.0
     assert pieces(30.0, -150.0, kinematic) == 1
     assert pieces(30.0, -150.0, frictionless) == 1
+
+
+def test_the_friction_tanh_is_libms_within_two_ulps():
+    tanh = numba.njit(lambda x: friction_tanh(x))
+    x = np.concatenate([np.linspace(-40.0, 40.0, 20001), np.geomspace(1e-300, 40.0, 5001), [0.55, 19.1, np.nextafter(19.1, 0.0)]])
+    x = np.concatenate([x, -x])
+    got = np.array([tanh(value) for value in x])
+    want = np.tanh(x)
+    assert np.all(np.abs(got - want) <= 2.0 * np.spacing(np.abs(want)))
+    assert np.all(np.sign(got) == np.sign(want))
+    assert tanh(np.inf) == 1.0 and tanh(-np.inf) == -1.0 and math.isnan(tanh(np.nan))
+
+
+def test_the_phase_carried_by_rotations_stays_on_libms():
+    omega, t0 = 2.0 * np.pi * 1.7, 3.21
+    phase = (math.sin(omega * t0), math.cos(omega * t0))
+    for advance in (0.0, 1e-9, -0.03, 0.05, pb.SERIES_ANGLE, 0.3, -2.0):  # the last two past the series, from libm
+        sine, cosine = pb._advance(phase, advance)
+        assert abs(sine - math.sin(omega * t0 + advance)) <= 1e-15
+        assert abs(cosine - math.cos(omega * t0 + advance)) <= 1e-15
+    # A whole episode's steps at 128 per cycle without a reset: the rounding stays far below the method's error.
+    step = 2.0 * np.pi / 128.0
+    carried = phase
+    for _ in range(128 * 100):
+        carried = pb._advance(carried, step)
+    assert abs(carried[0] - phase[0]) <= 1e-12 and abs(carried[1] - phase[1]) <= 1e-12
 
 
 def test_helmbold_lift_slope_and_the_gear_catalogue():
