@@ -201,6 +201,26 @@ def time_to_steady(cycle_x, frequency_hz) -> np.ndarray:
     return result
 
 
+def _window_means(designs, settings: ep.EpisodeSettings, window_start_s, window_state, end_state, status, messages):
+    """The inputs both metric functions share, as arrays, and the means of every integrand.
+
+    ``window_start_s`` is a scalar or shape (n,); the states are shape (n, state size).
+    Returns the full designs (n, 8), the two states, the window means (the
+    state's change over the window divided by its length), the whole-episode
+    means (end state over ``duration_s``), a copy of the status as int64 and
+    the messages as a list, empty strings where missing.
+    """
+    designs = as_full_designs(np.atleast_2d(np.asarray(designs, dtype=float)))
+    start = np.atleast_2d(np.asarray(window_state, dtype=float))
+    end = np.atleast_2d(np.asarray(end_state, dtype=float))
+    status = np.asarray(status, dtype=np.int64).copy()
+    messages = list(messages) if messages is not None else [""] * len(designs)
+    window = settings.duration_s - np.asarray(window_start_s, dtype=float)
+    steady = (end - start) / np.reshape(window, (-1, 1))
+    whole = end / settings.duration_s
+    return designs, start, end, steady, whole, status, messages
+
+
 def compute_metrics(
     designs,
     settings: ep.EpisodeSettings,
@@ -225,16 +245,11 @@ def compute_metrics(
     messages : list of str, optional
         Failure reasons; generated from the status where missing.
     """
-    designs = as_full_designs(np.atleast_2d(np.asarray(designs, dtype=float)))
-    start = np.atleast_2d(np.asarray(state_at_steady_start, dtype=float))
-    end = np.atleast_2d(np.asarray(state_at_end, dtype=float))
-    status = np.asarray(status, dtype=np.int64).copy()
+    designs, start, end, steady, whole, status, messages = _window_means(
+        designs, settings, settings.steady_start_s, state_at_steady_start, state_at_end, status, messages
+    )
     n = len(designs)
-    messages = list(messages) if messages is not None else [""] * n
-
     window = settings.duration_s - settings.steady_start_s
-    steady = (end - start) / window  # steady-window means of every integrand
-    whole = end / settings.duration_s  # whole-episode means
     amplitude, frequency, l2 = designs[:, 0], designs[:, 1], designs[:, 4]
 
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -338,27 +353,18 @@ def compute_physical_metrics(
 ) -> BatchMetrics:
     """Metrics of n physical-model episodes (:mod:`ucika_sim.physical_batch` results).
 
-    Parameters
-    ----------
-    designs : ndarray, shape (n, 8)
-    settings : EpisodeSettings
+    The parameters are those of :func:`compute_metrics` with a window of its own per episode, and:
+
     window_start_s : ndarray, shape (n,)
         Start of each averaging window (:func:`whole_cycle_window_start`).
     window_state, end_state : ndarray, shape (n, PHYSICAL_STATE_SIZE)
-    cycle_x : ndarray, shape (n, K)
-    status : ndarray of int, shape (n,)
     extras : ndarray, shape (n, N_EXTRAS); column 0 the peak current [A]
     options, motor : ModelOptions and MotorParameters of the episodes
     """
-    designs = as_full_designs(np.atleast_2d(np.asarray(designs, dtype=float)))
-    start = np.atleast_2d(np.asarray(window_state, dtype=float))
-    end = np.atleast_2d(np.asarray(end_state, dtype=float))
-    status = np.asarray(status, dtype=np.int64).copy()
+    designs, _, _, steady, whole, status, messages = _window_means(
+        designs, settings, window_start_s, window_state, end_state, status, messages
+    )
     n = len(designs)
-    messages = list(messages) if messages is not None else [""] * n
-    window = settings.duration_s - np.asarray(window_start_s, dtype=float)
-    steady = (end - start) / window[:, None]
-    whole = end / settings.duration_s
     amplitude, frequency, l2, half_chord = designs[:, 0], designs[:, 1], designs[:, 4], designs[:, 6]
     mass = body_mass_kg(designs, constants) + tail_mass_kg(designs, constants)
     motor_driven = options.motor
