@@ -827,24 +827,29 @@ class SimulatorNode(StrictParameters, Node):
             )
 
     async def _on_run_episode(self, request, response):
-        """run_episode; whatever goes wrong becomes an outcome with a status, the node keeps serving."""
-        try:
-            return await self._run_episode(request, response)
-        except Exception as error:  # noqa: BLE001 - a fault here must not take the node down
-            self.get_logger().error(f"run_episode failed: {type(error).__name__}: {error}")
-            response = RunEpisode.Response()
-            response.outcome = self._failed_outcome(error, request.design, request.duration_s, request.steady_start_s)
-            return response
+        """run_episode: a batch of one design, with its trajectory when asked for."""
+        design_msg = conv.design_to_msg(self.design) if request.use_current_parameters else request.design
+        outcomes, trajectory = await self._serve_episodes("run_episode", request, [design_msg], request.return_trajectory)
+        response.outcome = outcomes[0]
+        if trajectory is not None:
+            response.trajectory = trajectory
+        return response
 
     async def _on_run_episode_batch(self, request, response):
-        """run_episode_batch; whatever goes wrong becomes one outcome per design with a status."""
+        """run_episode_batch: one outcome per design, in the request's order."""
+        response.outcomes, _ = await self._serve_episodes("run_episode_batch", request, list(request.designs), False)
+        return response
+
+    async def _serve_episodes(self, service: str, request, design_msgs, want_trajectory: bool):
+        """Outcomes (one per design) and the first design's trajectory (or None).
+
+        Whatever goes wrong becomes an outcome with a status, the node keeps serving.
+        """
         try:
-            return await self._run_episode_batch(request, response)
+            return await self._run_episodes(service, request, design_msgs, want_trajectory)
         except Exception as error:  # noqa: BLE001 - a fault here must not take the node down
-            self.get_logger().error(f"run_episode_batch failed: {type(error).__name__}: {error}")
-            response = RunEpisodeBatch.Response()
-            response.outcomes = [self._failed_outcome(error, design, request.duration_s, request.steady_start_s) for design in request.designs]
-            return response
+            self.get_logger().error(f"{service} failed: {type(error).__name__}: {error}")
+            return [self._failed_outcome(error, design, request.duration_s, request.steady_start_s) for design in design_msgs], None
 
     @staticmethod
     def _failed_outcome(error, design_msg, duration_s, steady_start_s) -> EpisodeOutcome:
@@ -856,69 +861,42 @@ class SimulatorNode(StrictParameters, Node):
             status=EpisodeOutcome.STATUS_WORKER_FAILED,
         )
 
-    async def _run_episode(self, request, response):
+    async def _run_episodes(self, service: str, request, design_msgs, want_trajectory: bool):
         """Checked and snapshotted here, in the executor's thread; integrated on a worker."""
-        design_msg = conv.design_to_msg(self.design) if request.use_current_parameters else request.design
         try:
             settings, options, motor = self._episode_request(request)
-            self._check_work(1, settings)
-            if request.return_trajectory:
+            self._check_work(len(design_msgs), settings)
+            if want_trajectory:
                 self._check_trajectory(request, settings)
         except ValueError as error:
-            response.outcome = conv.invalid_request_outcome(str(error), design_msg, request.duration_s, request.steady_start_s)
-            self.get_logger().warn(f"run_episode refused: {error}")
-            return response
+            self.get_logger().warn(f"{service} refused: {error}")
+            return [conv.invalid_request_outcome(str(error), design, request.duration_s, request.steady_start_s) for design in design_msgs], None
+        if not design_msgs:
+            return [], None
         # The worker sees only these values, taken now: a parameter change
         # meanwhile replaces self.constants and friends, never mutates them.
         steps = self.get_parameter("episode_steps_per_cycle").value
         constants = self.constants
-        row = conv.design_row(design_msg)
+        rows = [conv.design_row(design) for design in design_msgs]
         objective = request.objective
-        want_trajectory = request.return_trajectory
-        period = request.trajectory_sample_period_s
+        period = request.trajectory_sample_period_s if want_trajectory else None
 
         def work():
-            batch = evaluate_batch([row], settings, constants, steps, options=options, motor=motor)
-            outcome = conv.outcome_msg(batch, 0, objective, settings.duration_s, settings.steady_start_s)
+            batch = evaluate_batch(rows, settings, constants, steps, options=options, motor=motor)
+            outcomes = [conv.outcome_msg(batch, index, objective, settings.duration_s, settings.steady_start_s) for index in range(len(rows))]
             trajectory = None
             if want_trajectory and not batch.messages[0]:
                 samples = simulate_trajectory(
                     Design.from_array(batch.designs[0]), settings, period, constants, steps, options=options, motor=motor
                 )
                 trajectory = conv.trajectory_msg(samples, period)
-            return outcome, batch.messages[0], trajectory
+            return outcomes, batch.messages, trajectory
 
-        response.outcome, message, trajectory = await self._in_worker(work)
-        if message:
-            self.get_logger().warn(f"run_episode: {message}")
-        elif trajectory is not None:
-            response.trajectory = trajectory
-        return response
-
-    async def _run_episode_batch(self, request, response):
-        try:
-            settings, options, motor = self._episode_request(request)
-            self._check_work(len(request.designs), settings)
-        except ValueError as error:
-            response.outcomes = [
-                conv.invalid_request_outcome(str(error), design, request.duration_s, request.steady_start_s) for design in request.designs
-            ]
-            self.get_logger().warn(f"run_episode_batch refused: {error}")
-            return response
-        rows = [conv.design_row(design) for design in request.designs]
-        if not rows:
-            response.outcomes = []
-            return response
-        steps = self.get_parameter("episode_steps_per_cycle").value
-        constants = self.constants
-        objective = request.objective
-
-        def work():
-            batch = evaluate_batch(rows, settings, constants, steps, options=options, motor=motor)
-            return [conv.outcome_msg(batch, index, objective, settings.duration_s, settings.steady_start_s) for index in range(len(rows))]
-
-        response.outcomes = await self._in_worker(work)
-        return response
+        outcomes, messages, trajectory = await self._in_worker(work)
+        if len(rows) == 1 and messages[0]:
+            # One episode's failure also goes to the log; a larger batch's would flood it, they stay in the outcomes.
+            self.get_logger().warn(f"{service}: {messages[0]}")
+        return outcomes, trajectory
 
 
 def main(args=None):
