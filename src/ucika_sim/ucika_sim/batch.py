@@ -298,21 +298,10 @@ class Trajectory:
     tail: tuple  # (theta2, dtheta2, ddtheta2), each (m,)
     status: EpisodeStatus
 
-    @property
-    def x_m(self):
-        return self.states[:, ep.X]
-
-    @property
-    def y_m(self):
-        return self.states[:, ep.Y]
-
-    @property
-    def vx_mps(self):
-        return self.states[:, ep.VX]
-
-    @property
-    def vy_mps(self):
-        return self.states[:, ep.VY]
+    x_m = property(lambda self: self.states[:, ep.X], doc="x1 [m], shape (m,)")
+    y_m = property(lambda self: self.states[:, ep.Y], doc="y1 [m], shape (m,)")
+    vx_mps = property(lambda self: self.states[:, ep.VX], doc="dx1 [m/s], shape (m,)")
+    vy_mps = property(lambda self: self.states[:, ep.VY], doc="dy1 [m/s], shape (m,)")
 
 
 def simulate_trajectory(
