@@ -204,6 +204,24 @@ def test_random_messages_of_every_standard_type_are_exact():
     assert checked == 3 * len(classes)
 
 
+def test_the_basic_type_table_agrees_with_struct_array_and_numpy():
+    """Every explicit-width rosidl type has one width in struct, array.array and numpy."""
+    import array
+
+    import numpy as np
+    from rosidl_parser.definition import EXPLICIT_INTEGER_TYPES
+
+    from ucika_sim.bag import cdr
+
+    assert set(cdr._BASIC) == {*EXPLICIT_INTEGER_TYPES, 'boolean', 'octet', 'char', 'float', 'double'}
+    for typename, (code, size, typecode, dtype) in cdr._BASIC.items():
+        assert struct.calcsize('<' + code) == size == np.dtype(dtype).itemsize, typename
+        assert typecode is None or array.array(typecode).itemsize == size, typename
+        kind = 'f' if typename in ('float', 'double') else 'i' if typename.startswith('int') else 'u'
+        assert np.dtype(dtype).kind == kind, typename
+    assert cdr._BASIC['boolean'][2] is None  # booleans take the 0/1 coercion, never the array fast path
+
+
 def test_empty_message_carries_rosidl_placeholder_byte():
     assert bag.serialize_cdr(Empty()) == b'\x00\x01\x00\x00\x00'
     assert deserialize_message(bag.serialize_cdr(Empty()), Empty) == Empty()

@@ -164,6 +164,10 @@ def test_an_unexpected_failure_in_an_episode_service_is_an_outcome(ros_context, 
         record(clear)
         assert clear, (reply.outcome.message, [o.message for o in batch.outcomes])
         assert math.isnan(reply.outcome.objective_value) and reply.outcome.design == good
+        # With use_current_parameters the failed outcome names the design that was tried, the node's own.
+        current = serve(node._on_run_episode, RunEpisode.Request(use_current_parameters=True), RunEpisode.Response())
+        assert current.outcome.status == EpisodeOutcome.STATUS_WORKER_FAILED
+        assert current.outcome.design == design_to_msg(node.design) and current.outcome.design != RunEpisode.Request().design
         monkeypatch.undo()
         served = serve(node._on_run_episode, RunEpisode.Request(design=good), RunEpisode.Response())
         assert served.outcome.status == 0 and served.outcome.mean_speed_mps == pytest.approx(table1_speed(), rel=1e-9)
