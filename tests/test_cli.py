@@ -217,3 +217,26 @@ def test_sigkill_to_the_main_job_takes_its_children_with_it(tmp_path):
     finally:
         proc.kill()
     assert wait_gone(children, 10) == []
+
+
+def test_stopping_several_processes_shares_one_deadline_and_kills_those_that_ignore_sigint():
+    import sys
+    import time
+
+    from ucika_optimiser import processes
+
+    ignoring = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print(flush=True); time.sleep(60)"
+    obeying = "import time; print(flush=True); time.sleep(60)"
+    group = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE) for code in (ignoring, ignoring, ignoring, obeying)]
+    try:
+        for process in group:
+            process.stdout.readline()  # its handler is set
+        start = time.monotonic()
+        codes = processes.stop_all(group, timeout_s=2.0)
+        elapsed = time.monotonic() - start
+    finally:
+        for process in group:
+            process.kill()
+            process.stdout.close()
+    assert codes[:3] == [-9, -9, -9] and codes[3] != -9  # the one that obeys SIGINT was not killed
+    assert elapsed < 3 * 2.0  # one deadline, not one per process

@@ -163,8 +163,7 @@ def _main(argv=None) -> int:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         if replay_processes is not None:
             replay_processes.stop()
-        for worker in workers:
-            processes.stop(worker)
+        processes.stop_all(workers)
     summary = json.loads((run_folder / "summary.json").read_text())
     print(f"ucika-main: run folder {run_folder}")
     if summary.get("kind") == "pareto":

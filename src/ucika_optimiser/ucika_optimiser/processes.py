@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from ament_index_python.packages import get_package_prefix
@@ -56,11 +57,21 @@ def start(package: str, executable: str, *args: str, log_path=None, inherit_outp
 
 def stop(process: subprocess.Popen, timeout_s: float = 10.0) -> int:
     """SIGINT (like Ctrl-C), then SIGKILL after timeout_s; returns the exit code."""
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
+    return stop_all([process], timeout_s)[0]
+
+
+def stop_all(group, timeout_s: float = 10.0) -> list:
+    """:func:`stop` for several processes at once: SIGINT to all, then one shared deadline
+    (so n processes take at most timeout_s, not n times it); returns their exit codes."""
+    group = list(group)
+    for process in group:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout_s
+    for process in group:
         try:
-            process.wait(timeout_s)
+            process.wait(max(deadline - time.monotonic(), 0.0))
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
-    return process.returncode
+    return [process.returncode for process in group]

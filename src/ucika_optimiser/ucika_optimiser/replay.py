@@ -288,8 +288,7 @@ class ReplayProcesses:
 
     def stop(self) -> None:
         """Stop the processes and this side's node; safe to call again."""
-        for process in self.started:
-            processes.stop(process)
+        processes.stop_all(self.started)
         if self.node is not None:
             self.node.destroy_node()
             self.node = None
