@@ -465,7 +465,7 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
 
 @register_jitable(_nrt=False)
 def friction_tanh(x):
-    """tanh(x), within an ulp of libm's.
+    """tanh(x), within two ulps of libm's.
 
     Written out because glibc's tanh goes through expm1 up to |x| = 22 and
     the friction's argument omega_m / omega_f is mostly far past its turn: in
