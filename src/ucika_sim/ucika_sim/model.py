@@ -16,6 +16,7 @@ physical model optionally a state. Equation numbers are the paper's.
 
 from __future__ import annotations
 
+import math
 from collections import namedtuple
 
 import numpy as np
@@ -446,8 +447,9 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
         rhs_tail = tail_drive + arm * n0 + ped_moment
         inertia = c[21] + added * arm * arm
         determinant = (mass + added) * inertia - added * added * arm * arm
-        a_n = (inertia * rhs_body + added * arm * rhs_tail) / determinant
-        ddtheta = (added * arm * rhs_body + (mass + added) * rhs_tail) / determinant
+        inverse = 1.0 / determinant  # one division for both (a division costs several multiplications)
+        a_n = (inertia * rhs_body + added * arm * rhs_tail) * inverse
+        ddtheta = (added * arm * rhs_body + (mass + added) * rhs_tail) * inverse
     else:
         ddtheta = tail_drive
         a_n = (-n0 + other_normal + added * arm * ddtheta) / (mass + added)
@@ -459,6 +461,24 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
     force_x = -tail_normal * sin_t - profile_drag * cos_t
     force_y = tail_normal * cos_t - profile_drag * sin_t
     return ax, ay, ddtheta, normal_force, profile_drag, ped_force, ped_moment, drag_x, drag_y, force_x, force_y
+
+
+@register_jitable(_nrt=False)
+def friction_tanh(x):
+    """tanh(x), within two ulps of libm's.
+
+    Written out because glibc's tanh goes through expm1 up to |x| = 22 and
+    the friction's argument omega_m / omega_f is mostly far past its turn: in
+    double precision tanh is +/-1 beyond |x| = 19.1 (1 - tanh x < 2^-54), and
+    (1 - e^-2|x|) / (1 + e^-2|x|) has no cancellation for |x| >= 0.55.
+    """
+    magnitude = abs(x)
+    if magnitude >= 19.1:
+        return math.copysign(1.0, x)
+    if magnitude >= 0.55:
+        decay = math.exp(-2.0 * magnitude)
+        return math.copysign((1.0 - decay) / (1.0 + decay), x)
+    return math.tanh(x)
 
 
 @register_jitable(_nrt=False)
@@ -511,7 +531,7 @@ def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
         current = -c[23]
     else:
         current = current_raw
-    friction_torque = c[19] * np.tanh(rotor_speed / c[20])
+    friction_torque = c[19] * friction_tanh(rotor_speed / c[20])
     rotor_torque = c[17] * current - friction_torque
     rotor_power = rotor_torque * rotor_speed
     switches[4] = rotor_power
