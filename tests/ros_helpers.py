@@ -84,10 +84,15 @@ def installed_executable(package: str, executable: str) -> Path:
 
 
 def _die_with_parent() -> None:
-    """In the child: SIGTERM when the test process dies, so a killed test run leaves no nodes behind."""
+    """In the child: SIGTERM when the test process dies, so a killed test run leaves no nodes behind.
+
+    SIGINT back to its default too: a shell ignores it for the commands it runs in the background,
+    the ignore is inherited, and the tests' Ctrl-C must reach the child as a terminal's would.
+    """
     import ctypes
     import sys
 
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
     if sys.platform.startswith('linux'):
         ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0)  # 1: PR_SET_PDEATHSIG
 

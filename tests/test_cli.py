@@ -227,7 +227,12 @@ def test_stopping_several_processes_shares_one_deadline_and_kills_those_that_ign
 
     ignoring = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print(flush=True); time.sleep(60)"
     obeying = "import time; print(flush=True); time.sleep(60)"
-    group = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE) for code in (ignoring, ignoring, ignoring, obeying)]
+    from ros_helpers import _die_with_parent
+
+    group = [
+        subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, preexec_fn=_die_with_parent)
+        for code in (ignoring, ignoring, ignoring, obeying)
+    ]
     try:
         for process in group:
             process.stdout.readline()  # its handler is set

@@ -386,7 +386,8 @@ def test_a_long_batch_does_not_stop_live_publishing(probe, ros_processes):
     probe.spin_until(lambda: len(arrivals) >= 50, 30, "/pose at its rate")
     client = probe.node.create_client(RunEpisodeBatch, "/run_episode_batch")
     assert client.wait_for_service(timeout_sec=30)
-    request = RunEpisodeBatch.Request(designs=[conv.design_to_msg(TABLE1)] * 40, duration_s=600.0, steady_start_s=300.0)
+    n_designs = 120  # enough physical episodes of 600 s to keep the batch busy for seconds
+    request = RunEpisodeBatch.Request(designs=[conv.design_to_msg(TABLE1)] * n_designs, duration_s=600.0, steady_start_s=300.0)
     request.model = conv.model_options_msg(PHYSICAL)
     started = time.monotonic()
     future = client.call_async(request)
@@ -408,9 +409,9 @@ def test_a_long_batch_does_not_stop_live_publishing(probe, ros_processes):
 
     outcomes = future.result().outcomes
     expected = evaluate_batch([TABLE1], EpisodeSettings(duration_s=600.0, steady_start_s=300.0), options=PHYSICAL)
-    assert [o.status for o in outcomes] == [0] * 40
+    assert [o.status for o in outcomes] == [0] * n_designs
     speeds = [o.mean_speed_mps for o in outcomes]
-    assert speeds == pytest.approx([float(expected["mean_speed"][0])] * 40, rel=1e-9)
+    assert speeds == pytest.approx([float(expected["mean_speed"][0])] * n_designs, rel=1e-9)
 
 
 #: tf2_msgs/msg/TFMessage's type hash in ROS 2 Jazzy (what robot_state_publisher's /tf carries).
