@@ -51,6 +51,17 @@ def test_samples_sent_ahead_wait_for_their_stamp():
     assert tail.counts["accepted"] == 3
 
 
+def test_a_first_sample_sent_ahead_leaves_the_tail_held_until_its_stamp():
+    """The replay's first commands arrive before their stamps: until one is due there is nothing to follow."""
+    tail = TailInput(limits=TailLimits(max_age_s=0.5))
+    assert tail.offer(1.1, 0.2, 0.0, 0.0, now_s=1.0) is None and tail.sample is None
+    held, event = tail.tail(1.0)
+    assert held.shape == (5,) and held[1] == 0.0 and held[2] == 0.0 and event == "stopped"
+    assert tail.tail(1.05)[1] is None and tail.tail(1.05)[0][1] == 0.0  # still held, no event
+    sample, event = tail.tail(1.1)
+    assert sample[1] == 0.2 and event == "resumed"
+
+
 def test_bad_samples_sent_ahead_are_refused_and_never_buffered():
     tail = TailInput(limits=TailLimits(max_age_s=0.5))
     assert tail.offer(1.02, 0.3, 0.0, 0.0, now_s=1.0) is None

@@ -454,7 +454,8 @@ class TailInput:
         Returns (tail sample (4,), event) where event is None, "stopped" or "resumed".
         """
         self.take_due(now_s)
-        stale = self.last_accepted_at is None or now_s - self.last_accepted_at > self.timeout_s
+        # Samples only waiting for a later stamp give nothing to follow yet: the tail stays held.
+        stale = self.sample is None or self.last_accepted_at is None or now_s - self.last_accepted_at > self.timeout_s
         event = None
         if stale and not self.holding:
             # Hold wherever the tail was when commands stopped, within the limits
