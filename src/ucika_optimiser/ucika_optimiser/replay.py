@@ -55,6 +55,8 @@ LOOKAHEAD_S = 0.1
 SIMULATOR_ENV = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}
 #: Wall time for the replayed nodes' publishers to discover the recording once it has seen them [s].
 DISCOVERY_SETTLE_S = 0.3
+#: Seconds without an answer after which a replayed node's parameters are set again.
+PARAMETER_RETRY_S = 2.0
 #: The replayed nodes' topics in the bag, and their types (beside /clock).
 TOPICS = {
     "pose": "geometry_msgs/msg/PoseStamped",
@@ -186,9 +188,13 @@ class ReplayRecorder(Node):
         client = self.parameter_clients[node]
         while not client.services_are_ready():
             _spin_a_little(executor, self.context, deadline, processes_, f"the parameter services of {self.namespace}/{node}")
-        future = client.set_parameters_atomically(parameters)
+        # A server can be ready before it has discovered our response reader, and then its answer is lost
+        # (ros2/rmw_fastrtps#390): setting the same values again is harmless, so ask again after a while.
+        future, asked_at = client.set_parameters_atomically(parameters), time.monotonic()
         while not future.done():
             _spin_a_little(executor, self.context, deadline, processes_, f"an answer of {self.namespace}/{node}/set_parameters_atomically")
+            if time.monotonic() - asked_at > PARAMETER_RETRY_S and not future.done():
+                future, asked_at = client.set_parameters_atomically(parameters), time.monotonic()
         result = future.result().result
         if not result.successful:
             raise RuntimeError(f"{self.namespace}/{node} refused the design: {result.reason}")
