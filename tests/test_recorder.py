@@ -181,3 +181,29 @@ def test_the_replay_reads_a_poses_x_and_stamp_from_its_bytes_as_rclpy_decodes_th
     raw = serialize_message(pose)
     assert pose_x(raw) == pose.pose.position.x
     assert header_stamp_ns(raw) == 29_995_000_000
+
+
+def test_a_request_to_a_replayed_node_is_sent_again_when_its_answer_is_lost(monkeypatch):
+    """A ready server may answer before it has discovered our response reader: the answer is lost."""
+    from types import SimpleNamespace
+
+    from rclpy.task import Future
+    from ucika_optimiser import replay
+
+    monkeypatch.setattr(replay, "ANSWER_RETRY_S", 0.05)
+    sent = []
+
+    def send():
+        future = Future()
+        sent.append(future)
+        if len(sent) == 3:
+            future.set_result("answer")  # the first two answers never arrive
+        return future
+
+    caller = SimpleNamespace(context=SimpleNamespace(ok=lambda: True))
+    executor = SimpleNamespace(spin_once=lambda timeout_sec: time.sleep(timeout_sec))
+    deadline = time.monotonic() + 10.0
+    assert replay.ReplayRecorder._answer(caller, executor, send, deadline, [], "a test service") == "answer"
+    assert len(sent) == 3
+    with pytest.raises(RuntimeError, match="timed out waiting for an answer of a test service"):
+        replay.ReplayRecorder._answer(caller, executor, Future, time.monotonic() + 0.2, [], "a test service")

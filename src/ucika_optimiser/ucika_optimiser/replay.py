@@ -55,8 +55,8 @@ LOOKAHEAD_S = 0.1
 SIMULATOR_ENV = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}
 #: Wall time for the replayed nodes' publishers to discover the recording once it has seen them [s].
 DISCOVERY_SETTLE_S = 0.3
-#: Seconds without an answer after which a replayed node's parameters are set again.
-PARAMETER_RETRY_S = 2.0
+#: Seconds without an answer after which a request to a replayed node is sent again.
+ANSWER_RETRY_S = 2.0
 #: The replayed nodes' topics in the bag, and their types (beside /clock).
 TOPICS = {
     "pose": "geometry_msgs/msg/PoseStamped",
@@ -178,9 +178,18 @@ class ReplayRecorder(Node):
         """Call a service of a replayed node and wait for its answer."""
         while not client.service_is_ready():
             _spin_a_little(executor, self.context, deadline, processes_, f"the {client.srv_name} service")
-        future = client.call_async(request)
+        return self._answer(executor, lambda: client.call_async(request), deadline, processes_, client.srv_name)
+
+    def _answer(self, executor, send, deadline: float, processes_: list, what: str):
+        """The answer to the request ``send()`` makes, sent again after ANSWER_RETRY_S without one.
+
+        A server can be ready before it has discovered our response reader, and then its answer is
+        lost (ros2/rmw_fastrtps#390); every request the replay makes is harmless to repeat."""
+        future, asked_at = send(), time.monotonic()
         while not future.done():
-            _spin_a_little(executor, self.context, deadline, processes_, f"an answer of {client.srv_name}")
+            _spin_a_little(executor, self.context, deadline, processes_, f"an answer of {what}")
+            if not future.done() and time.monotonic() - asked_at > ANSWER_RETRY_S:
+                future, asked_at = send(), time.monotonic()
         return future.result()
 
     def set_parameters(self, executor, node: str, parameters: list, deadline: float, processes_: list):
@@ -188,14 +197,8 @@ class ReplayRecorder(Node):
         client = self.parameter_clients[node]
         while not client.services_are_ready():
             _spin_a_little(executor, self.context, deadline, processes_, f"the parameter services of {self.namespace}/{node}")
-        # A server can be ready before it has discovered our response reader, and then its answer is lost
-        # (ros2/rmw_fastrtps#390): setting the same values again is harmless, so ask again after a while.
-        future, asked_at = client.set_parameters_atomically(parameters), time.monotonic()
-        while not future.done():
-            _spin_a_little(executor, self.context, deadline, processes_, f"an answer of {self.namespace}/{node}/set_parameters_atomically")
-            if time.monotonic() - asked_at > PARAMETER_RETRY_S and not future.done():
-                future, asked_at = client.set_parameters_atomically(parameters), time.monotonic()
-        result = future.result().result
+        what = f"{self.namespace}/{node}/set_parameters_atomically"
+        result = self._answer(executor, lambda: client.set_parameters_atomically(parameters), deadline, processes_, what).result
         if not result.successful:
             raise RuntimeError(f"{self.namespace}/{node} refused the design: {result.reason}")
 
