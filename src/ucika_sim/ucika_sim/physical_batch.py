@@ -440,6 +440,65 @@ def _emit(ta, tb, sa, da, sb, db, last, window_start, duration, sample_times, sa
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _unlocated_switches(switches_end, modes):
+    """How many switches (the electrical power's aside, integrated within the step) end the step
+    on the other side of their mode."""
+    count = 0
+    for k in range(N_SWITCHES):
+        if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+            count += 1
+    return count
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _crossing_before(x, h, t, phase, s0, k1, s1, k_end, c, modes, k, start_value, stage, scratch, switches):
+    """The fraction where switch k crosses before fraction x of the step, or 2.0 if it is still on
+    its mode's side at x."""
+    value = _switch_at(x, h, t, phase, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
+    if (value >= 0.0) == (modes[k] > 0.0):
+        return 2.0
+    return _crossing(h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, start_value, value, x, stage, scratch, switches)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _first_switch(
+    h, t, phase, s0, k1, s1, k_end, c, modes, switches_start, switches_mid, switches_end, stage_flags, fractions, stage, scratch, switches
+):
+    """(switch, fraction) of the first switch to cross within the step from t of length h, or (-1, 2.0).
+
+    ``fractions`` (N_SWITCHES,) receives each switch's crossing (2.0: none found before the first).
+    """
+    first = -1
+    first_fraction = 2.0
+    for k in range(N_SWITCHES):
+        fractions[k] = 2.0
+        if k == ELECTRICAL:
+            continue
+        if k == JOINT and c[13] > 0.0 and modes[JOINT] == modes[ROTOR]:
+            # tau_j dtheta2 = N_g eta tau_m dtheta2 has the rotor power's sign: the same crossing.
+            fractions[k] = fractions[ROTOR]
+        elif (switches_end[k] >= 0.0) != (modes[k] > 0.0):
+            # Only the first crossing is stepped to: a switch still on its mode's side just past
+            # the first one found crosses after it, and is looked for again in the rest of the step.
+            upper = first_fraction + SIMULTANEOUS
+            if upper >= 1.0:
+                fractions[k] = _crossing(
+                    h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
+                )
+            else:
+                fractions[k] = _crossing_before(upper, h, t, phase, s0, k1, s1, k_end, c, modes, k, switches_start[k], stage, scratch, switches)
+        else:
+            # Out and back within the step (a limit touched briefly): look where the switch
+            # comes nearest, from a parabola through its start, mid-step and end values.
+            nearest = _suspect_extremum(switches_start[k], switches_mid[k], switches_end[k], modes[k], stage_flags[k])
+            if nearest > 0.0:
+                fractions[k] = _crossing_before(nearest, h, t, phase, s0, k1, s1, k_end, c, modes, k, switches_start[k], stage, scratch, switches)
+        if fractions[k] < first_fraction:
+            first, first_fraction = k, fractions[k]
+    return first, first_fraction
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _friction_pieces(rate, acceleration, h, c):
     """Pieces (1, 2, 4 or 8) to cut a step of length h [s] into where the motor friction's tanh turns.
 
@@ -520,7 +579,7 @@ def integrate_physical_one(
         for k in range(N_SWITCHES):
             modes[k] = 1.0
         ep.physical_derivative(0.0, s0, c, modes, k1, switches)
-        modes[6] = 1.0 if switches[6] >= 0.0 else -1.0
+        modes[JOINT] = 1.0 if switches[JOINT] >= 0.0 else -1.0
     current_start = ep.physical_derivative_commanded(command[0], command[1], command[2], s0, c, modes, k1, switches_start)
     peak = abs(current_start)
     cycle_x[0] = s0[ep.P_X]
@@ -553,46 +612,14 @@ def integrate_physical_one(
                         return _NON_FINITE
                 command_end = _command(phase_end, c)
                 current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
-                first = -1
-                first_fraction = 2.0
                 if events < MAX_EVENTS_PER_STEP:
-                    for k in range(N_SWITCHES):
-                        fractions[k] = 2.0
-                        if k == ELECTRICAL:
-                            continue
-                        if k == JOINT and c[13] > 0.0 and modes[JOINT] == modes[ROTOR]:
-                            # tau_j dtheta2 = N_g eta tau_m dtheta2 has the rotor power's sign: the same crossing.
-                            fractions[k] = fractions[ROTOR]
-                        elif (switches_end[k] >= 0.0) != (modes[k] > 0.0):
-                            # Only the first crossing is stepped to: a switch still on its mode's side just past
-                            # the first one found crosses after it, and is looked for again in the rest of the step.
-                            upper = first_fraction + SIMULTANEOUS
-                            if upper >= 1.0:
-                                fractions[k] = _crossing(
-                                    h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
-                                )
-                            else:
-                                value = _switch_at(upper, h, t, phase, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
-                                if (value >= 0.0) != (modes[k] > 0.0):
-                                    fractions[k] = _crossing(
-                                        h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], value, upper, stage, scratch, switches
-                                    )
-                        else:
-                            # Out and back within the step (a limit touched briefly): look where the switch
-                            # comes nearest, from a parabola through its start, mid-step and end values.
-                            nearest = _suspect_extremum(switches_start[k], switches_mid[k], switches_end[k], modes[k], stage_flags[k])
-                            if nearest > 0.0:
-                                value = _switch_at(nearest, h, t, phase, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
-                                if (value >= 0.0) != (modes[k] > 0.0):
-                                    fractions[k] = _crossing(
-                                        h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], value, nearest, stage, scratch, switches
-                                    )
-                        if fractions[k] < first_fraction:
-                            first, first_fraction = k, fractions[k]
+                    first, first_fraction = _first_switch(
+                        h, t, phase, s0, k1, s1, k_end, c, modes, switches_start, switches_mid, switches_end, stage_flags,
+                        fractions, stage, scratch, switches,
+                    )
                 else:
-                    for k in range(N_SWITCHES):
-                        if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
-                            unlocated += 1
+                    first, first_fraction = -1, 2.0
+                    unlocated += _unlocated_switches(switches_end, modes)
                 if first < 0 or first_fraction >= 1.0:
                     break
                 # Redo the step up to the switch, flip that mode, go on from there.
@@ -635,16 +662,12 @@ def integrate_physical_one(
                 if cycle < cycle_x.shape[0]:
                     cycle_x[cycle] = s1[ep.P_X]
             # Modes that flipped exactly at the step's end (or unlocated ones) take effect now.
-            mismatch = False
-            for k in range(N_SWITCHES):
-                if k != ELECTRICAL and (switches_end[k] >= 0.0) != (modes[k] > 0.0):
-                    mismatch = True
-            if mismatch:
+            if _unlocated_switches(switches_end, modes):
                 if c[13] > 0.0:
                     consistent_modes(s1[ep.P_THETA], s1[ep.P_DTHETA], command_end[0], command_end[1], c, modes)
                     modes[ELECTRICAL] = 1.0
                 else:
-                    modes[6] = 1.0 if switches_end[6] >= 0.0 else -1.0
+                    modes[JOINT] = 1.0 if switches_end[JOINT] >= 0.0 else -1.0
                 current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
             current_start = current_end
             for k in range(N_SWITCHES):
