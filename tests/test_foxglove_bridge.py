@@ -180,8 +180,22 @@ def test_a_client_sees_the_simulator_topics_and_decodes_them(ros_processes, spin
         assert poses[-1].pose.position.x > poses[0].pose.position.x, "the fish swims forward (+x)"
         twist = deserialize_message(client.payloads(twist_sub)[-1], TwistStamped)
         assert twist.header.frame_id == "base_link" and math.isfinite(twist.twist.linear.x)
-        # Forwarded unchanged: every payload is, byte for byte, a message the simulator published.
-        assert wait_until(lambda: set(client.payloads(pose_sub)) <= set(published_pose), 5)
+        # Forwarded unchanged: every payload is, byte for byte, a message the simulator published. Only
+        # from the first message our own reader got: it may match the simulator later than the bridge did.
+        def stamp_of(payload):
+            stamp = deserialize_message(payload, PoseStamped).header.stamp
+            return (stamp.sec, stamp.nanosec)
+
+        def unmatched():
+            ours = set(published_pose)
+            first = min((stamp_of(p) for p in ours), default=None)
+            both = [p for p in client.payloads(pose_sub) if first is not None and stamp_of(p) >= first]
+            return both, [p for p in both if p not in ours]
+
+        client.pump_until(lambda: len(unmatched()[0]) >= 10, 20, "10 pose messages our reader got too", bridge)
+        assert wait_until(lambda: not unmatched()[1], 5), (
+            f"{len(unmatched()[1])} of {len(unmatched()[0])} forwarded pose messages (of "
+            f"{len(client.payloads(pose_sub))}) are not among the {len(published_pose)} the simulator published")
         frame_stamps = [stamp for sid, stamp, _ in client.frames if sid == pose_sub]
         assert abs(frame_stamps[-1] * 1e-9 - time.time()) < 5, "frames carry the bridge's receive time"
 
