@@ -178,9 +178,13 @@ def test_the_exponential_steps_matrices_are_the_phi_functions(stiffness, damping
         h * (p1 - 3 * p2 + 4 * p3), h * (2 * p2 - 4 * p3), h * (4 * p3 - p2),
     ]
     out = np.empty(pb.N_PACK)
-    pb.exponential_coefficients(stiffness, damping, h, out)
-    for got, want in zip(out.reshape(9, 2, 2), expected):
+    angular_frequency = 2.0 * np.pi * 2.5
+    pb.exponential_coefficients(stiffness, damping, h, angular_frequency, out)
+    for got, want in zip(out[:36].reshape(9, 2, 2), expected):
         assert got == pytest.approx(want, rel=1e-12, abs=1e-14 * np.abs(want).max())
+    # eq. 1's phase advance over h / 2 and h, as (cos, sin)
+    for got, advance in ((out[36:38], 0.5 * angular_frequency * h), (out[38:40], angular_frequency * h)):
+        assert got == pytest.approx([math.cos(advance), math.sin(advance)], rel=0.0, abs=2e-16)
 
 
 def test_the_friction_turn_is_cut_finer_only_where_the_rotor_reverses_fast():

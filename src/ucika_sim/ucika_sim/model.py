@@ -373,7 +373,7 @@ def tail_loads(vx, vy, theta, dtheta, c):
     return tail_loads_at(vx, vy, np.cos(theta), np.sin(theta), dtheta, c)
 
 
-@register_jitable(_nrt=False)
+@register_jitable(_nrt=False, inline="always")
 def tail_loads_at(vx, vy, cos_t, sin_t, dtheta, c):
     """Fluid loads on the tail of the physical model, apart from the fin's added-mass acceleration term.
 
@@ -409,7 +409,7 @@ def tail_loads_at(vx, vy, cos_t, sin_t, dtheta, c):
     return v_t, v_n, normal_known, profile_drag, peduncle_force, peduncle_moment
 
 
-@register_jitable(_nrt=False)
+@register_jitable(_nrt=False, inline="always")
 def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
     """Body (and, motor-driven, tail) accelerations of the physical model.
 
@@ -463,7 +463,7 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
     return ax, ay, ddtheta, normal_force, profile_drag, ped_force, ped_moment, drag_x, drag_y, force_x, force_y
 
 
-@register_jitable(_nrt=False)
+@register_jitable(_nrt=False, inline="always")
 def friction_tanh(x):
     """tanh(x), within two ulps of libm's.
 
@@ -481,7 +481,7 @@ def friction_tanh(x):
     return math.tanh(x)
 
 
-@register_jitable(_nrt=False)
+@register_jitable(_nrt=False, inline="always")
 def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
     """The servo, driver, motor and gearbox at one instant.
 
@@ -546,7 +546,7 @@ def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
     return voltage, current, joint_torque, electrical_power, rotor_power, friction_torque * rotor_speed
 
 
-@register_jitable(_nrt=False)
+@register_jitable(_nrt=False, inline="always")
 def servo_linear_part(c, modes):
     """The part of the motor-driven tail's ddtheta2 that is linear in (theta2, dtheta2) under ``modes``.
 

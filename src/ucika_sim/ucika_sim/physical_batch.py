@@ -61,10 +61,11 @@ JOINT = SWITCH_NAMES.index("joint_power")
 CURRENT = N_SWITCHES
 TERMINAL_VOLTAGE = N_SWITCHES + 1
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(4)
-#: Entries of one step's matrices (:func:`exponential_coefficients`): nine 2x2.
-N_PACK = 36
+#: Entries of one step's coefficients (:func:`exponential_coefficients`): nine 2x2 matrices and
+#: eq. 1's phase advance over half and the whole step as (cos, sin).
+N_PACK = 40
 #: Linear parts whose nominal-step matrices are kept (5 occur: unsaturated, voltage-limited,
-#: each driving or back-driven, and current-limited).
+#: each driving or back-driven, and current-limited); one row more holds a step's up to a switch.
 CACHE_ROWS = 24
 #: The friction's turn at a rotor reversal (:func:`_friction_pieces`): steps whose rotor speed comes
 #: within FRICTION_BAND omega_f of 0 are cut into up to MAX_FRICTION_PIECES pieces, each with a
@@ -99,6 +100,8 @@ def _lin(p, a, q, b, r, c):
 
 #: Largest phase advance [rad] whose cosine and sine :func:`_turn` sums as series (truncation below 1e-22).
 SERIES_ANGLE = 0.1
+_SIN = tuple(1.0 / math.factorial(2 * k + 3) for k in range(5))  # 1/3!, 1/5!, ..., 1/11!
+_COS = tuple(1.0 / math.factorial(2 * k + 2) for k in range(5))  # 1/2!, 1/4!, ..., 1/10!
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -111,8 +114,10 @@ def _turn(x):
     if abs(x) > SERIES_ANGLE:
         return math.cos(x), math.sin(x)
     x2 = x * x
-    sine = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0)))))
-    cosine = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0))))
+    # Horner in x^2 with the inverse factorials as constants: a division by a constant is not
+    # turned into a multiplication without fast-math, and ten of them made this the step's costliest part.
+    sine = x * (1.0 - x2 * (_SIN[0] - x2 * (_SIN[1] - x2 * (_SIN[2] - x2 * (_SIN[3] - x2 * _SIN[4])))))
+    cosine = 1.0 - x2 * (_COS[0] - x2 * (_COS[1] - x2 * (_COS[2] - x2 * (_COS[3] - x2 * _COS[4]))))
     return cosine, sine
 
 
@@ -120,6 +125,12 @@ def _turn(x):
 def _advance(phase, x):
     """(sin, cos) of eq. 1's phase omega t advanced by x [rad] from ``phase`` = (sin, cos)."""
     cosine, sine = _turn(x)
+    return _rotate(phase, cosine, sine)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _rotate(phase, cosine, sine):
+    """(sin, cos) of eq. 1's phase advanced by the angle whose (cos, sin) are given."""
     return (phase[0] * cosine + phase[1] * sine, phase[1] * cosine - phase[0] * sine)
 
 
@@ -166,11 +177,27 @@ def _phi_functions(z):
     return p0, p1, p2, p3, h0, h1, h2
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _unbalance(m, scale):
+    """D m D^-1 for D = diag(1, scale), m a 2x2 matrix (4-tuple)."""
+    return (m[0], m[1] / scale, m[2] * scale, m[3])
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def exponential_coefficients(stiffness, damping, h, out):
+def exponential_coefficients(stiffness, damping, h, angular_frequency, out):
     """The 2x2 matrices of one exponential step of length h [s] for the tail's linear part
-    L = [[0, 1], [-stiffness, -damping]], row by row into ``out`` (N_PACK,)."""
-    p0, p1, p2, p3, half0, half1, half2 = _phi_functions((0.0, h, -h * stiffness, -h * damping))
+    L = [[0, 1], [-stiffness, -damping]], row by row into ``out`` (N_PACK,), then (cos, sin)
+    of eq. 1's phase advance over h / 2 and h (``angular_frequency`` [rad/s]; :func:`_turn`).
+
+    The phi-functions are taken of the balanced D^-1 hL D, D = diag(1, sqrt(stiffness)),
+    and scaled back (f(D z D^-1) = D f(z) D^-1): hL's norm is h stiffness (10 to 40
+    at a nominal step), the balanced one's h (omega + damping) (below 1), so the
+    series needs 1 or 2 doublings instead of 5 to 7.
+    """
+    scale = math.sqrt(stiffness) if stiffness > 0.0 else 1.0
+    p0, p1, p2, p3, half0, half1, half2 = _phi_functions((0.0, h * scale, -h * stiffness / scale, -h * damping))
+    p0, p1, p2, p3 = _unbalance(p0, scale), _unbalance(p1, scale), _unbalance(p2, scale), _unbalance(p3, scale)
+    half0, half1, half2 = _unbalance(half0, scale), _unbalance(half1, scale), _unbalance(half2, scale)
     matrices = (
         half0,  # e^(hL/2)
         _lin(0.5 * h, half1, 0.0, half1, 0.0, half1),  # h/2 phi1(hL/2)
@@ -185,6 +212,8 @@ def exponential_coefficients(stiffness, damping, h, out):
     for m in range(9):
         for e in range(4):
             out[4 * m + e] = matrices[m][e]
+    out[36], out[37] = _turn(angular_frequency * 0.5 * h)
+    out[38], out[39] = _turn(angular_frequency * h)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -203,58 +232,60 @@ def _linear_part(c, modes):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _step_coefficients(c, modes, h, cache, pack, keep):
-    """The linear part and the matrices of :func:`exponential_coefficients` for these modes and step.
+def _step_coefficients(c, modes, h, cache, keep):
+    """The linear part and the row of ``cache`` that holds :func:`exponential_coefficients` for these modes and step.
 
-    ``cache`` (CACHE_ROWS, 3 + N_PACK) holds the matrices per linear part
-    (stiffness, damping, h in its first columns; NaN rows free) for the
-    nominal step (``keep``); they are copied into ``pack`` (N_PACK,), others
-    (up to a switch) computed into it. Returns (stiffness, damping). (No
-    array is returned: these kernels run without reference counting.)
+    ``cache`` (CACHE_ROWS + 1, 3 + N_PACK) holds the coefficients per linear
+    part (stiffness, damping, h in its first columns; NaN rows free) for the
+    nominal step (``keep``); others (up to a switch) are computed into its
+    last row. Returns (stiffness, damping, row). (No array is returned: these
+    kernels run without reference counting.)
     The nominal steps t_(i+1) - t_i differ from each other by rounding
     (1e-12 relative at 30 s); within 1e-9 they share the cached matrices, an
     error of that order in the step's propagator, far below the method's.
     """
     stiffness, damping = _linear_part(c, modes)
-    for row in range(cache.shape[0]):
+    spare = cache.shape[0] - 1
+    for row in range(spare):
         if cache[row, 0] == stiffness and cache[row, 1] == damping and abs(cache[row, 2] - h) <= 1e-9 * h:
-            for e in range(N_PACK):
-                pack[e] = cache[row, 3 + e]
-            return stiffness, damping
+            return stiffness, damping, row
         if keep and math.isnan(cache[row, 0]):
-            exponential_coefficients(stiffness, damping, h, pack)
-            cache[row, 0] = stiffness
-            cache[row, 1] = damping
-            cache[row, 2] = h
-            for e in range(N_PACK):
-                cache[row, 3 + e] = pack[e]
-            return stiffness, damping
-    exponential_coefficients(stiffness, damping, h, pack)
-    return stiffness, damping
+            _fill_row(cache, row, stiffness, damping, h, c[1])
+            return stiffness, damping, row
+    _fill_row(cache, spare, stiffness, damping, h, c[1])
+    return stiffness, damping, spare
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _exponential_step(t0, h, phase0, s0, k1, c, modes, stiffness, damping, w, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
+def _fill_row(cache, row, stiffness, damping, h, angular_frequency):
+    cache[row, 0] = stiffness
+    cache[row, 1] = damping
+    cache[row, 2] = h
+    exponential_coefficients(stiffness, damping, h, angular_frequency, cache[row, 3:])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _exponential_step(t0, h, phase0, s0, k1, c, modes, stiffness, damping, w, row, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
     """One step of Krogstad's exponential Runge-Kutta method (ETDRK4-B, J. Comput. Phys. 203, 2005) with frozen modes.
 
     The linear part L (:func:`_linear_part`, the servo's) acts on the tracking
     error, so the method is applied to v = (theta2, dtheta2) - (theta_cmd, dtheta_cmd):
     v' = L v + N, L = [[0, 1], [-stiffness, -damping]] integrated exactly
-    through the matrices ``w`` of :func:`exponential_coefficients`, N = f - L v - (dtheta_cmd, ddtheta_cmd)
+    through the matrices in row ``row`` of ``w`` (:func:`_step_coefficients`), N = f - L v - (dtheta_cmd, ddtheta_cmd)
     what drives the error (the fluid loads, the command's acceleration, the
     friction), smooth on the tail's time scale. N's first entry is 0 (the
     angle's rate is a state), so only its second, n, is formed. Every other
     component (L = 0) takes the classical RK4 step the method reduces to.
 
     ``phase0`` is (sin, cos) of eq. 1's phase at t0, k1 the derivative there;
-    returns the phase at t0 + h (:func:`_advance`: no libm call). stage_flags[k] is set where a
+    returns the phase at t0 + h (rotated by the row's phase advance: no libm call). stage_flags[k] is set where a
     stage saw switch k flipped, switches_mid gets the switches at the third
     (mid-step) stage.
     """
     half = 0.5 * h
     command0 = _command(phase0, c)
-    phase_half = _advance(phase0, c[1] * half)
-    phase1 = _advance(phase0, c[1] * h)
+    phase_half = _rotate(phase0, w[row, 39], w[row, 40])
+    phase1 = _rotate(phase0, w[row, 41], w[row, 42])
     command_half = _command(phase_half, c)
     command1 = _command(phase1, c)
     # The kinematic tail's states stay 0: it follows eq. 1 through the derivative.
@@ -262,16 +293,16 @@ def _exponential_step(t0, h, phase0, s0, k1, c, modes, stiffness, damping, w, s1
     angle = s0[ep.P_THETA] - shift * command0[0]
     rate = s0[ep.P_DTHETA] - shift * command0[1]
     # e^(hL/2) v0 and e^(hL) v0
-    half_angle = w[0] * angle + w[1] * rate
-    half_rate = w[2] * angle + w[3] * rate
-    full_angle = w[12] * angle + w[13] * rate
-    full_rate = w[14] * angle + w[15] * rate
+    half_angle = w[row, 3] * angle + w[row, 4] * rate
+    half_rate = w[row, 5] * angle + w[row, 6] * rate
+    full_angle = w[row, 15] * angle + w[row, 16] * rate
+    full_rate = w[row, 17] * angle + w[row, 18] * rate
     n1 = k1[ep.P_DTHETA] - shift * command0[2] + stiffness * angle + damping * rate
     stage_flags[:] = False
     for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + half * k1[q]
-    angle = half_angle + w[5] * n1
-    rate = half_rate + w[7] * n1
+    angle = half_angle + w[row, 8] * n1
+    rate = half_rate + w[row, 10] * n1
     stage[ep.P_THETA] = angle + shift * command_half[0]
     stage[ep.P_DTHETA] = rate + shift * command_half[1]
     ep.physical_derivative_commanded(command_half[0], command_half[1], command_half[2], stage, c, modes, k2, switches)
@@ -279,8 +310,8 @@ def _exponential_step(t0, h, phase0, s0, k1, c, modes, stiffness, damping, w, s1
     n2 = k2[ep.P_DTHETA] - shift * command_half[2] + stiffness * angle + damping * rate
     for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + half * k2[q]
-    angle = half_angle + w[5] * n1 + w[9] * (n2 - n1)
-    rate = half_rate + w[7] * n1 + w[11] * (n2 - n1)
+    angle = half_angle + w[row, 8] * n1 + w[row, 12] * (n2 - n1)
+    rate = half_rate + w[row, 10] * n1 + w[row, 14] * (n2 - n1)
     stage[ep.P_THETA] = angle + shift * command_half[0]
     stage[ep.P_DTHETA] = rate + shift * command_half[1]
     ep.physical_derivative_commanded(command_half[0], command_half[1], command_half[2], stage, c, modes, k3, switches)
@@ -290,16 +321,16 @@ def _exponential_step(t0, h, phase0, s0, k1, c, modes, stiffness, damping, w, s1
     n3 = k3[ep.P_DTHETA] - shift * command_half[2] + stiffness * angle + damping * rate
     for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + h * k3[q]
-    angle = full_angle + w[17] * n1 + w[21] * (n3 - n1)
-    rate = full_rate + w[19] * n1 + w[23] * (n3 - n1)
+    angle = full_angle + w[row, 20] * n1 + w[row, 24] * (n3 - n1)
+    rate = full_rate + w[row, 22] * n1 + w[row, 26] * (n3 - n1)
     stage[ep.P_THETA] = angle + shift * command1[0]
     stage[ep.P_DTHETA] = rate + shift * command1[1]
     ep.physical_derivative_commanded(command1[0], command1[1], command1[2], stage, c, modes, k4, switches)
     n4 = k4[ep.P_DTHETA] - shift * command1[2] + stiffness * angle + damping * rate
     for q in range(s0.shape[0]):
         s1[q] = s0[q] + h / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q])
-    s1[ep.P_THETA] = full_angle + w[25] * n1 + w[29] * (n2 + n3) + w[33] * n4 + shift * command1[0]
-    s1[ep.P_DTHETA] = full_rate + w[27] * n1 + w[31] * (n2 + n3) + w[35] * n4 + shift * command1[1]
+    s1[ep.P_THETA] = full_angle + w[row, 28] * n1 + w[row, 32] * (n2 + n3) + w[row, 36] * n4 + shift * command1[0]
+    s1[ep.P_DTHETA] = full_rate + w[row, 30] * n1 + w[row, 34] * (n2 + n3) + w[row, 38] * n4 + shift * command1[1]
     return phase1
 
 
@@ -567,8 +598,7 @@ def integrate_physical_one(
     stage_flags = np.zeros(N_SWITCHES, dtype=np.bool_)
     switches_mid = np.empty(N_SWITCHES)
     fractions = np.empty(N_SWITCHES)
-    cache = np.full((CACHE_ROWS, 3 + N_PACK), np.nan)
-    pack = np.empty(N_PACK)
+    cache = np.full((CACHE_ROWS + 1, 3 + N_PACK), np.nan)
     phase = (0.0, 1.0)  # (sin, cos) of eq. 1's phase omega t
     command = _command(phase, c)
     regeneration_loss = 1.0 - c[28]
@@ -605,8 +635,8 @@ def integrate_physical_one(
             events = 0
             while True:
                 h = t_end - t
-                stiffness, damping = _step_coefficients(c, modes, h, cache, pack, events == 0)
-                phase_end = _exponential_step(t, h, phase, s0, k1, c, modes, stiffness, damping, pack, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                stiffness, damping, row = _step_coefficients(c, modes, h, cache, events == 0)
+                phase_end = _exponential_step(t, h, phase, s0, k1, c, modes, stiffness, damping, cache, row, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
                 for q in range(n_state):
                     if not math.isfinite(s1[q]):
                         return _NON_FINITE
@@ -624,8 +654,8 @@ def integrate_physical_one(
                     break
                 # Redo the step up to the switch, flip that mode, go on from there.
                 t_event = t + first_fraction * h
-                stiffness, damping = _step_coefficients(c, modes, t_event - t, cache, pack, False)
-                phase_event = _exponential_step(t, t_event - t, phase, s0, k1, c, modes, stiffness, damping, pack, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                stiffness, damping, row = _step_coefficients(c, modes, t_event - t, cache, False)
+                phase_event = _exponential_step(t, t_event - t, phase, s0, k1, c, modes, stiffness, damping, cache, row, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
                 command = _command(phase_event, c)
                 current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
                 s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
