@@ -465,20 +465,19 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
 
 @register_jitable(_nrt=False, inline="always")
 def friction_tanh(x):
-    """tanh(x), within two ulps of libm's.
+    """tanh(x) within 4e-16 absolute of libm's (two ulps of 1).
 
-    Written out because glibc's tanh goes through expm1 up to |x| = 22 and
-    the friction's argument omega_m / omega_f is mostly far past its turn: in
-    double precision tanh is +/-1 beyond |x| = 19.1 (1 - tanh x < 2^-54), and
-    (1 - e^-2|x|) / (1 + e^-2|x|) has no cancellation for |x| >= 0.55.
+    Written out because glibc's tanh goes through expm1 up to |x| = 22, twice
+    the cost of one exp: in double precision tanh is +/-1 beyond |x| = 19.1
+    (1 - tanh x < 2^-54), and below it (1 - e^-2|x|) / (1 + e^-2|x|) is exact
+    to e^-2|x|'s rounding, an absolute error of an ulp of 1 near 0 (relative
+    to tanh x it grows as |x| falls, but the friction torque needs it absolute).
     """
     magnitude = abs(x)
     if magnitude >= 19.1:
         return math.copysign(1.0, x)
-    if magnitude >= 0.55:
-        decay = math.exp(-2.0 * magnitude)
-        return math.copysign((1.0 - decay) / (1.0 + decay), x)
-    return math.tanh(x)
+    decay = math.exp(-2.0 * magnitude)
+    return math.copysign((1.0 - decay) / (1.0 + decay), x)
 
 
 @register_jitable(_nrt=False, inline="always")

@@ -54,6 +54,9 @@ MAX_EVENTS_PER_STEP = 8
 ELECTRICAL = SWITCH_NAMES.index("electrical_power")
 #: Switches located within this fraction of a step of the first flip with it.
 SIMULTANEOUS = 1e-9
+#: A switch's crossing is bracketed to this fraction of its step (2e-12 s at 128 steps per cycle
+#: of 4 Hz: the state's error from it is below the method's by orders of magnitude).
+CROSSING_TOLERANCE = 1e-9
 #: The rotor power's and the joint power's switches: of one sign for the motor-driven tail.
 ROTOR = SWITCH_NAMES.index("rotor_power")
 JOINT = SWITCH_NAMES.index("joint_power")
@@ -404,7 +407,7 @@ def _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, k, start_positive, low_va
             if side == 1:
                 fa *= 0.5
             side = 1
-        if (b - a) * h <= 1e-13 * (1.0 + abs(t0)):
+        if b - a <= CROSSING_TOLERANCE:
             break
     return b  # the first point known to be past the switch
 
@@ -530,6 +533,15 @@ def _first_switch(
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _all_finite(state):
+    """Whether every entry is finite (x - x is NaN for inf and NaN): a loop without a branch per entry."""
+    finite = True
+    for q in range(state.shape[0]):
+        finite &= state[q] - state[q] == 0.0
+    return finite
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _friction_pieces(rate, acceleration, h, c):
     """Pieces (1, 2, 4 or 8) to cut a step of length h [s] into where the motor friction's tanh turns.
 
@@ -623,7 +635,12 @@ def integrate_physical_one(
         next_sample += 1
     changes = 0
     unlocated = 0
+    step_in_cycle = 0  # counted: an integer division per step cost more than the step's bookkeeping
     for i in range(n_steps):
+        step_in_cycle += 1
+        cycle_end = step_in_cycle == steps_per_cycle
+        if cycle_end:
+            step_in_cycle = 0
         # A rotor reversal within the step: the friction's tanh turns within a few omega_f of rotor
         # speed, in a millisecond or two; the step is cut into pieces short against that turn. The
         # last step, which may end past the episode, stays whole (its end state is interpolated in it).
@@ -637,9 +654,8 @@ def integrate_physical_one(
                 h = t_end - t
                 stiffness, damping, row = _step_coefficients(c, modes, h, cache, events == 0)
                 phase_end = _exponential_step(t, h, phase, s0, k1, c, modes, stiffness, damping, cache, row, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
-                for q in range(n_state):
-                    if not math.isfinite(s1[q]):
-                        return _NON_FINITE
+                if not _all_finite(s1):
+                    return _NON_FINITE
                 command_end = _command(phase_end, c)
                 current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
                 if events < MAX_EVENTS_PER_STEP:
@@ -687,7 +703,7 @@ def integrate_physical_one(
                 t, t_end, s0, k1, s1, k_end, last, window_start, duration,
                 sample_times, samples, next_sample, window_state, window_done, end_state, stage,
             )
-            if piece == pieces - 1 and (i + 1) % steps_per_cycle == 0 and not (last and t_end > duration * (1.0 + 1e-12)):
+            if piece == pieces - 1 and cycle_end and not (last and t_end > duration * (1.0 + 1e-12)):
                 cycle = (i + 1) // steps_per_cycle
                 if cycle < cycle_x.shape[0]:
                     cycle_x[cycle] = s1[ep.P_X]
@@ -706,7 +722,7 @@ def integrate_physical_one(
                 s0[q] = s1[q]
                 k1[q] = k_end[q]
             phase = phase_end
-            if piece == pieces - 1 and (i + 1) % steps_per_cycle == 0:
+            if piece == pieces - 1 and cycle_end:
                 # The phase is carried by rotations (:func:`_advance`); libm resets their rounding once a cycle.
                 phase = (math.sin(c[1] * t_end), math.cos(c[1] * t_end))
             command = _command(phase, c)
