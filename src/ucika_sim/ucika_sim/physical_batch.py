@@ -412,6 +412,19 @@ def _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, k, start_positive, low_va
     return b  # the first point known to be past the switch
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
+def _power_may_dip(s0, s1, c, current0, current1):
+    """Whether P_el may dip below 0 within a piece: it starts negative or one of its factors
+    (current, terminal voltage) changes sign (tested before the call, which most pieces skip)."""
+    if c[13] <= 0.0:
+        return False
+    voltage0 = _terminal_voltage(current0, s0[ep.P_DTHETA], c)
+    voltage1 = _terminal_voltage(current1, s1[ep.P_DTHETA], c)
+    current_flips = (current0 >= 0.0) != (current1 >= 0.0)
+    voltage_flips = (voltage0 >= 0.0) != (voltage1 >= 0.0)
+    return current_flips or voltage_flips or current0 * voltage0 < 0.0
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _negative_electrical_energy(h, t0, phase0, s0, d0, s1, d1, c, modes, current0, current1, stage, scratch, switches):
     """int min(P_el, 0) dt [J] over a piece of a step, on its Hermite interpolant.
@@ -423,14 +436,12 @@ def _negative_electrical_energy(h, t0, phase0, s0, d0, s1, d1, c, modes, current
     dips lie between the factors' sign changes, located here; P_el is smooth
     between them and integrates with Gauss-Legendre.
     """
-    if c[13] <= 0.0:
+    if not _power_may_dip(s0, s1, c, current0, current1):
         return 0.0
     voltage0 = _terminal_voltage(current0, s0[ep.P_DTHETA], c)
     voltage1 = _terminal_voltage(current1, s1[ep.P_DTHETA], c)
     current_flips = (current0 >= 0.0) != (current1 >= 0.0)
     voltage_flips = (voltage0 >= 0.0) != (voltage1 >= 0.0)
-    if not current_flips and not voltage_flips and current0 * voltage0 >= 0.0:
-        return 0.0
     first = _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, CURRENT, current0 >= 0.0, current0, current1, 1.0, stage, scratch, switches) if current_flips else 1.0
     second = _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, TERMINAL_VOLTAGE, voltage0 >= 0.0, voltage0, voltage1, 1.0, stage, scratch, switches) if voltage_flips else 1.0
     if second < first:
@@ -674,13 +685,15 @@ def integrate_physical_one(
                 phase_event = _exponential_step(t, t_event - t, phase, s0, k1, c, modes, stiffness, damping, cache, row, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
                 command = _command(phase_event, c)
                 current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
-                s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-                    t_event - t, t, phase, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
-                )
-                next_sample, window_done = _emit(
-                    t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
-                    sample_times, samples, next_sample, window_state, window_done, end_state, stage,
-                )
+                if _power_may_dip(s0, s_event, c, current_start, current_event):
+                    s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
+                        t_event - t, t, phase, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
+                    )
+                if not window_done or next_sample < n_samples:
+                    next_sample, window_done = _emit(
+                        t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
+                        sample_times, samples, next_sample, window_state, window_done, end_state, stage,
+                    )
                 # Switches that cross together (the rotor power and the joint power at a tail reversal) flip together.
                 for k in range(N_SWITCHES):
                     if fractions[k] <= first_fraction + SIMULTANEOUS:
@@ -696,13 +709,15 @@ def integrate_physical_one(
             if abs(s1[ep.P_VX]) > speed_limit or abs(s1[ep.P_VY]) > speed_limit:
                 return _DIVERGED
             peak = max(peak, abs(current_end))
-            s1[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-                t_end - t, t, phase, s0, k1, s1, k_end, c, modes, current_start, current_end, stage, scratch, switches
-            )
-            next_sample, window_done = _emit(
-                t, t_end, s0, k1, s1, k_end, last, window_start, duration,
-                sample_times, samples, next_sample, window_state, window_done, end_state, stage,
-            )
+            if _power_may_dip(s0, s1, c, current_start, current_end):
+                s1[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
+                    t_end - t, t, phase, s0, k1, s1, k_end, c, modes, current_start, current_end, stage, scratch, switches
+                )
+            if last or not window_done or next_sample < n_samples:
+                next_sample, window_done = _emit(
+                    t, t_end, s0, k1, s1, k_end, last, window_start, duration,
+                    sample_times, samples, next_sample, window_state, window_done, end_state, stage,
+                )
             if piece == pieces - 1 and cycle_end and not (last and t_end > duration * (1.0 + 1e-12)):
                 cycle = (i + 1) // steps_per_cycle
                 if cycle < cycle_x.shape[0]:
