@@ -325,8 +325,8 @@ def test_analyse_of_a_replay_bag_matches_the_episodes_metrics(tmp_path):
     assert bag["tail_frequency_hz"] == pytest.approx(TABLE1.frequency_hz, rel=0.01)
     assert bag["tail_amplitude_rad"] == pytest.approx(metrics.tail_amplitude, rel=0.02)
     assert bag["strouhal"] == pytest.approx(metrics.strouhal, rel=0.02)
-    # the live tail follows the driver's sampled command, the episode's the exact harmonic:
-    # their powers differ by several per cent (7.6% measured), the speeds by far less
+    # the live tail follows the driver's sampled command, the episode's the exact harmonic: their
+    # powers differ by several per cent (7.6% measured; tests/test_live.py), the speeds by far less
     assert bag["mean_tail_power_w"] == pytest.approx(metrics.mean_motor_power, rel=0.15)
     assert bag["mean_fin_force_x_n"] == pytest.approx(model["mean_fin_force_x_n"], rel=0.15)
     for name in ("trajectory", "speed", "tail_angle", "spectra"):

@@ -234,3 +234,32 @@ def test_divergence_keeps_the_old_state():
     assert not np.array_equal(before, start)
     with pytest.raises(ValueError, match="max_body_speed_mps"):
         LiveSimulation(TABLE1, max_body_speed_mps=math.nan)
+
+
+def mean_joint_power_of_a_live_swim(command_rate_hz, duration_s=8.0, steady_start_s=4.0, sample_rate_hz=1000.0):
+    """Mean joint power tau_j dtheta2 [W] of the motor-driven live tail over the episode's whole-cycle
+    window, the command given as the tail driver gives it: a harmonic sample every 1 / command_rate_hz."""
+    sim = LiveSimulation(TABLE1, physics_rate_hz=1000.0, options=PHYSICAL)
+    cycles = math.floor((duration_s - steady_start_s) * TABLE1.frequency_hz)
+    window_start = duration_s - cycles / TABLE1.frequency_hz
+    period = 1.0 / sample_rate_hz
+    powers = []
+    for k in range(1, int(round(duration_s * sample_rate_hz)) + 1):
+        stamp = math.floor(((k - 1) * period + 1e-12) * command_rate_hz) / command_rate_hz
+        sample = (stamp, *harmonic_tail(stamp, TABLE1.amplitude_rad, OMEGA))
+        sim.advance_to(k * period, sample)
+        command = tail_at(k * period, np.asarray(sample))
+        reading = sim.motor_reading(command)
+        if k * period > window_start + 1e-9:
+            powers.append(reading.joint_torque_nm * sim.tail_motion(command, reading)[1])
+    return float(np.mean(powers))
+
+
+def test_the_live_motor_driven_tail_draws_the_episodes_joint_power():
+    # The mean joint power is a small residual of a large reactive swing (Table 1: 0.012 W mean,
+    # 0.080 W standard deviation), so it shows any lag or energy error of the live loop magnified.
+    from ucika_sim.episode import EpisodeSettings
+
+    episode = evaluate_batch([TABLE1], EpisodeSettings(duration_s=8.0, steady_start_s=4.0), options=PHYSICAL).episode(0)
+    live = mean_joint_power_of_a_live_swim(command_rate_hz=1000.0)
+    assert live == pytest.approx(episode.mean_motor_power, rel=0.01)
