@@ -355,7 +355,7 @@ def test_bad_commands_sent_ahead_are_refused_by_name_and_never_buffered(probe, r
 
     proc = start_simulator(
         ros_processes, probe, "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true",
-        "-p", "publish_rate_hz:=200.0", "-p", "start_paused:=true",
+        "-p", "publish_rate_hz:=200.0", "-p", "start_paused:=true", "-p", "lockstep_timeout_s:=30.0",
     )
     diagnostics = probe.listen(DiagnosticArray, "/diagnostics")
     clocks = probe.listen(Clock, "/clock")
@@ -387,7 +387,7 @@ def test_bad_commands_sent_ahead_are_refused_by_name_and_never_buffered(probe, r
     assert call_case(probe, proc, SetBool, "/pause", SetBool.Request(data=False)).success
     probe.spin_for(1.5)
     stepped = {msg.clock.nanosec for msg in clocks}
-    clear = {step_ns * k for k in range(1, 6)} <= stepped and max(stepped) <= 6 * step_ns
+    clear = {step_ns * k for k in range(1, 6)} <= stepped and max(stepped) == 5 * step_ns
     record(clear and proc.poll() is None)
     assert clear, sorted(stepped)
     assert still_serving(probe, proc)

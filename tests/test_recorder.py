@@ -119,14 +119,15 @@ def test_commands_sent_ahead_swim_exactly_as_one_command_per_step(tmp_path):
     (run / "summary.json").write_text(json.dumps(summary))
     poses = {}
     for lookahead_s in (0.0, LOOKAHEAD_S):
-        result = replay(run, timeout_s=120.0, started=ReplayProcesses(run, lookahead_s=lookahead_s))
+        result = replay(run, timeout_s=120.0, started=ReplayProcesses(run, lookahead_s=lookahead_s, log_prefix=f"lookahead_{lookahead_s}_"))
         poses[lookahead_s] = {
             (m.message.header.stamp.sec, m.message.header.stamp.nanosec): (m.message.pose.position.x, m.message.pose.position.y)
             for m in read_bag(result["bag"], topics=["/replay/pose"])
         }
     assert len(poses[0.0]) == len(poses[LOOKAHEAD_S]) == 400 and poses[0.0].keys() == poses[LOOKAHEAD_S].keys()
     worst = max(max(abs(a - b) for a, b in zip(poses[0.0][stamp], poses[LOOKAHEAD_S][stamp])) for stamp in poses[0.0])
-    assert worst <= 1e-12, worst
+    logs = "\n".join(f"{path.name}:\n{path.read_text()}" for path in sorted(run.glob("*.log")))
+    assert worst <= 1e-12, f"{worst}\n{logs}"
     assert poses[0.0][(2, 0)][0] > 0.1  # it swam (about 0.1 m/s from 0.05 m/s)
 
 

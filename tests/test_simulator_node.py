@@ -159,6 +159,35 @@ def test_live_mode_agrees_with_episode_mode(probe, ros_processes):
 
 
 @pytest.mark.timeout(120)
+def test_started_paused_and_lock_stepped_the_first_step_waits_for_its_tail_sample(probe, ros_processes):
+    """The replay starts the tail before it resumes the simulator: the first step is the commanded one,
+    however late the command arrives (a first step taken without it made two replays differ)."""
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import SetBool
+    from ucika_msgs.msg import TailCommand
+
+    start(
+        ros_processes, probe, "ucika_sim", "simulator", "simulator",
+        "--ros-args", "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true",
+        "-p", "publish_rate_hz:=200.0", "-p", "start_paused:=true", "-p", "lockstep_timeout_s:=30.0",
+    )
+    clocks = probe.listen(Clock, "/clock")
+    joints = probe.listen(JointState, "/joint_states")
+    publisher = probe.node.create_publisher(TailCommand, "/tail_command", 10)
+    probe.spin_until(lambda: probe.node.count_subscribers("/tail_command") > 0, 10, "the simulator's subscription")
+    assert probe.call(SetBool, "/pause", SetBool.Request(data=False)).message == "running"
+    probe.spin_for(1.5)
+    assert not any(msg.clock.sec or msg.clock.nanosec for msg in clocks), "stepped without its first tail sample"
+    command = TailCommand(angle_rad=0.01, velocity_rad_s=0.5)
+    command.header.frame_id = "tail_joint"
+    publisher.publish(command)
+    probe.spin_until(lambda: joints, 10, "the first step's joint state")
+    assert joints[0].header.stamp.nanosec == 5_000_000
+    assert joints[0].position[0] == pytest.approx(0.01 + 0.5 * 0.005, rel=1e-9)
+
+
+@pytest.mark.timeout(120)
 def test_hardware_swap_in_takes_a_motor_joint_state(probe, ros_processes):
     """A separate process plays the real motor's driver; the simulator follows its encoder."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus

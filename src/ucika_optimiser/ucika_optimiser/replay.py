@@ -49,6 +49,9 @@ STEP_RATE_HZ = 200.0
 #: The tail driver sends each command this long before its stamp [s, simulated]: the lock-stepped
 #: simulator steps through 20 buffered commands before it would wait for the driver.
 LOOKAHEAD_S = 0.1
+#: The simulator waits this long [s, wall] for a tail command before it steps without one; the
+#: replay is a record of the design's swim, so a stalled driver (a loaded machine) is waited for.
+LOCKSTEP_TIMEOUT_S = 30.0
 #: The replay's simulator publishes asynchronously (rmw_fastrtps: a Fast DDS thread sends each
 #: message): delivering every step of every topic to the recording then runs beside the swim's
 #: Python thread instead of inside it (real-time factor with recording 4.26 against 3.64, same load).
@@ -268,6 +271,7 @@ class ReplayProcesses:
         # fall behind and catch up without losing a message, while the swim goes on at its own pace.
         clock = [
             "-p", "clock_mode:=simulated", "-p", f"real_time_factor:={1.0 if real_time else 0.0}", "-p", "lockstep:=true",
+            "-p", f"lockstep_timeout_s:={LOCKSTEP_TIMEOUT_S!r}",
             "-p", f"publish_rate_hz:={STEP_RATE_HZ!r}", "-p", "publisher_depth:=1000", "-p", "start_paused:=true",
         ]
         driver = [

@@ -92,6 +92,22 @@ def run_node(make_node: Callable[[], Node], args: Optional[Sequence[str]] = None
     return code
 
 
+def quiet_at_shutdown(node: Node, callback: Callable) -> Callable:
+    """``callback``, except that an error it raises once ``node``'s context is shut down ends it
+    silently: a publish racing Ctrl-C fails with "context is invalid", and the events executor
+    logs a callback's error as a FATAL traceback where the node is only stopping."""
+
+    def guarded(*args):
+        try:
+            return callback(*args)
+        except Exception:
+            if node.context.ok():
+                raise
+            return None
+
+    return guarded
+
+
 def events_executor(context=None):
     """rclpy's C++ events executor where this rclpy has it (a fraction of the Python executor's cost
     per callback), else the single-threaded one; on ``context`` (default: rclpy's)."""

@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from .bag import BagError, BagWriter
-from .node_runner import NodeStartupError, events_executor, run_node
+from .node_runner import NodeStartupError, events_executor, quiet_at_shutdown, run_node
 from .parameters import StrictParameters
 from .recording import DEFAULT_QUEUE_DEPTH, TopicRecorder
 from .simulator_node import float_descriptor, int_descriptor
@@ -75,7 +75,7 @@ class RecorderNode(StrictParameters, Node):
             raise NodeStartupError("recorder", str(error)) from None
         self._discover()
         # On steady time: with use_sim_time, a paused /clock must not stop the discovery of topics.
-        self.create_timer(self.get_parameter("discovery_period_s").value, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(self.get_parameter("discovery_period_s").value, quiet_at_shutdown(self, self._discover), clock=Clock(clock_type=ClockType.STEADY_TIME))
         what = ", ".join(topics) if topics else "every topic"
         self.get_logger().info(f"recording {what} into {self.bag.folder}")
 

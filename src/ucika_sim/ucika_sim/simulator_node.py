@@ -333,7 +333,7 @@ class SimulatorNode(StrictParameters, Node):
             "start_paused",
             False,
             ParameterDescriptor(
-                description="start paused: nothing is simulated until the pause service resumes (set the design, let a recorder get ready first)",
+                description="start paused: nothing is simulated until the pause service resumes (set the design, let a recorder get ready first); lock-stepped, the first step then waits for its tail sample",
                 read_only=True,
             ),
         )
@@ -539,9 +539,11 @@ class SimulatorNode(StrictParameters, Node):
         if newest is not None and newest >= self.sim.time_s - 1e-9:
             self._lockstep_waiting_since = None
             return True
-        if newest is None and self.sim.time_s == 0.0:
-            # The run starts once the tail's publisher is up (it waits for /clock to move, so the
-            # first step goes without a sample); until then nothing moves, however long it takes.
+        if newest is None and self.sim.time_s == 0.0 and not self.get_parameter("start_paused").value:
+            # The run starts once the tail's publisher is up (a driver started after this node sends
+            # its first sample before it has matched us, then waits for /clock to move, so the first
+            # step goes without a sample); until then nothing moves, however long it takes. Started
+            # paused, the caller starts the tail before resuming: the first step waits for its sample.
             self._lockstep_waiting_since = None
             if self.tail_sub.get_publisher_count() > 0:
                 return True

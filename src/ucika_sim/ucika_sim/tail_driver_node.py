@@ -29,7 +29,7 @@ from ucika_msgs.msg import TailCommand
 
 from .design import DESCRIPTIONS, DESIGN_BOUNDS, TABLE1
 from .model import harmonic_tail
-from .node_runner import NodeStartupError, events_executor, run_node
+from .node_runner import NodeStartupError, events_executor, quiet_at_shutdown, run_node
 from .parameters import StrictParameters
 from .stamp_grid import StampGrid
 from .ros_conversions import seconds_to_time
@@ -100,7 +100,7 @@ class TailDriverNode(StrictParameters, Node):
         self.create_service(Trigger, "~/stop", self._on_stop)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
-        self.timer = self.create_timer(1.0 / self.get_parameter("publish_rate_hz").value, self._tick)
+        self.timer = self.create_timer(1.0 / self.get_parameter("publish_rate_hz").value, quiet_at_shutdown(self, self._tick))
         if self.get_parameter("autostart").value:
             self.start()
 
@@ -160,7 +160,7 @@ class TailDriverNode(StrictParameters, Node):
             elif parameter.name == "publish_rate_hz":
                 self.command_grid.restart()
                 self.destroy_timer(self.timer)
-                self.timer = self.create_timer(1.0 / parameter.value, self._tick)
+                self.timer = self.create_timer(1.0 / parameter.value, quiet_at_shutdown(self, self._tick))
 
     def _tick(self):
         """Publish every command of the fixed-rate grid that is due.
