@@ -480,7 +480,7 @@ def friction_tanh(x):
     return math.copysign((1.0 - decay) / (1.0 + decay), x)
 
 
-@register_jitable(_nrt=False, inline="always")
+@register_jitable(_nrt=False)
 def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
     """The servo, driver, motor and gearbox at one instant.
 

@@ -117,8 +117,8 @@ def _turn(x):
     if abs(x) > SERIES_ANGLE:
         return math.cos(x), math.sin(x)
     x2 = x * x
-    # Horner in x^2 with the inverse factorials as constants: a division by a constant is not
-    # turned into a multiplication without fast-math, and ten of them made this the step's costliest part.
+    # Horner in x^2 with the inverse factorials as constants: without fast-math a division by a
+    # constant stays a division, ten per call on the step's path.
     sine = x * (1.0 - x2 * (_SIN[0] - x2 * (_SIN[1] - x2 * (_SIN[2] - x2 * (_SIN[3] - x2 * _SIN[4])))))
     cosine = 1.0 - x2 * (_COS[0] - x2 * (_COS[1] - x2 * (_COS[2] - x2 * (_COS[3] - x2 * _COS[4]))))
     return cosine, sine
@@ -274,7 +274,8 @@ def _exponential_step(t0, h, phase0, s0, k1, c, modes, stiffness, damping, w, ro
     The linear part L (:func:`_linear_part`, the servo's) acts on the tracking
     error, so the method is applied to v = (theta2, dtheta2) - (theta_cmd, dtheta_cmd):
     v' = L v + N, L = [[0, 1], [-stiffness, -damping]] integrated exactly
-    through the matrices in row ``row`` of ``w`` (:func:`_step_coefficients`), N = f - L v - (dtheta_cmd, ddtheta_cmd)
+    through the coefficients in row ``row`` of ``w`` (:func:`_step_coefficients`; entry e of
+    :func:`exponential_coefficients` in column 3 + e), N = f - L v - (dtheta_cmd, ddtheta_cmd)
     what drives the error (the fluid loads, the command's acceleration, the
     friction), smooth on the tail's time scale. N's first entry is 0 (the
     angle's rate is a state), so only its second, n, is formed. Every other
