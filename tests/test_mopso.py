@@ -150,6 +150,43 @@ def test_truncation_removes_one_of_the_closest_pair(truncation):
     assert len(swarm.archive_objectives) == 3
 
 
+def hypervolume_2d(f, reference):
+    """Area dominated by mutually non-dominated points f (k, 2), minimised, up to reference."""
+    f = f[np.argsort(f[:, 0])]
+    right = np.append(f[1:, 0], reference[0])
+    return float(np.sum((right - f[:, 0]) * (reference[1] - f[:, 1])))
+
+
+def test_hypervolume_truncation_removes_the_least_contribution_one_at_a_time():
+    """Forty jittered points of a convex front thinned to eight: each removal is the inner point
+    whose loss costs the least hypervolume (brute force over the candidates), the ends stay,
+    and the kept set dominates more than either spreading rule keeps."""
+    rng = np.random.default_rng(5)
+    f1 = np.sort(np.clip(np.linspace(0.0, 1.0, 40) + rng.uniform(-0.01, 0.01, 40), 0.0, 1.0))
+    points = np.column_stack([f1, 1.0 - np.sqrt(f1)])
+    reference = np.array([2.0, 2.0])
+    alive = list(range(40))
+    while len(alive) > 8:  # brute-force greedy: the removal that keeps the most area
+        inner = alive[1:-1]
+        best = max(inner, key=lambda i: hypervolume_2d(points[[j for j in alive if j != i]],
+                                                       reference))
+        alive.remove(best)
+    kept = {}
+    for truncation in mopso.TRUNCATIONS:
+        s = MOPSOSettings(n_particles=40, n_iterations=2, archive_size=8,
+                          archive_truncation=truncation)
+        swarm = MultiObjectiveSwarm(np.zeros(2), np.ones(2), s)
+        swarm.tell(points[rng.permutation(40)])  # the order told does not matter
+        kept[truncation] = swarm.archive_objectives
+    assert {tuple(p) for p in kept['hypervolume']} == {tuple(p) for p in points[alive]}
+    area = {name: hypervolume_2d(f, reference) for name, f in kept.items()}
+    assert area['hypervolume'] > max(area['nearest'], area['crowding'])
+    one = MultiObjectiveSwarm(np.zeros(2), np.ones(2), MOPSOSettings(
+        n_particles=40, n_iterations=2, archive_size=1))
+    one.tell(points)
+    assert len(one.archive_objectives) == 1
+
+
 def test_nearest_neighbour_truncation_spreads_three_objectives_more_evenly():
     """Thin 400 random points of the unit-sphere octant to 20: the closest pair left
     by nearest-neighbour truncation is further apart than with crowding distance."""
@@ -263,15 +300,17 @@ def test_anchors_start_with_random_velocities_the_others_at_rest():
 def test_backtracking_halves_steps_that_break_a_known_constraint(changes):
     """A step from a feasible position (the particle's last, or the leader it restarts from)
     onto an infeasible one is halved until feasible, at most ``backtracking`` times: far fewer
-    asked positions break the constraint (ZDT1's front has x2 = 0, where the constraint binds;
-    the anchors' remaining ones come from random starts that break it)."""
+    asked positions that follow a feasible one break the constraint (ZDT1's front has x2 = 0,
+    where the constraint binds; a particle still on an infeasible random start has no feasible
+    start to halve towards, so those are not counted)."""
     def violation(x):
         return np.maximum(0.0, 0.05 - x[:, 1])
 
     def broken(settings):
         swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, settings, constraint=violation)
         asked = drive(swarm, ZDT1)
-        return sum(int(np.sum(violation(x) > 0)) for x in asked[1:]), asked
+        return sum(int(np.sum((violation(x) > 0) & (violation(previous) == 0)))
+                   for previous, x in zip(asked, asked[1:])), asked
 
     plain, _ = broken(small(**changes))
     halved, asked = broken(small(backtracking=6, **changes))

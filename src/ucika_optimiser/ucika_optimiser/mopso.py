@@ -1,6 +1,6 @@
 """Multi-objective particle swarm (OMOPSO), an ask/tell swarm vectorised over particles.
 
-The algorithm is OMOPSO of Sierra and Coello Coello [1], with three changes
+The algorithm is OMOPSO of Sierra and Coello Coello [1], with four changes
 made by default because they measurably improved it against NSGA-II (see
 "Defaults" below; ``MOPSOSettings.omopso()`` gives the published
 configuration), and the velocity constriction of SMPSO (Nebro et al. [2])
@@ -11,11 +11,18 @@ available as an option:
   fit, solutions are removed one at a time, recomputing after each removal
   (so that removing one of two close neighbours makes the other one count
   as less crowded): with ``archive_truncation="crowding"`` (OMOPSO [1]) the
-  one with the smallest crowding distance [3]; with ``"nearest"`` (the
-  default) the one closest to its nearest neighbour (ties: to its second
-  nearest), in objectives scaled by their spread in the archive, never one
-  that minimises some objective; this is the archive truncation of SPEA2
-  [8], which spreads three objectives much more evenly than crowding distance.
+  one with the smallest crowding distance [3]; with ``"nearest"`` the one
+  closest to its nearest neighbour (ties: to its second nearest), in
+  objectives scaled by their spread in the archive, never one that minimises
+  some objective; this is the archive truncation of SPEA2 [8], which spreads
+  three objectives much more evenly than crowding distance. With
+  ``"hypervolume"`` (the default) and two objectives, the one whose removal
+  loses the least hypervolume (its exclusive contribution, the rectangle
+  between it and its two neighbours, so no reference point is needed; the
+  two ends are never removed), SMS-EMOA's selection [10]; with three or more
+  objectives, where exact contributions cost far more, as ``"nearest"``.
+  On ZDT1-3 it lifts the median hypervolume of 100 archived points above
+  what either spreading rule reaches (see "Defaults").
   Optionally with epsilon-dominance [1, 4]: a new solution is refused when an
   archive member epsilon-dominates it (``a - eps <= c`` in every objective);
   without ``epsilon`` the rule is plain weak dominance (``a <= c``), which
@@ -157,16 +164,21 @@ References
 [9] K. E. Parsopoulos and M. N. Vrahatis, "Particle swarm optimization
     method in multiobjective problems", Proceedings of the 2002 ACM
     Symposium on Applied Computing (SAC 2002), pp. 603-607, 2002.
+[10] N. Beume, B. Naujoks and M. Emmerich, "SMS-EMOA: Multiobjective
+    selection based on dominated hypervolume", European Journal of
+    Operational Research 181(3), pp. 1653-1669, 2007.
 
 Defaults (``MOPSOSettings()``), chosen with benchmarks/bench_mopso.py on
 ZDT1-3 and DTLZ2 at 5 000 and 25 000 evaluations against pymoo's NSGA-II:
-OMOPSO's coefficients and turbulence, plus nearest-neighbour archive
-truncation, turbulence at the leader, absorbing walls and a swarm of 25
-(1000 iterations for 25 000 evaluations). At 25 000 evaluations and over
-10 seeds, published OMOPSO (crowding truncation, reversing walls, 100
-particles) reached 0.957 of NSGA-II's median hypervolume on DTLZ2 and 0.998
-on ZDT3; the defaults reach 1.019 and 1.000 (ZDT1 1.002, ZDT2 1.003); the
-full table is in the benchmark's docstring.
+OMOPSO's coefficients and turbulence, plus hypervolume-contribution archive
+truncation for two objectives (nearest-neighbour for three), turbulence at
+the leader, absorbing walls and a swarm of 25 (1000 iterations for 25 000
+evaluations). At 25 000 evaluations and over seeds 0-9, published OMOPSO
+(crowding truncation, reversing walls, 100 particles) reached 0.957 of
+NSGA-II's median hypervolume on DTLZ2 and 0.998 on ZDT3; the defaults reach
+1.019 and 1.002 (ZDT1 1.003, ZDT2 1.004; with nearest-neighbour truncation
+for two objectives too, ZDT3 was 1.000, a hair below); the full table is in
+the benchmark's docstring.
 """
 
 from __future__ import annotations
@@ -192,7 +204,7 @@ __all__ = [
 
 DIRECTIONS = ('maximise', 'minimise')
 MUTATIONS = ('omopso', 'polynomial', 'none')
-TRUNCATIONS = ('crowding', 'nearest')
+TRUNCATIONS = ('crowding', 'nearest', 'hypervolume')
 #: The anchors' flight, ucika_optimiser.pso's defaults (the paper's PSO): inertia falling
 #: linearly from 0.9 to 0.4 over the run, c1 = c2 = 1.49, speed clamped to 20% of the range.
 ANCHOR_INERTIA = (0.9, 0.4)
@@ -207,9 +219,9 @@ class MOPSOSettings:
     Defaults: OMOPSO's coefficients as implemented in jMetal [6] (archive of
     100, ``W ~ U(0.1, 0.5)``, ``C1, C2 ~ U(1.5, 2.0)``, uniform and non-uniform
     turbulence with 0.5 and probability 1/d), with the changes described in
-    the module docstring (25 particles, nearest-neighbour truncation,
-    turbulence at the leader, absorbing walls), for 1000 iterations (25 000
-    evaluations). ``MOPSOSettings.omopso()`` is the published configuration.
+    the module docstring (25 particles, hypervolume-contribution truncation,
+    nearest-neighbour for three or more objectives, turbulence at the leader,
+    absorbing walls), for 1000 iterations (25 000 evaluations). ``MOPSOSettings.omopso()`` is the published configuration.
 
     Attributes:
         n_particles: swarm size n.
@@ -230,7 +242,8 @@ class MOPSOSettings:
         polynomial_period: polynomial mutation hits particles i % period == 0.
         turbulence_at_leader: the non-uniform (or polynomial) group mutates
             a copy of its leader instead of flying (off in OMOPSO).
-        archive_truncation: one of TRUNCATIONS ("crowding" in OMOPSO).
+        archive_truncation: one of TRUNCATIONS ("crowding" in OMOPSO;
+            "hypervolume" acts as "nearest" for three or more objectives).
         wall_velocity_factor: multiplies a velocity component whose
             coordinate hit a wall, in [-1, 1] (-1 in jMetal's OMOPSO).
         epsilon: None, or the epsilon of epsilon-dominance for archive
@@ -263,7 +276,7 @@ class MOPSOSettings:
     mutation_distribution_index: float = 20.0
     polynomial_period: int = 6
     turbulence_at_leader: bool = True
-    archive_truncation: str = 'nearest'
+    archive_truncation: str = 'hypervolume'
     wall_velocity_factor: float = 0.0
     epsilon: Optional[float | tuple] = None
     anchor_share: float = 0.0
@@ -412,6 +425,29 @@ def _truncate(objectives: np.ndarray, size: int) -> np.ndarray:
         distance = crowding_distance(objectives[kept])
         kept = np.delete(kept, int(np.argmin(distance)))
     return kept
+
+
+def _truncate_hypervolume(objectives: np.ndarray, size: int) -> np.ndarray:
+    """Indices of the rows of two mutually non-dominated objectives (k, 2) kept when removing,
+    one at a time, the row of least exclusive hypervolume contribution, down to size.
+
+    Sorted by the first objective, an inner row's contribution is the rectangle between it and
+    its two neighbours, ``(f1[i+1] - f1[i]) (f2[i-1] - f2[i])``, which needs no reference point;
+    the two ends (each minimising an objective) are never removed, but for an archive of one,
+    which keeps the first. As SMS-EMOA's selection (Beume, Naujoks and Emmerich [10]), exact
+    and greedy.
+    """
+    k = objectives.shape[0]
+    if k <= size:
+        return np.arange(k)
+    order = np.lexsort((objectives[:, 1], objectives[:, 0]))
+    f1, f2 = objectives[order, 0], objectives[order, 1]
+    alive = list(range(k))  # positions in order, kept sorted
+    while len(alive) > max(size, 2):
+        a = np.asarray(alive)
+        contribution = (f1[a[2:]] - f1[a[1:-1]]) * (f2[a[:-2]] - f2[a[1:-1]])
+        del alive[1 + int(np.argmin(contribution))]
+    return np.sort(order[alive[:size]])
 
 
 def _truncate_nearest(objectives: np.ndarray, size: int) -> np.ndarray:
@@ -721,8 +757,11 @@ class MultiObjectiveSwarm:
             archive_x, archive_score = archive_x[~beaten], archive_score[~beaten]
         pool_x = np.concatenate([archive_x, x])
         pool_score = np.concatenate([archive_score, score])
-        if self._settings.archive_truncation == 'crowding':
+        truncation = self._settings.archive_truncation
+        if truncation == 'crowding':
             kept = _truncate(pool_score, self._settings.archive_size)
+        elif truncation == 'hypervolume' and pool_score.shape[1] == 2:
+            kept = _truncate_hypervolume(pool_score, self._settings.archive_size)
         else:
             kept = _truncate_nearest(pool_score, self._settings.archive_size)
         self._archive_x, self._archive_score = pool_x[kept], pool_score[kept]
