@@ -23,30 +23,41 @@ ours and of NSGA-II, their ratio, and the wall time of each.
 Measured (pymoo 0.6.2, numpy 2.4.6; seeds 0..9 were also the seeds the
 defaults were chosen on, seeds 10..19 were not):
 
-    defaults, 25 000 evaluations    seeds 0..9          seeds 10..19
-                                    ours/NSGA-II        ours/NSGA-II
+    defaults, 25 000 evaluations    seeds 0..9            seeds 10..19
+                                    ours/NSGA-II          ours/NSGA-II
+    zdt1                            0.8720/0.8697 1.0027  0.8720/0.8697 1.0026
+    zdt2                            0.5388/0.5364 1.0044  0.5388/0.5364 1.0045
+    zdt3                            0.7259/0.7247 1.0016  0.7258/0.7247 1.0015
+    dtlz2                           0.7200/0.7068 1.0187  0.7144/0.7013 1.0186
+
+  (zdt3, seeds 0..9: 0.725923 against 0.724745; ours is above NSGA-II's median on 9 of
+  the 10 seeds; seed 8's 0.7235, in the range of seeds that lose a piece of the
+  disconnected front, is below it.)
+
+  The defaults' archive truncation for two objectives is by least hypervolume contribution
+  (archive_truncation="hypervolume"); DTLZ2's three objectives use nearest-neighbour
+  truncation as before, so its row is unchanged. With nearest-neighbour truncation for two
+  objectives as well (--set archive_truncation="'nearest'", the previous defaults):
+
     zdt1                            0.8711/0.8697 1.0016  0.8711/0.8697 1.0015
     zdt2                            0.5380/0.5364 1.0030  0.5380/0.5364 1.0029
     zdt3                            0.7247/0.7247 1.0000  0.7252/0.7247 1.0006
-    dtlz2                           0.7200/0.7068 1.0187  0.7144/0.7013 1.0186
 
-  (zdt3, seeds 0..9: 0.724743 against 0.724745, a ratio of 0.999997; measured again
-  after the anchors' and backtracking changes, which the defaults do not use: the same.)
-
-    zdt3, single changes of the defaults, 25 000 evaluations, seeds 0..9 (ours only, against
-    NSGA-II's 0.724745): n_particles=20 1.0002, 50 1.0000, non_uniform_exponent=1.0 1.0001,
-    0.25 1.0004, uniform_perturbation=0.3 1.0003, 0.8 1.0005, inertia=(0.1, 0.4) 1.0003,
-    (0.2, 0.6) 1.0002. The two best, uniform_perturbation=0.8 and inertia=(0.1, 0.4), gave
-    1.0000 and 0.9997 over seeds 10..19 (the defaults 1.0006) and dtlz2 0.9955 and 0.9984 at
-    5 000 evaluations, seeds 0..4 (below the test's 1): the seeds that lose a piece of ZDT3's
-    disconnected front (hypervolume 0.722-0.724 against 0.725-0.726) decide the median, and
-    which seeds do moves with any change, so the defaults stay.
+  (zdt3, seeds 0..9: 0.724743 against 0.724745, a ratio of 0.999997, a hair below: 100
+  points spread evenly by distance enclose less hypervolume than 100 chosen for it, so
+  the converged seeds only tied NSGA-II's and the seeds that lost a piece of the front
+  decided the median.) Single changes of those previous defaults on zdt3, seeds 0..9
+  (ours only, against NSGA-II's 0.724745): n_particles=20 1.0002, 50 1.0000,
+  non_uniform_exponent=1.0 1.0001, 0.25 1.0004, uniform_perturbation=0.3 1.0003, 0.8
+  1.0005, inertia=(0.1, 0.4) 1.0003, (0.2, 0.6) 1.0002; the two best gave 1.0000 and
+  0.9997 over seeds 10..19 and dtlz2 0.9955 and 0.9984 at 5 000 evaluations, seeds 0..4.
 
     published OMOPSO (--omopso), 25 000 evaluations, seeds 0..9:
     zdt1 1.0000, zdt2 1.0010, zdt3 0.9975, dtlz2 0.9566
 
     defaults, 5 000 evaluations, seeds 0..4 (the budget of tests/test_mopso.py):
-    zdt1 1.2482, zdt2 2.8226, zdt3 1.1554, dtlz2 1.0076
+    zdt1 1.2508, zdt2 2.7991, zdt3 1.1562, dtlz2 1.0076
+    (with nearest-neighbour truncation for two objectives: 1.2482, 2.8226, 1.1554)
 """
 
 import argparse

@@ -504,8 +504,8 @@ def test_the_hypervolume_setup_gives_the_analytic_value():
 
 BUDGET, SEEDS = 5000, range(5)
 #: Measured ours / NSGA-II ratios of median hypervolume at this budget and these
-#: seeds (benchmarks/bench_mopso.py --budget 5000 --seeds 5): zdt1 1.248,
-#: zdt2 2.822, zdt3 1.155, dtlz2 1.008. Both algorithms are deterministic given
+#: seeds (benchmarks/bench_mopso.py --budget 5000 --seeds 5): zdt1 1.251,
+#: zdt2 2.799, zdt3 1.156, dtlz2 1.008. Both algorithms are deterministic given
 #: the seed, so these are exact, not a sample of a flaky outcome; the margin
 #: leaves room for small changes of the algorithm or of pymoo.
 MARGIN = 0.98
