@@ -17,6 +17,21 @@ the front reaches or dominates it) and the covered count over all seeds.
 
     python benchmarks/bench_pareto_coverage.py --seeds 5
     python benchmarks/bench_pareto_coverage.py --first-seed 5 --seeds 5 --set archive_size=30
+
+Measured (optima covered within 1%; seeds 0-19 were used in choosing, 20-59 were not):
+
+    DEFAULT_MOPSO                         seeds 0-9  10-19  20-59   all     mean shortfall 0-19 / 20-59
+    with the end refinement (default)     14/20      12/20  44/80   70/120  0.059 / 0.095
+    without (anchor_refinement=0)         13/20      10/20  42/80   65/120  0.093 / 0.102
+
+  Single changes of the default, seeds 0-19, optima covered of 40 (the default: 26):
+  anchor_refinement=5 with refinement_step=0.05 24, with 0.02 24; 8 with 0.05 21; 3 with 0.03
+  and refinement_probability=0.15 22; 10 with 0.1 and 0.3 25; 12 with 0.15 and 0.3 26 (mean
+  shortfall 0.070); 15 with 0.1 22; 10 with 0.2 24. Without the refinement: anchor_share=0 15,
+  0.3 25, 0.7 21 (0.7 with the refinement 22); every particle an anchor for the first 10
+  iterations 20, the first 15 18, the last 5 24; each anchor group led by its own best
+  personal best (VEPSO) instead of the archive's best in its objective 14 (these last four
+  were tried in code that was not kept, so --set has no field for them).
 """
 
 from __future__ import annotations

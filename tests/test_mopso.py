@@ -35,6 +35,7 @@ def is_mutually_non_dominated(f):
     ('velocity_clamp', 0.0), ('mutation', 'gaussian'), ('mutation_probability', 1.5),
     ('epsilon', -0.1), ('epsilon', (0.1, 0.1, 0.1)), ('constriction', 1),
     ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchor_share', -0.1), ('anchor_share', 1.5), ('init_attempts', -1), ('backtracking', -1), ('backtracking', 1.5),
+    ('anchor_refinement', -1), ('anchor_refinement', 2.5), ('refinement_step', 0.0), ('refinement_step', float('inf')), ('refinement_probability', 0.0), ('refinement_probability', 1.5),
 ])
 def test_invalid_settings_name_the_field(field, bad):
     with pytest.raises(ValueError, match=f'MOPSOSettings.{field}'):
@@ -296,6 +297,41 @@ def test_anchors_start_with_random_velocities_the_others_at_rest():
     assert np.all(plain.velocities == 0.0)
 
 
+def test_anchors_refine_around_the_best_in_their_objective_at_the_end():
+    """In the last ``anchor_refinement`` iterations an anchor does not fly: it is the archive's
+    best in its objective with normal steps of ``refinement_step`` of the range on some variables
+    (about ``refinement_probability`` of them, at least one), at rest; before, it flies."""
+    s = small(anchor_share=0.3, n_iterations=12, anchor_refinement=4, refinement_step=0.02,
+              refinement_probability=0.3)
+    swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
+    objective = np.array([-1] * 14 + [0, 1] * 3)
+    steps = []
+    while not swarm.done:
+        swarm.tell(ZDT1(swarm.ask()))
+        if swarm.done:
+            break
+        x, state = swarm.ask(), swarm.snapshot()
+        anchors = x[14:]
+        best = swarm.archive_positions[np.argmin(swarm.archive_objectives, axis=0)[objective[14:]]]
+        if swarm.iteration >= 12 - 4:  # positions for the last four evaluations
+            changed = anchors != best
+            assert np.all(changed.any(axis=1))
+            steps.append((anchors - best)[changed])
+            assert np.all(swarm.velocities[14:] == 0.0)
+        else:
+            assert np.any(swarm.velocities[14:] != 0.0)  # flying
+    steps = np.concatenate(steps)
+    assert len(steps) >= 4 * 6  # every anchor moved at least one variable each time
+    assert 0.01 < np.std(steps) < 0.03  # the 0.02 of ZDT1's unit range, about
+    assert len(steps) < 4 * 6 * 10 * 0.6  # about 0.3 of the ten variables, not all
+    # without mutation there is no draw to pick variables: every one takes a step
+    swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s.replace(mutation='none'))
+    for _ in range(12 - 4):
+        swarm.tell(ZDT1(swarm.ask()))
+    best = swarm.archive_positions[np.argmin(swarm.archive_objectives, axis=0)[objective[14:]]]
+    assert np.all(swarm.ask()[14:] != best)
+
+
 @pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5}])
 def test_backtracking_halves_steps_that_break_a_known_constraint(changes):
     """A step from a feasible position (the particle's last, or the leader it restarts from)
@@ -434,7 +470,9 @@ def test_same_seed_gives_bit_identical_runs(mutation):
 
 
 @pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5, 'init_attempts': 50},
-                                     {'anchor_share': 0.5, 'init_attempts': 50, 'backtracking': 3}])
+                                     {'anchor_share': 0.5, 'init_attempts': 50, 'backtracking': 3},
+                                     {'anchor_share': 0.5, 'init_attempts': 50, 'backtracking': 3,
+                                      'anchor_refinement': 3}])
 def test_replay_reproduces_the_archive_and_continues_identically(changes):
     rng = np.random.default_rng(5)
     noise = 0.01 * rng.normal(size=(30, 20, 2))  # objectives need not be a function of x

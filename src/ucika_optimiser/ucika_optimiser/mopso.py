@@ -86,6 +86,16 @@ available as an option:
   evaluation. The crowding tournament spreads the leaders over the whole
   front, so a front's ends are refined less than by a run aimed at one of
   them; anchors put part of the same budget on the ends.
+* End refinement (``anchor_refinement``, default 0; not in OMOPSO): in the
+  last ``anchor_refinement`` iterations the anchors stop flying and sample
+  around their leader, the archive's best in their objective: each variable
+  with probability ``refinement_probability`` (at least one) takes a normal
+  step of ``refinement_step`` times its range (a step that leaves the box is
+  turned back), velocity zeroed; with backtracking, from the leader. An
+  improvement becomes the next iteration's leader, so each end gets a
+  (1 + anchors) evolution strategy with a fixed step, a local search the
+  swarm's flight, with its inertia still falling, does not make in the
+  few iterations it has left.
 
 Constraints and failures follow Deb's rules [7], as in ``ucika_optimiser.pso``:
 a feasible point with finite objectives beats any infeasible one; among
@@ -128,7 +138,10 @@ positions re-drawn, per attempt), with anchors ``(n, d)`` for their initial
 velocities, then per move: ``(n, 5)`` for
 ``W, C1, C2, r1, r2``, ``(n, 2)`` for the tournaments, and (unless mutation is
 "none") three ``(n, d)`` matrices for the mutation (with mutation "none" and
-anchors, two for the anchors' ``r1, r2``). The number of draws never depends
+anchors, two for the anchors' ``r1, r2``); the anchors' rows of the last two
+are their ``r1, r2`` while they fly, the normal steps (Box-Muller) while they
+refine, and the first picks the variables they refine (every one with
+mutation "none"). The number of draws never depends
 on the values told (the re-draws only on the constraint at the start), so
 the same seed and values reproduce bit-identical runs, and a killed run is
 resumed by replaying the recorded objectives (``MultiObjectiveSwarm.replay``).
@@ -257,6 +270,13 @@ class MOPSOSettings:
         backtracking: halvings of a step from a feasible position onto one that
             breaks the constraint (see "Backtracking" in the module docstring);
             0 (the default, OMOPSO) for none.
+        anchor_refinement: last iterations in which the anchors sample around
+            their leader instead of flying (see "End refinement"); 0 (the
+            default, OMOPSO) for none.
+        refinement_step: standard deviation of a refinement step, as a
+            fraction of the variable's range (> 0).
+        refinement_probability: chance that a variable takes a refinement
+            step, in (0, 1] (at least one does).
         seed: of the PCG64 generator.
     """
 
@@ -282,6 +302,9 @@ class MOPSOSettings:
     anchor_share: float = 0.0
     init_attempts: int = 0
     backtracking: int = 0
+    anchor_refinement: int = 0
+    refinement_step: float = 0.1
+    refinement_probability: float = 0.5
     seed: int = 0
 
     def __post_init__(self):
@@ -291,9 +314,15 @@ class MOPSOSettings:
         for field in ('n_particles', 'n_iterations', 'archive_size', 'polynomial_period'):
             if not strategy.is_int(getattr(self, field)) or getattr(self, field) < 1:
                 fail(field, 'must be an integer >= 1')
-        for field in ('init_attempts', 'backtracking'):
+        for field in ('init_attempts', 'backtracking', 'anchor_refinement'):
             if not strategy.is_int(getattr(self, field)) or getattr(self, field) < 0:
                 fail(field, 'must be an integer >= 0')
+        if not strategy.is_real(self.refinement_step) or not math.isfinite(self.refinement_step) \
+                or self.refinement_step <= 0:
+            fail('refinement_step', 'must be a finite number > 0')
+        if not strategy.is_real(self.refinement_probability) \
+                or not 0.0 < self.refinement_probability <= 1.0:
+            fail('refinement_probability', 'must be a number in (0, 1]')
         if not strategy.is_real(self.anchor_share) or not 0.0 <= self.anchor_share <= 1.0:
             fail('anchor_share', 'must be a number in [0, 1]')
         if not strategy.is_int(self.seed) or self.seed < 0:
@@ -835,10 +864,17 @@ class MultiObjectiveSwarm:
             v = np.where(restart, 0.0, v)
         if s.mutation != 'none':
             x = self._mutate(x, *draws)
+        refine = np.zeros(n, dtype=bool)
+        if s.anchors and self._iteration >= s.n_iterations - s.anchor_refinement \
+                and self._archive_score.shape[0]:
+            refine = self._anchor_objective >= 0
+            x = np.where(refine[:, None], self._refined(guide, draws), x)
+            v = np.where(refine[:, None], 0.0, v)  # a refining anchor samples, it does not fly
         if s.backtracking and self._constraint is not None:
             start = self._x
             if s.mutation != 'none' and s.turbulence_at_leader:
                 start = np.where(restart, guide, start)
+            start = np.where(refine[:, None], guide, start)
             x = self._backtrack(start, x)
         self._x, self._v = x, v
 
@@ -855,6 +891,25 @@ class MultiObjectiveSwarm:
                 break
             x = np.where(back[:, None], start + 0.5 * (x - start), x)
         return x
+
+    def _refined(self, guide, draws) -> np.ndarray:
+        """Samples around the leaders guide (n, d) (see "Anchors"), shape (n, d): a normal step
+        of refinement_step times the range on each variable with probability
+        refinement_probability (at least one, the smallest draw's), turned back where it leaves
+        the box, from the mutation's draws (an anchor's rows are free: it neither mutates nor,
+        while refining, flies)."""
+        s = self._settings
+        hit_draw = draws[0] if draws[0] is not None else np.zeros_like(draws[1])
+        hit = hit_draw < s.refinement_probability
+        idle = ~hit.any(axis=1)
+        hit[idle, np.argmin(hit_draw[idle], axis=1)] = True
+        z = np.sqrt(-2.0 * np.log1p(-draws[1])) * np.cos(2.0 * np.pi * draws[2])
+        step = np.where(hit, s.refinement_step * self._range * z, 0.0)
+        x = guide + step
+        # a step out of the box turns back: clipped onto the wall the leader sits on, it would
+        # spend an evaluation on the leader again
+        x = np.where((x < self._lower) | (x > self._upper), guide - step, x)
+        return np.clip(x, self._lower, self._upper)
 
     def _anchor_velocity(self, x, v, guide, r1, r2) -> np.ndarray:
         """The single-objective flight of ucika_optimiser.pso's defaults (see "Anchors"), shape (n, d)."""
