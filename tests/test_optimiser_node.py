@@ -285,27 +285,28 @@ def test_a_pareto_run_through_ros_publishes_and_records_its_front(probe, ros_pro
     start_worker(ros_processes, probe, "/w1")
     published = probe.listen(ParetoFront, "/optimiser/front")
     run = tmp_path / "run"
-    # Long enough (about 3 s) that the probe's subscription is matched before the optimiser exits.
-    budget = ("-p", "n_particles:=10", "-p", "n_iterations:=30", "-p", "seed:=2")
+    # Long enough (about 4 s) that the probe's subscription is matched before the optimiser exits
+    # (at 10 x 30, with the anchors' end refinement, 4 of 14 runs timed out waiting for the last front).
+    budget = ("-p", "n_particles:=10", "-p", "n_iterations:=45", "-p", "seed:=2")
     optimiser = ros_processes.run("ucika_optimiser", "optimiser", *optimiser_args(run, *PARETO_ARGS, *budget))
     assert wait_exit(optimiser, 150) == 0, process_log(optimiser)
     for name in ("front.png", "front.csv", "summary.md", "summary.json", "settings.json"):
         assert (run / name).stat().st_size > 200, name
-    expected = in_process_front(10, 30, seed=2)
+    expected = in_process_front(10, 45, seed=2)
     front = front_of_csv(run / "front.csv")
     assert len(front) >= 3 and np.array_equal(front, expected.front_values)  # the same run as in-process
     recorded = [m.message for m in read_bag(run / "bag", topics=["/optimiser/front"], decode="ros")]
-    assert [m.iteration for m in recorded] == list(range(1, 31))
+    assert [m.iteration for m in recorded] == list(range(1, 46))
     assert recorded[-1].objective_names == ["speed", "cost_of_transport"] and recorded[-1].directions == ["maximise", "minimise"]
     designs, values = front_from_msg(recorded[-1])
     assert np.array_equal(designs, expected.front_designs) and np.array_equal(values, expected.front_values)
     # Discovery may match the subscription after the first iterations on a loaded machine:
     # what arrives must be the run's fronts in order, ending with the last one.
-    probe.spin_until(lambda: published and published[-1].iteration == 30, 20, "the last front published")
+    probe.spin_until(lambda: published and published[-1].iteration == 45, 20, "the last front published")
     iterations = [m.iteration for m in published]
-    assert iterations == sorted(set(iterations)) and set(iterations) <= set(range(1, 31))
+    assert iterations == sorted(set(iterations)) and set(iterations) <= set(range(1, 46))
     assert published[-1].rows == len(front)
-    assert len(episodes_in(run / "bag")) == 300
+    assert len(episodes_in(run / "bag")) == 450
     summary = json.loads((run / "summary.json").read_text())
     assert summary["kind"] == "pareto" and summary["best_design"] == summary["front"][summary["knee_index"]]["design"]
 
