@@ -35,6 +35,7 @@ def is_mutually_non_dominated(f):
     ('velocity_clamp', 0.0), ('mutation', 'gaussian'), ('mutation_probability', 1.5),
     ('epsilon', -0.1), ('epsilon', (0.1, 0.1, 0.1)), ('constriction', 1),
     ('polynomial_period', 0), ('turbulence_at_leader', 'yes'), ('anchor_share', -0.1), ('anchor_share', 1.5), ('init_attempts', -1), ('backtracking', -1), ('backtracking', 1.5),
+    ('anchor_refinement', -1), ('anchor_refinement', 2.5), ('refinement_step', 0.0), ('refinement_step', float('inf')), ('refinement_probability', 0.0), ('refinement_probability', 1.5),
 ])
 def test_invalid_settings_name_the_field(field, bad):
     with pytest.raises(ValueError, match=f'MOPSOSettings.{field}'):
@@ -150,6 +151,43 @@ def test_truncation_removes_one_of_the_closest_pair(truncation):
     assert len(swarm.archive_objectives) == 3
 
 
+def hypervolume_2d(f, reference):
+    """Area dominated by mutually non-dominated points f (k, 2), minimised, up to reference."""
+    f = f[np.argsort(f[:, 0])]
+    right = np.append(f[1:, 0], reference[0])
+    return float(np.sum((right - f[:, 0]) * (reference[1] - f[:, 1])))
+
+
+def test_hypervolume_truncation_removes_the_least_contribution_one_at_a_time():
+    """Forty jittered points of a convex front thinned to eight: each removal is the inner point
+    whose loss costs the least hypervolume (brute force over the candidates), the ends stay,
+    and the kept set dominates more than either spreading rule keeps."""
+    rng = np.random.default_rng(5)
+    f1 = np.sort(np.clip(np.linspace(0.0, 1.0, 40) + rng.uniform(-0.01, 0.01, 40), 0.0, 1.0))
+    points = np.column_stack([f1, 1.0 - np.sqrt(f1)])
+    reference = np.array([2.0, 2.0])
+    alive = list(range(40))
+    while len(alive) > 8:  # brute-force greedy: the removal that keeps the most area
+        inner = alive[1:-1]
+        best = max(inner, key=lambda i: hypervolume_2d(points[[j for j in alive if j != i]],
+                                                       reference))
+        alive.remove(best)
+    kept = {}
+    for truncation in mopso.TRUNCATIONS:
+        s = MOPSOSettings(n_particles=40, n_iterations=2, archive_size=8,
+                          archive_truncation=truncation)
+        swarm = MultiObjectiveSwarm(np.zeros(2), np.ones(2), s)
+        swarm.tell(points[rng.permutation(40)])  # the order told does not matter
+        kept[truncation] = swarm.archive_objectives
+    assert {tuple(p) for p in kept['hypervolume']} == {tuple(p) for p in points[alive]}
+    area = {name: hypervolume_2d(f, reference) for name, f in kept.items()}
+    assert area['hypervolume'] > max(area['nearest'], area['crowding'])
+    one = MultiObjectiveSwarm(np.zeros(2), np.ones(2), MOPSOSettings(
+        n_particles=40, n_iterations=2, archive_size=1))
+    one.tell(points)
+    assert len(one.archive_objectives) == 1
+
+
 def test_nearest_neighbour_truncation_spreads_three_objectives_more_evenly():
     """Thin 400 random points of the unit-sphere octant to 20: the closest pair left
     by nearest-neighbour truncation is further apart than with crowding distance."""
@@ -259,19 +297,56 @@ def test_anchors_start_with_random_velocities_the_others_at_rest():
     assert np.all(plain.velocities == 0.0)
 
 
+def test_anchors_refine_around_the_best_in_their_objective_at_the_end():
+    """In the last ``anchor_refinement`` iterations an anchor does not fly: it is the archive's
+    best in its objective with normal steps of ``refinement_step`` of the range on some variables
+    (about ``refinement_probability`` of them, at least one), at rest; before, it flies."""
+    s = small(anchor_share=0.3, n_iterations=12, anchor_refinement=4, refinement_step=0.02,
+              refinement_probability=0.3)
+    swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s)
+    objective = np.array([-1] * 14 + [0, 1] * 3)
+    steps = []
+    while not swarm.done:
+        swarm.tell(ZDT1(swarm.ask()))
+        if swarm.done:
+            break
+        x, state = swarm.ask(), swarm.snapshot()
+        anchors = x[14:]
+        best = swarm.archive_positions[np.argmin(swarm.archive_objectives, axis=0)[objective[14:]]]
+        if swarm.iteration >= 12 - 4:  # positions for the last four evaluations
+            changed = anchors != best
+            assert np.all(changed.any(axis=1))
+            steps.append((anchors - best)[changed])
+            assert np.all(swarm.velocities[14:] == 0.0)
+        else:
+            assert np.any(swarm.velocities[14:] != 0.0)  # flying
+    steps = np.concatenate(steps)
+    assert len(steps) >= 4 * 6  # every anchor moved at least one variable each time
+    assert 0.01 < np.std(steps) < 0.03  # the 0.02 of ZDT1's unit range, about
+    assert len(steps) < 4 * 6 * 10 * 0.6  # about 0.3 of the ten variables, not all
+    # without mutation there is no draw to pick variables: every one takes a step
+    swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, s.replace(mutation='none'))
+    for _ in range(12 - 4):
+        swarm.tell(ZDT1(swarm.ask()))
+    best = swarm.archive_positions[np.argmin(swarm.archive_objectives, axis=0)[objective[14:]]]
+    assert np.all(swarm.ask()[14:] != best)
+
+
 @pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5}])
 def test_backtracking_halves_steps_that_break_a_known_constraint(changes):
     """A step from a feasible position (the particle's last, or the leader it restarts from)
     onto an infeasible one is halved until feasible, at most ``backtracking`` times: far fewer
-    asked positions break the constraint (ZDT1's front has x2 = 0, where the constraint binds;
-    the anchors' remaining ones come from random starts that break it)."""
+    asked positions that follow a feasible one break the constraint (ZDT1's front has x2 = 0,
+    where the constraint binds; a particle still on an infeasible random start has no feasible
+    start to halve towards, so those are not counted)."""
     def violation(x):
         return np.maximum(0.0, 0.05 - x[:, 1])
 
     def broken(settings):
         swarm = MultiObjectiveSwarm(ZDT1.lower, ZDT1.upper, settings, constraint=violation)
         asked = drive(swarm, ZDT1)
-        return sum(int(np.sum(violation(x) > 0)) for x in asked[1:]), asked
+        return sum(int(np.sum((violation(x) > 0) & (violation(previous) == 0)))
+                   for previous, x in zip(asked, asked[1:])), asked
 
     plain, _ = broken(small(**changes))
     halved, asked = broken(small(backtracking=6, **changes))
@@ -395,7 +470,9 @@ def test_same_seed_gives_bit_identical_runs(mutation):
 
 
 @pytest.mark.parametrize('changes', [{}, {'anchor_share': 0.5, 'init_attempts': 50},
-                                     {'anchor_share': 0.5, 'init_attempts': 50, 'backtracking': 3}])
+                                     {'anchor_share': 0.5, 'init_attempts': 50, 'backtracking': 3},
+                                     {'anchor_share': 0.5, 'init_attempts': 50, 'backtracking': 3,
+                                      'anchor_refinement': 3}])
 def test_replay_reproduces_the_archive_and_continues_identically(changes):
     rng = np.random.default_rng(5)
     noise = 0.01 * rng.normal(size=(30, 20, 2))  # objectives need not be a function of x
@@ -465,8 +542,8 @@ def test_the_hypervolume_setup_gives_the_analytic_value():
 
 BUDGET, SEEDS = 5000, range(5)
 #: Measured ours / NSGA-II ratios of median hypervolume at this budget and these
-#: seeds (benchmarks/bench_mopso.py --budget 5000 --seeds 5): zdt1 1.248,
-#: zdt2 2.822, zdt3 1.155, dtlz2 1.008. Both algorithms are deterministic given
+#: seeds (benchmarks/bench_mopso.py --budget 5000 --seeds 5): zdt1 1.251,
+#: zdt2 2.799, zdt3 1.156, dtlz2 1.008. Both algorithms are deterministic given
 #: the seed, so these are exact, not a sample of a flaky outcome; the margin
 #: leaves room for small changes of the algorithm or of pymoo.
 MARGIN = 0.98
