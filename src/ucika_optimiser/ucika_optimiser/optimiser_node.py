@@ -25,6 +25,7 @@ import time
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
@@ -85,6 +86,10 @@ class _RecordsFuture:
         if response is None:
             raise RuntimeError(f"{self.worker} returned no response")
         return [rr.record_from_outcome(outcome, self.worker) for outcome in response.outcomes]
+
+
+#: Longest wait at the end of a run for subscribers to acknowledge the last progress and front [s].
+LAST_MESSAGE_ACK_TIMEOUT_S = 2.0
 
 
 class OptimiserNode(Node):
@@ -369,7 +374,9 @@ class OptimiserNode(Node):
         self.catch_interrupts()
         self._bag = self._folder = None
         try:
-            return self._run()
+            code = self._run()
+            self._let_subscribers_catch_up()
+            return code
         except OSError as error:
             if self._bag is not None:
                 with contextlib.suppress(OSError):  # the write that failed is the one to report
@@ -381,6 +388,12 @@ class OptimiserNode(Node):
                 + (f"; every episode flushed before is kept: fix the cause, then continue with -p resume:={folder}" if resumable else "")
             )
             return 1
+
+    def _let_subscribers_catch_up(self) -> None:
+        # A process that exits right after its last publish can take the message with it: the last
+        # progress and front reach every matched subscriber first (or the wait ends, bounded).
+        for publisher in (self.progress_pub, self.swarm_pub, self.front_pub):
+            publisher.wait_for_all_acked(Duration(seconds=LAST_MESSAGE_ACK_TIMEOUT_S))
 
     def _run(self) -> int:
         try:
