@@ -373,7 +373,7 @@ def tail_loads(vx, vy, theta, dtheta, c):
     return tail_loads_at(vx, vy, np.cos(theta), np.sin(theta), dtheta, c)
 
 
-@register_jitable(_nrt=False)
+@register_jitable(_nrt=False, inline="always")
 def tail_loads_at(vx, vy, cos_t, sin_t, dtheta, c):
     """Fluid loads on the tail of the physical model, apart from the fin's added-mass acceleration term.
 
@@ -409,7 +409,7 @@ def tail_loads_at(vx, vy, cos_t, sin_t, dtheta, c):
     return v_t, v_n, normal_known, profile_drag, peduncle_force, peduncle_moment
 
 
-@register_jitable(_nrt=False)
+@register_jitable(_nrt=False, inline="always")
 def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
     """Body (and, motor-driven, tail) accelerations of the physical model.
 
@@ -463,22 +463,21 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
     return ax, ay, ddtheta, normal_force, profile_drag, ped_force, ped_moment, drag_x, drag_y, force_x, force_y
 
 
-@register_jitable(_nrt=False)
+@register_jitable(_nrt=False, inline="always")
 def friction_tanh(x):
-    """tanh(x), within two ulps of libm's.
+    """tanh(x) within 4e-16 absolute of libm's (two ulps of 1).
 
-    Written out because glibc's tanh goes through expm1 up to |x| = 22 and
-    the friction's argument omega_m / omega_f is mostly far past its turn: in
-    double precision tanh is +/-1 beyond |x| = 19.1 (1 - tanh x < 2^-54), and
-    (1 - e^-2|x|) / (1 + e^-2|x|) has no cancellation for |x| >= 0.55.
+    Written out because glibc's tanh goes through expm1 up to |x| = 22, twice
+    the cost of one exp: in double precision tanh is +/-1 beyond |x| = 19.1
+    (1 - tanh x < 2^-54), and below it (1 - e^-2|x|) / (1 + e^-2|x|) is exact
+    to e^-2|x|'s rounding, an absolute error of an ulp of 1 near 0 (relative
+    to tanh x it grows as |x| falls, but the friction torque needs it absolute).
     """
     magnitude = abs(x)
     if magnitude >= 19.1:
         return math.copysign(1.0, x)
-    if magnitude >= 0.55:
-        decay = math.exp(-2.0 * magnitude)
-        return math.copysign((1.0 - decay) / (1.0 + decay), x)
-    return math.tanh(x)
+    decay = math.exp(-2.0 * magnitude)
+    return math.copysign((1.0 - decay) / (1.0 + decay), x)
 
 
 @register_jitable(_nrt=False)
@@ -546,7 +545,7 @@ def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
     return voltage, current, joint_torque, electrical_power, rotor_power, friction_torque * rotor_speed
 
 
-@register_jitable(_nrt=False)
+@register_jitable(_nrt=False, inline="always")
 def servo_linear_part(c, modes):
     """The part of the motor-driven tail's ddtheta2 that is linear in (theta2, dtheta2) under ``modes``.
 
