@@ -77,6 +77,10 @@ def diagnostics_status(probe, box):
     return status, {kv.key: kv.value for kv in status.values}
 
 
+def stamp_ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
 def stamp_s(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
@@ -185,6 +189,34 @@ def test_started_paused_and_lock_stepped_the_first_step_waits_for_its_tail_sampl
     probe.spin_until(lambda: joints, 10, "the first step's joint state")
     assert joints[0].header.stamp.nanosec == 5_000_000
     assert joints[0].position[0] == pytest.approx(0.01 + 0.5 * 0.005, rel=1e-9)
+
+
+@pytest.mark.timeout(120)
+def test_a_driver_sending_ahead_skips_no_command_when_the_clock_has_run_through_its_lookahead(probe, ros_processes):
+    """Lock-stepped, the simulator steps through the commands sent ahead while the driver is not scheduled:
+    the driver then wakes to a /clock a whole lookahead (and a step) later, and sends every command from
+    where it stopped (a grid restart there left 0.1 s of a replay without commands)."""
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+    from ucika_msgs.msg import TailCommand
+
+    commands = probe.listen(TailCommand, "/tail_command")
+    clock_pub = probe.node.create_publisher(Clock, "/clock", 10)
+    start(
+        ros_processes, probe, "ucika_sim", "tail_driver", "tail_driver",
+        "--ros-args", "-p", "use_sim_time:=true", "-p", "publish_rate_hz:=200.0", "-p", "lookahead_s:=0.1",
+    )
+    probe.spin_until(lambda: probe.node.count_subscribers("/clock") > 0, 10, "the driver's /clock subscription")
+    step_ns = 5_000_000
+    # Each /clock a lookahead and a step after the last: the most a lock-stepped simulator runs ahead.
+    # (With a stall limit of 0.1 s alone, rounding made the grid restart at the 10th.)
+    for now_ns in range(21 * step_ns, 12 * 21 * step_ns + 1, 21 * step_ns):
+        sec, nanosec = divmod(now_ns, 1_000_000_000)
+        clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+        probe.spin_until(lambda: commands and stamp_ns(commands[-1]) >= now_ns + 19 * step_ns, 10, f"the commands to {now_ns} ns + 0.1 s")
+    stamps = [stamp_ns(msg) for msg in commands]
+    gaps = [(a, b) for a, b in zip(stamps, stamps[1:]) if b - a != step_ns]
+    assert not gaps and stamps[-1] >= 12 * 21 * step_ns + 19 * step_ns, gaps
 
 
 @pytest.mark.timeout(120)

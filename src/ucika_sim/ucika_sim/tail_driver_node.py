@@ -88,7 +88,9 @@ class TailDriverNode(StrictParameters, Node):
         self.omega_rad_s = 2 * math.pi * self.get_parameter("frequency_hz").value
         self.phase_origin_s = 0.0  # t0 of theta2 = -A sin(omega (t - t0))
         self.running = False
-        self.command_grid = StampGrid(max_lag_s=0.1)  # stamps of the commands
+        # Lock-stepped, the simulator runs through the commands sent ahead while this node is not
+        # scheduled: waking up lookahead_s behind is waiting, not a stall to skip commands over.
+        self.command_grid = StampGrid(max_lag_s=0.1 + self.lookahead_s)  # stamps of the commands
 
         self.command_pub = self.create_publisher(TailCommand, "tail_command", COMMAND_QOS)
         self.forward_pub = None
