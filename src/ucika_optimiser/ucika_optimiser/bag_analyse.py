@@ -252,24 +252,21 @@ def estimate(record: SwimRecord, choice: TopicChoice, context: SwimContext, stea
 
 
 #: Rows of the table: estimate field, label, unit, the evaluator's metric (``design:`` a design
-#: field, ``model:`` a force from the model's trajectory); written as a text table to read as one.
-ROWS = tuple(
-    tuple(cell.strip() for cell in line.split("|"))
-    for line in """
-tail_frequency_hz       | tail frequency                     | Hz             | design:frequency_hz
-tail_amplitude_rad      | tail amplitude                     | rad            | tail_amplitude
-mean_speed_mps          | mean steady speed                  | m/s            | mean_speed
-speed_body_lengths      | speed                              | body lengths/s | speed_body_lengths
-time_to_steady_s        | time to steady                     | s              | time_to_steady
-y_offset_m              | Y offset                           | m              | y_offset
-y_fluctuation_m         | Y fluctuation (std)                | m              | y_fluctuation
-strouhal                | Strouhal number (2 f l2 sin A / U) |                | strouhal
-strouhal_trailing_edge  | Strouhal number, trailing edge     |                | strouhal_trailing_edge
-mean_fin_force_x_n      | mean fin force X (steady window)   | N              | model:mean_fin_force_x_n
-rms_fin_force_y_n       | RMS fin force Y (steady window)    | N              | model:rms_fin_force_y_n
-mean_tail_power_w       | mean tail power (torque x rate)    | W              | mean_motor_power
-mean_electrical_power_w | mean electrical power              | W              | mean_electrical_power
-""".strip().splitlines()
+#: field, ``model:`` a force from the model's trajectory).
+ROWS = (
+    ("tail_frequency_hz", "tail frequency", "Hz", "design:frequency_hz"),
+    ("tail_amplitude_rad", "tail amplitude", "rad", "tail_amplitude"),
+    ("mean_speed_mps", "mean steady speed", "m/s", "mean_speed"),
+    ("speed_body_lengths", "speed", "body lengths/s", "speed_body_lengths"),
+    ("time_to_steady_s", "time to steady", "s", "time_to_steady"),
+    ("y_offset_m", "Y offset", "m", "y_offset"),
+    ("y_fluctuation_m", "Y fluctuation (std)", "m", "y_fluctuation"),
+    ("strouhal", "Strouhal number (2 f l2 sin A / U)", "", "strouhal"),
+    ("strouhal_trailing_edge", "Strouhal number, trailing edge", "", "strouhal_trailing_edge"),
+    ("mean_fin_force_x_n", "mean fin force X (steady window)", "N", "model:mean_fin_force_x_n"),
+    ("rms_fin_force_y_n", "RMS fin force Y (steady window)", "N", "model:rms_fin_force_y_n"),
+    ("mean_tail_power_w", "mean tail power (torque x rate)", "W", "mean_motor_power"),
+    ("mean_electrical_power_w", "mean electrical power", "W", "mean_electrical_power"),
 )
 
 

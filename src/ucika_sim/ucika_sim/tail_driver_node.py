@@ -102,9 +102,12 @@ class TailDriverNode(StrictParameters, Node):
         self.create_service(Trigger, "~/stop", self._on_stop)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
-        self.timer = self.create_timer(1.0 / self.get_parameter("publish_rate_hz").value, quiet_at_shutdown(self, self._tick))
+        self.timer = self._command_timer(self.get_parameter("publish_rate_hz").value)
         if self.get_parameter("autostart").value:
             self.start()
+
+    def _command_timer(self, rate_hz: float):
+        return self.create_timer(1.0 / rate_hz, quiet_at_shutdown(self, self._tick))
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -162,7 +165,7 @@ class TailDriverNode(StrictParameters, Node):
             elif parameter.name == "publish_rate_hz":
                 self.command_grid.restart()
                 self.destroy_timer(self.timer)
-                self.timer = self.create_timer(1.0 / parameter.value, quiet_at_shutdown(self, self._tick))
+                self.timer = self._command_timer(parameter.value)
 
     def _tick(self):
         """Publish every command of the fixed-rate grid that is due.

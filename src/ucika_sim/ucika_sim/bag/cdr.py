@@ -17,29 +17,23 @@ from .definitions import message_type_name
 # Hand-written: rclpy's serialize_message pads to an estimated size with uninitialised bytes, and
 # mcap_ros2's encoder refuses the numpy arrays rclpy messages hold and truncates over-long sequences.
 _LITTLE = sys.byteorder == 'little'
-# The integer widths [bits] rosidl names and their signed struct codes (unsigned: upper case).
-_INTEGER_CODES = {8: 'b', 16: 'h', 32: 'i', 64: 'q'}
-# rosidl_parser BasicType typename -> struct code; sizes are struct's standard ('<') ones.
-_STRUCT_CODES = {
-    'boolean': 'B',
-    'octet': 'B',
-    'char': 'B',
-    'float': 'f',
-    'double': 'd',
-    **{f'int{bits}': code for bits, code in _INTEGER_CODES.items()},
-    **{f'uint{bits}': code.upper() for bits, code in _INTEGER_CODES.items()},
+# rosidl_parser BasicType typename -> (struct code, size, array.array typecode, numpy dtype); a
+# boolean has no array typecode: each item goes through the 0/1 coercion.
+_BASIC = {
+    'boolean': ('B', 1, None, '|u1'),
+    'octet': ('B', 1, 'B', '|u1'),
+    'char': ('B', 1, 'B', '|u1'),
+    'uint8': ('B', 1, 'B', '|u1'),
+    'int8': ('b', 1, 'b', '|i1'),
+    'uint16': ('H', 2, 'H', '<u2'),
+    'int16': ('h', 2, 'h', '<i2'),
+    'uint32': ('I', 4, 'I', '<u4'),
+    'int32': ('i', 4, 'i', '<i4'),
+    'uint64': ('Q', 8, 'Q', '<u8'),
+    'int64': ('q', 8, 'q', '<i8'),
+    'float': ('f', 4, 'f', '<f4'),
+    'double': ('d', 8, 'd', '<f8'),
 }
-
-
-def _basic_entry(typename: str, code: str):
-    """(struct code, size, array.array typecode, numpy dtype) of one basic type."""
-    size = struct.calcsize('<' + code)
-    kind = 'f' if code in 'fd' else 'u' if code.isupper() else 'i'
-    # No array fast path for booleans: each item must go through the 0/1 coercion.
-    return code, size, None if typename == 'boolean' else code, f'|{kind}1' if size == 1 else f'<{kind}{size}'
-
-
-_BASIC = {typename: _basic_entry(typename, code) for typename, code in _STRUCT_CODES.items()}
 _CDR_HEADER = b'\x00\x01\x00\x00'  # CDR_LE, options 0
 
 
