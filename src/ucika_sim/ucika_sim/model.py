@@ -480,7 +480,7 @@ def friction_tanh(x):
     return math.copysign((1.0 - decay) / (1.0 + decay), x)
 
 
-@register_jitable(_nrt=False)
+@register_jitable(_nrt=False, inline="always")
 def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
     """The servo, driver, motor and gearbox at one instant.
 
@@ -587,15 +587,12 @@ def consistent_modes(theta, dtheta, theta_cmd, dtheta_cmd, c, modes):
     modes[3] = 1.0
     for k in range(4, N_SWITCHES):
         modes[k] = 1.0
-    motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches)
-    for k in range(2):
-        modes[k] = 1.0 if switches[k] >= 0.0 else -1.0
-    motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches)
-    for k in range(2, 4):
-        modes[k] = 1.0 if switches[k] >= 0.0 else -1.0
-    motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches)
-    for k in range(4, N_SWITCHES):
-        modes[k] = 1.0 if switches[k] >= 0.0 else -1.0
+    # One call site in a loop: numba's inliner (motor_drive is inline="always") mis-scopes the
+    # variables of a function inlined more than once into one caller.
+    for first, end in ((0, 2), (2, 4), (4, N_SWITCHES)):
+        motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches)
+        for k in range(first, end):
+            modes[k] = 1.0 if switches[k] >= 0.0 else -1.0
 
 
 def physical_instant_forces(t, vx, vy, theta, dtheta, coefficients):
