@@ -253,6 +253,12 @@ PHYSICAL_COEFFICIENT_NAMES = (
     "servo_voltage_kd_v_s_per_rad",  # 27: K_d
     "regeneration_efficiency",  # 28
     "trailing_edge_arm_m",  # 29: l2 + 2 CC, joint to the fin's trailing edge
+    # Reciprocals of constants the derivative divides by: a division costs several multiplications.
+    "inverse_total_mass_per_kg",  # 30: 1 / M
+    "inverse_coupled_mass_per_kg",  # 31: 1 / (M + m_a), the kinematic tail's a_n
+    "inverse_tail_determinant",  # 32: 1 / ((M + m_a)(J + m_a r_f^2) - m_a^2 r_f^2), the motor-driven tail's 2x2 system
+    "inverse_friction_speed_s_per_rad",  # 33: 1 / omega_f
+    "inverse_gearbox_efficiency",  # 34: 1 / eta_g
 )
 N_PHYSICAL_COEFFICIENTS = len(PHYSICAL_COEFFICIENT_NAMES)
 
@@ -361,6 +367,11 @@ def physical_coefficients(designs, options, motor, constants: FixedConstants = F
         voltage_kd,
         motor.regeneration_efficiency,
         l2 + 2.0 * half_chord,
+        1.0 / total_mass,
+        1.0 / (total_mass + added_mass),
+        1.0 / ((total_mass + added_mass) * (joint_inertia + added_mass * arm**2) - added_mass**2 * arm**2),
+        np.inf if motor.friction_speed_rad_s == 0 else 1.0 / motor.friction_speed_rad_s,
+        1.0 / efficiency,
     )
     return np.stack(np.broadcast_arrays(*[np.asarray(column, dtype=float) for column in columns]), axis=-1)
 
@@ -446,14 +457,12 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
         rhs_body = -n0 + other_normal
         rhs_tail = tail_drive + arm * n0 + ped_moment
         inertia = c[21] + added * arm * arm
-        determinant = (mass + added) * inertia - added * added * arm * arm
-        inverse = 1.0 / determinant  # one division for both (a division costs several multiplications)
-        a_n = (inertia * rhs_body + added * arm * rhs_tail) * inverse
-        ddtheta = (added * arm * rhs_body + (mass + added) * rhs_tail) * inverse
+        a_n = (inertia * rhs_body + added * arm * rhs_tail) * c[32]
+        ddtheta = (added * arm * rhs_body + (mass + added) * rhs_tail) * c[32]
     else:
         ddtheta = tail_drive
-        a_n = (-n0 + other_normal + added * arm * ddtheta) / (mass + added)
-    a_t = other_chordwise / mass
+        a_n = (-n0 + other_normal + added * arm * ddtheta) * c[31]
+    a_t = other_chordwise * c[30]
     normal_force = added * (a_n - arm * ddtheta) + n0
     ax = a_t * cos_t - a_n * sin_t
     ay = a_t * sin_t + a_n * cos_t
@@ -530,14 +539,14 @@ def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
         current = -c[23]
     else:
         current = current_raw
-    friction_torque = c[19] * friction_tanh(rotor_speed / c[20])
+    friction_torque = c[19] * friction_tanh(rotor_speed * c[33])
     rotor_torque = c[17] * current - friction_torque
     rotor_power = rotor_torque * rotor_speed
     switches[4] = rotor_power
     if modes[4] > 0.0:
         joint_torque = ratio * rotor_torque * c[15]
     else:
-        joint_torque = ratio * rotor_torque / c[15]
+        joint_torque = ratio * rotor_torque * c[34]
     # The applied voltage under current limiting is what the motor's terminals see.
     electrical_power = (c[16] * current + back_emf) * current
     switches[5] = electrical_power
