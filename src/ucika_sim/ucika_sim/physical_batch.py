@@ -79,6 +79,18 @@ FRICTION_RESOLUTION = 0.5
 MAX_FRICTION_PIECES = 8
 #: Fewest steps per simulated second of the motor-driven tail at the default 128 per cycle.
 MIN_STEPS_PER_SECOND = 100.0
+#: Rows of an episode's state work array (N_STATE_ROWS, PHYSICAL_STATE_SIZE): a piece's start and
+#: its derivative, its end and its derivative, a located switch and the derivative on its near side,
+#: the stages. The kernels take the work arrays and row numbers instead of one array per vector:
+#: numba passes every array argument as seven words, and those pushes were a third of the episode
+#: loop's own time in a perf profile.
+S0, K1, S1, K_END, S_EVENT, K_LEFT, STAGE, SCRATCH, K2, K3, K4 = range(11)
+N_STATE_ROWS = 11
+#: Rows of its switch work array (N_SWITCH_ROWS, N_SWITCHES): the switching functions' latest
+#: values, at the piece's start, mid-step and end, each switch's crossing, the stages' flags
+#: (1.0 where a stage saw the switch flipped) and the modes held over the piece.
+SWITCHES, SWITCHES_START, SWITCHES_MID, SWITCHES_END, FRACTIONS, STAGE_FLAGS, MODES = range(7)
+N_SWITCH_ROWS = 7
 #: Columns of the per-episode extras array.
 EXTRA_NAMES = ("peak_current_a", "mode_changes", "unlocated_mode_changes")
 N_EXTRAS = len(EXTRA_NAMES)
@@ -223,7 +235,7 @@ def exponential_coefficients(stiffness, damping, h, angular_frequency, out):
 def _note_stage(modes, switches, stage_flags):
     for k in range(modes.shape[0]):
         if (switches[k] >= 0.0) != (modes[k] > 0.0):
-            stage_flags[k] = True
+            stage_flags[k] = 1.0
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -268,7 +280,7 @@ def _fill_row(cache, row, stiffness, damping, h, angular_frequency):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _exponential_step(t0, h, phase0, s0, k1, c, modes, stiffness, damping, w, row, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid):
+def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, switch_work):
     """One step of Krogstad's exponential Runge-Kutta method (ETDRK4-B, J. Comput. Phys. 203, 2005) with frozen modes.
 
     The linear part L (:func:`_linear_part`, the servo's) acts on the tracking
@@ -281,11 +293,15 @@ def _exponential_step(t0, h, phase0, s0, k1, c, modes, stiffness, damping, w, ro
     angle's rate is a state), so only its second, n, is formed. Every other
     component (L = 0) takes the classical RK4 step the method reduces to.
 
-    ``phase0`` is (sin, cos) of eq. 1's phase at t0, k1 the derivative there;
-    returns the phase at t0 + h (rotated by the row's phase advance: no libm call). stage_flags[k] is set where a
-    stage saw switch k flipped, switches_mid gets the switches at the third
-    (mid-step) stage.
+    ``phase0`` is (sin, cos) of eq. 1's phase at t0; the step starts from
+    ``work``'s rows S0 and K1 (the state and its derivative) and ends in row
+    ``end``; returns the phase at t0 + h (rotated by the row's phase advance: no
+    libm call). ``switch_work``'s STAGE_FLAGS[k] is set to 1.0 where a stage saw
+    switch k flipped, its SWITCHES_MID gets the switches at the third (mid-step) stage.
     """
+    s0, k1, s1, k2, k3, k4, stage = work[S0], work[K1], work[end], work[K2], work[K3], work[K4], work[STAGE]
+    modes, switches = switch_work[MODES], switch_work[SWITCHES]
+    stage_flags, switches_mid = switch_work[STAGE_FLAGS], switch_work[SWITCHES_MID]
     half = 0.5 * h
     command0 = _command(phase0, c)
     phase_half = _rotate(phase0, w[row, 39], w[row, 40])
@@ -302,7 +318,7 @@ def _exponential_step(t0, h, phase0, s0, k1, c, modes, stiffness, damping, w, ro
     full_angle = w[row, 15] * angle + w[row, 16] * rate
     full_rate = w[row, 17] * angle + w[row, 18] * rate
     n1 = k1[ep.P_DTHETA] - shift * command0[2] + stiffness * angle + damping * rate
-    stage_flags[:] = False
+    stage_flags[:] = 0.0
     for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + half * k1[q]
     angle = half_angle + w[row, 8] * n1
@@ -357,9 +373,12 @@ def _suspect_extremum(g0, g_mid, g1, mode, flagged):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _switch_at(theta, h, t0, phase0, s0, d0, s1, d1, c, modes, k, stage, scratch, switches):
-    """Switching function k at fraction theta of a step, on its Hermite interpolant
-    (k = CURRENT, TERMINAL_VOLTAGE: the two factors of the electrical power)."""
+def _switch_at(theta, h, t0, phase0, c, work, end, end_rate, switch_work, k):
+    """Switching function k at fraction theta of a step, on its Hermite interpolant from ``work``'s
+    rows S0, K1 to rows ``end``, ``end_rate`` (k = CURRENT, TERMINAL_VOLTAGE: the two factors of
+    the electrical power)."""
+    s0, d0, s1, d1 = work[S0], work[K1], work[end], work[end_rate]
+    modes, switches = switch_work[MODES], switch_work[SWITCHES]
     if c[13] > 0.0:
         # Every switch of the motor-driven tail depends on the tail's angle and rate alone.
         h00, h10, h01, h11 = hermite_weights(theta)
@@ -372,8 +391,8 @@ def _switch_at(theta, h, t0, phase0, s0, d0, s1, d1, c, modes, k, stage, scratch
         if k == TERMINAL_VOLTAGE:
             return _terminal_voltage(current, rate, c)
         return switches[k]
-    _hermite(theta, h, s0, d0, s1, d1, stage)
-    ep.physical_derivative(t0 + theta * h, stage, c, modes, scratch, switches)
+    _hermite(theta, h, s0, d0, s1, d1, work[STAGE])
+    ep.physical_derivative(t0 + theta * h, work[STAGE], c, modes, work[SCRATCH], switches)
     return switches[k]
 
 
@@ -384,7 +403,7 @@ def _terminal_voltage(current, rate, c):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, k, start_positive, low_value, high_value, b, stage, scratch, switches):
+def _crossing(h, t0, phase0, c, work, end, end_rate, switch_work, k, start_positive, low_value, high_value, b):
     """Fraction of the step in (0, b] where function k of :func:`_switch_at`, of sign
     ``start_positive`` at 0, changes sign (Illinois' regula falsi)."""
     a = 0.0
@@ -397,7 +416,7 @@ def _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, k, start_positive, low_va
             x = (a * fb - b * fa) / (fb - fa)
             if not (a < x < b):
                 x = 0.5 * (a + b)
-        fx = _switch_at(x, h, t0, phase0, s0, d0, s1, d1, c, modes, k, stage, scratch, switches)
+        fx = _switch_at(x, h, t0, phase0, c, work, end, end_rate, switch_work, k)
         if (fx >= 0.0) == start_positive:
             a, fa = x, fx
             if side == -1:
@@ -427,7 +446,7 @@ def _power_may_dip(s0, s1, c, current0, current1):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _negative_electrical_energy(h, t0, phase0, s0, d0, s1, d1, c, modes, current0, current1, stage, scratch, switches):
+def _negative_electrical_energy(h, t0, phase0, c, work, end, end_rate, switch_work, current0, current1):
     """int min(P_el, 0) dt [J] over a piece of a step, on its Hermite interpolant.
 
     P_el = i (R i + k_e N_g dtheta2) dips below 0 for a fraction of a
@@ -437,14 +456,15 @@ def _negative_electrical_energy(h, t0, phase0, s0, d0, s1, d1, c, modes, current
     dips lie between the factors' sign changes, located here; P_el is smooth
     between them and integrates with Gauss-Legendre.
     """
+    s0, s1 = work[S0], work[end]
     if not _power_may_dip(s0, s1, c, current0, current1):
         return 0.0
     voltage0 = _terminal_voltage(current0, s0[ep.P_DTHETA], c)
     voltage1 = _terminal_voltage(current1, s1[ep.P_DTHETA], c)
     current_flips = (current0 >= 0.0) != (current1 >= 0.0)
     voltage_flips = (voltage0 >= 0.0) != (voltage1 >= 0.0)
-    first = _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, CURRENT, current0 >= 0.0, current0, current1, 1.0, stage, scratch, switches) if current_flips else 1.0
-    second = _crossing(h, t0, phase0, s0, d0, s1, d1, c, modes, TERMINAL_VOLTAGE, voltage0 >= 0.0, voltage0, voltage1, 1.0, stage, scratch, switches) if voltage_flips else 1.0
+    first = _crossing(h, t0, phase0, c, work, end, end_rate, switch_work, CURRENT, current0 >= 0.0, current0, current1, 1.0) if current_flips else 1.0
+    second = _crossing(h, t0, phase0, c, work, end, end_rate, switch_work, TERMINAL_VOLTAGE, voltage0 >= 0.0, voltage0, voltage1, 1.0) if voltage_flips else 1.0
     if second < first:
         first, second = second, first
     negative = 0.0
@@ -452,19 +472,12 @@ def _negative_electrical_energy(h, t0, phase0, s0, d0, s1, d1, c, modes, current
         if high <= low:
             continue
         width = high - low
-        if _electrical_power_at(low + 0.5 * width, h, t0, phase0, s0, d0, s1, d1, c, modes, stage, scratch, switches) >= 0.0:
+        if _switch_at(low + 0.5 * width, h, t0, phase0, c, work, end, end_rate, switch_work, ELECTRICAL) >= 0.0:
             continue
         for g in range(_GAUSS_NODES.shape[0]):
-            power = _electrical_power_at(low + 0.5 * width * (1.0 + _GAUSS_NODES[g]), h, t0, phase0, s0, d0, s1, d1, c, modes, stage, scratch, switches)
+            power = _switch_at(low + 0.5 * width * (1.0 + _GAUSS_NODES[g]), h, t0, phase0, c, work, end, end_rate, switch_work, ELECTRICAL)
             negative += 0.5 * width * h * _GAUSS_WEIGHTS[g] * min(power, 0.0)
     return negative
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _electrical_power_at(theta, h, t0, phase0, s0, d0, s1, d1, c, modes, stage, scratch, switches):
-    """P_el [W] at fraction theta of a step, on its Hermite interpolant."""
-    _switch_at(theta, h, t0, phase0, s0, d0, s1, d1, c, modes, 0, stage, scratch, switches)
-    return switches[ELECTRICAL]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -497,23 +510,25 @@ def _unlocated_switches(switches_end, modes):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _crossing_before(x, h, t, phase, s0, k1, s1, k_end, c, modes, k, start_value, stage, scratch, switches):
-    """The fraction where switch k crosses before fraction x of the step, or 2.0 if it is still on
-    its mode's side at x."""
-    value = _switch_at(x, h, t, phase, s0, k1, s1, k_end, c, modes, k, stage, scratch, switches)
-    if (value >= 0.0) == (modes[k] > 0.0):
+def _crossing_before(x, h, t, phase, c, work, switch_work, k, start_value):
+    """The fraction where switch k crosses before fraction x of the step (rows S0 to S1), or 2.0 if it
+    is still on its mode's side at x."""
+    mode = switch_work[MODES, k]
+    value = _switch_at(x, h, t, phase, c, work, S1, K_END, switch_work, k)
+    if (value >= 0.0) == (mode > 0.0):
         return 2.0
-    return _crossing(h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, start_value, value, x, stage, scratch, switches)
+    return _crossing(h, t, phase, c, work, S1, K_END, switch_work, k, mode > 0.0, start_value, value, x)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _first_switch(
-    h, t, phase, s0, k1, s1, k_end, c, modes, switches_start, switches_mid, switches_end, stage_flags, fractions, stage, scratch, switches
-):
-    """(switch, fraction) of the first switch to cross within the step from t of length h, or (-1, 2.0).
+def _first_switch(h, t, phase, c, work, switch_work):
+    """(switch, fraction) of the first switch to cross within the step from t of length h (``work``'s
+    rows S0 to S1), or (-1, 2.0).
 
-    ``fractions`` (N_SWITCHES,) receives each switch's crossing (2.0: none found before the first).
+    ``switch_work``'s FRACTIONS receives each switch's crossing (2.0: none found before the first).
     """
+    modes, fractions = switch_work[MODES], switch_work[FRACTIONS]
+    switches_start, switches_mid, switches_end = switch_work[SWITCHES_START], switch_work[SWITCHES_MID], switch_work[SWITCHES_END]
     first = -1
     first_fraction = 2.0
     for k in range(N_SWITCHES):
@@ -528,17 +543,15 @@ def _first_switch(
             # the first one found crosses after it, and is looked for again in the rest of the step.
             upper = first_fraction + SIMULTANEOUS
             if upper >= 1.0:
-                fractions[k] = _crossing(
-                    h, t, phase, s0, k1, s1, k_end, c, modes, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0, stage, scratch, switches
-                )
+                fractions[k] = _crossing(h, t, phase, c, work, S1, K_END, switch_work, k, modes[k] > 0.0, switches_start[k], switches_end[k], 1.0)
             else:
-                fractions[k] = _crossing_before(upper, h, t, phase, s0, k1, s1, k_end, c, modes, k, switches_start[k], stage, scratch, switches)
+                fractions[k] = _crossing_before(upper, h, t, phase, c, work, switch_work, k, switches_start[k])
         else:
             # Out and back within the step (a limit touched briefly): look where the switch
             # comes nearest, from a parabola through its start, mid-step and end values.
-            nearest = _suspect_extremum(switches_start[k], switches_mid[k], switches_end[k], modes[k], stage_flags[k])
+            nearest = _suspect_extremum(switches_start[k], switches_mid[k], switches_end[k], modes[k], switch_work[STAGE_FLAGS, k] > 0.0)
             if nearest > 0.0:
-                fractions[k] = _crossing_before(nearest, h, t, phase, s0, k1, s1, k_end, c, modes, k, switches_start[k], stage, scratch, switches)
+                fractions[k] = _crossing_before(nearest, h, t, phase, c, work, switch_work, k, switches_start[k])
         if fractions[k] < first_fraction:
             first, first_fraction = k, fractions[k]
     return first, first_fraction
@@ -603,25 +616,12 @@ def integrate_physical_one(
     frequency = c[1] / (2.0 * math.pi)
     dt = 1.0 / (frequency * steps_per_cycle)
     n_steps = int(math.ceil(duration / dt * (1.0 - 1e-14)))
-    s0 = np.zeros(n_state)
+    work = np.zeros((N_STATE_ROWS, n_state))
+    switch_work = np.zeros((N_SWITCH_ROWS, N_SWITCHES))
+    s0, k1, s1, k_end, s_event, k_left = work[S0], work[K1], work[S1], work[K_END], work[S_EVENT], work[K_LEFT]
+    modes, switches, switches_start, switches_end = switch_work[MODES], switch_work[SWITCHES], switch_work[SWITCHES_START], switch_work[SWITCHES_END]
+    stage, fractions = work[STAGE], switch_work[FRACTIONS]
     s0[ep.P_VX] = initial_speed
-    s1 = np.empty(n_state)
-    s_event = np.empty(n_state)
-    stage = np.empty(n_state)
-    scratch = np.empty(n_state)
-    k1 = np.empty(n_state)
-    k2 = np.empty(n_state)
-    k3 = np.empty(n_state)
-    k4 = np.empty(n_state)
-    k_end = np.empty(n_state)
-    k_left = np.empty(n_state)
-    switches = np.empty(N_SWITCHES)
-    switches_end = np.empty(N_SWITCHES)
-    switches_start = np.empty(N_SWITCHES)
-    modes = np.empty(N_SWITCHES)
-    stage_flags = np.zeros(N_SWITCHES, dtype=np.bool_)
-    switches_mid = np.empty(N_SWITCHES)
-    fractions = np.empty(N_SWITCHES)
     cache = np.full((CACHE_ROWS + 1, 3 + N_PACK), np.nan)
     phase = (0.0, 1.0)  # (sin, cos) of eq. 1's phase omega t
     command = _command(phase, c)
@@ -665,16 +665,13 @@ def integrate_physical_one(
             while True:
                 h = t_end - t
                 stiffness, damping, row = _step_coefficients(c, modes, h, cache, events == 0)
-                phase_end = _exponential_step(t, h, phase, s0, k1, c, modes, stiffness, damping, cache, row, s1, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                phase_end = _exponential_step(t, h, phase, c, stiffness, damping, cache, row, work, S1, switch_work)
                 if not _all_finite(s1):
                     return _NON_FINITE
                 command_end = _command(phase_end, c)
                 current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
                 if events < MAX_EVENTS_PER_STEP:
-                    first, first_fraction = _first_switch(
-                        h, t, phase, s0, k1, s1, k_end, c, modes, switches_start, switches_mid, switches_end, stage_flags,
-                        fractions, stage, scratch, switches,
-                    )
+                    first, first_fraction = _first_switch(h, t, phase, c, work, switch_work)
                 else:
                     first, first_fraction = -1, 2.0
                     unlocated += _unlocated_switches(switches_end, modes)
@@ -683,12 +680,12 @@ def integrate_physical_one(
                 # Redo the step up to the switch, flip that mode, go on from there.
                 t_event = t + first_fraction * h
                 stiffness, damping, row = _step_coefficients(c, modes, t_event - t, cache, False)
-                phase_event = _exponential_step(t, t_event - t, phase, s0, k1, c, modes, stiffness, damping, cache, row, s_event, k2, k3, k4, stage, switches, stage_flags, switches_mid)
+                phase_event = _exponential_step(t, t_event - t, phase, c, stiffness, damping, cache, row, work, S_EVENT, switch_work)
                 command = _command(phase_event, c)
                 current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
                 if _power_may_dip(s0, s_event, c, current_start, current_event):
                     s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-                        t_event - t, t, phase, s0, k1, s_event, k_left, c, modes, current_start, current_event, stage, scratch, switches
+                        t_event - t, t, phase, c, work, S_EVENT, K_LEFT, switch_work, current_start, current_event
                     )
                 if not window_done or next_sample < n_samples:
                     next_sample, window_done = _emit(
@@ -712,7 +709,7 @@ def integrate_physical_one(
             peak = max(peak, abs(current_end))
             if _power_may_dip(s0, s1, c, current_start, current_end):
                 s1[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-                    t_end - t, t, phase, s0, k1, s1, k_end, c, modes, current_start, current_end, stage, scratch, switches
+                    t_end - t, t, phase, c, work, S1, K_END, switch_work, current_start, current_end
                 )
             if last or not window_done or next_sample < n_samples:
                 next_sample, window_done = _emit(
