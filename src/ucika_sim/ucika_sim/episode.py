@@ -174,7 +174,8 @@ def physical_derivative(t, state, c, modes, out, switches):
 PHYSICAL_MOTION_STATES = (P_Y, P_VX, P_VY)
 
 
-@register_jitable(_nrt=False)
+# Inlined where it is called (the physical batch calls it through one function of its own).
+@register_jitable(_nrt=False, inline="always")
 def physical_derivative_commanded(theta_cmd, dtheta_cmd, ddtheta_cmd, state, c, modes, out, switches):
     """:func:`physical_derivative` given eq. 1 at that instant (theta_cmd [rad], its rate and acceleration),
     for integrators that evaluate several stages at one time; returns the motor current i [A], signed."""
@@ -192,6 +193,10 @@ def physical_derivative_commanded(theta_cmd, dtheta_cmd, ddtheta_cmd, state, c, 
         theta = theta_cmd
         dtheta = dtheta_cmd
         drive = ddtheta_cmd
+        # Every variable defined on both paths: numba cannot inline (inline="always") a function
+        # that leaves one undefined on some path.
+        voltage = 0.0
+        joint_torque = 0.0
         current = 0.0
         electrical = 0.0
         rotor_power = 0.0

@@ -280,6 +280,15 @@ def _fill_row(cache, row, stiffness, damping, h, angular_frequency):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _derivative(theta_cmd, dtheta_cmd, ddtheta_cmd, c, work, state, out, switch_work, switches):
+    """:func:`ucika_sim.episode.physical_derivative_commanded` of ``work``'s row ``state`` into its row ``out``,
+    the switches into ``switch_work``'s row ``switches`` under its MODES; returns the current [A]."""
+    return ep.physical_derivative_commanded(
+        theta_cmd, dtheta_cmd, ddtheta_cmd, work[state], c, switch_work[MODES], work[out], switch_work[switches]
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, switch_work):
     """One step of Krogstad's exponential Runge-Kutta method (ETDRK4-B, J. Comput. Phys. 203, 2005) with frozen modes.
 
@@ -325,7 +334,7 @@ def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, s
     rate = half_rate + w[row, 10] * n1
     stage[ep.P_THETA] = angle + shift * command_half[0]
     stage[ep.P_DTHETA] = rate + shift * command_half[1]
-    ep.physical_derivative_commanded(command_half[0], command_half[1], command_half[2], stage, c, modes, k2, switches)
+    _derivative(command_half[0], command_half[1], command_half[2], c, work, STAGE, K2, switch_work, SWITCHES)
     _note_stage(modes, switches, stage_flags)
     n2 = k2[ep.P_DTHETA] - shift * command_half[2] + stiffness * angle + damping * rate
     for q in ep.PHYSICAL_MOTION_STATES:
@@ -334,7 +343,7 @@ def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, s
     rate = half_rate + w[row, 10] * n1 + w[row, 14] * (n2 - n1)
     stage[ep.P_THETA] = angle + shift * command_half[0]
     stage[ep.P_DTHETA] = rate + shift * command_half[1]
-    ep.physical_derivative_commanded(command_half[0], command_half[1], command_half[2], stage, c, modes, k3, switches)
+    _derivative(command_half[0], command_half[1], command_half[2], c, work, STAGE, K3, switch_work, SWITCHES)
     _note_stage(modes, switches, stage_flags)
     for k in range(switches.shape[0]):
         switches_mid[k] = switches[k]
@@ -345,7 +354,7 @@ def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, s
     rate = full_rate + w[row, 22] * n1 + w[row, 26] * (n3 - n1)
     stage[ep.P_THETA] = angle + shift * command1[0]
     stage[ep.P_DTHETA] = rate + shift * command1[1]
-    ep.physical_derivative_commanded(command1[0], command1[1], command1[2], stage, c, modes, k4, switches)
+    _derivative(command1[0], command1[1], command1[2], c, work, STAGE, K4, switch_work, SWITCHES)
     n4 = k4[ep.P_DTHETA] - shift * command1[2] + stiffness * angle + damping * rate
     for q in range(s0.shape[0]):
         s1[q] = s0[q] + h / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q])
@@ -634,7 +643,7 @@ def integrate_physical_one(
             modes[k] = 1.0
         ep.physical_derivative(0.0, s0, c, modes, k1, switches)
         modes[JOINT] = 1.0 if switches[JOINT] >= 0.0 else -1.0
-    current_start = ep.physical_derivative_commanded(command[0], command[1], command[2], s0, c, modes, k1, switches_start)
+    current_start = _derivative(command[0], command[1], command[2], c, work, S0, K1, switch_work, SWITCHES_START)
     peak = abs(current_start)
     cycle_x[0] = s0[ep.P_X]
     window_done = window_start <= 0.0
@@ -669,7 +678,7 @@ def integrate_physical_one(
                 if not _all_finite(s1):
                     return _NON_FINITE
                 command_end = _command(phase_end, c)
-                current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
+                current_end = _derivative(command_end[0], command_end[1], command_end[2], c, work, S1, K_END, switch_work, SWITCHES_END)
                 if events < MAX_EVENTS_PER_STEP:
                     first, first_fraction = _first_switch(h, t, phase, c, work, switch_work)
                 else:
@@ -682,7 +691,7 @@ def integrate_physical_one(
                 stiffness, damping, row = _step_coefficients(c, modes, t_event - t, cache, False)
                 phase_event = _exponential_step(t, t_event - t, phase, c, stiffness, damping, cache, row, work, S_EVENT, switch_work)
                 command = _command(phase_event, c)
-                current_event = ep.physical_derivative_commanded(command[0], command[1], command[2], s_event, c, modes, k_left, switches)
+                current_event = _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_LEFT, switch_work, SWITCHES)
                 if _power_may_dip(s0, s_event, c, current_start, current_event):
                     s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
                         t_event - t, t, phase, c, work, S_EVENT, K_LEFT, switch_work, current_start, current_event
@@ -698,7 +707,7 @@ def integrate_physical_one(
                         modes[k] = -modes[k]
                 for q in range(n_state):
                     s0[q] = s_event[q]
-                current_start = ep.physical_derivative_commanded(command[0], command[1], command[2], s0, c, modes, k1, switches_start)
+                current_start = _derivative(command[0], command[1], command[2], c, work, S0, K1, switch_work, SWITCHES_START)
                 peak = max(peak, abs(current_start))
                 t = t_event
                 phase = phase_event
@@ -727,7 +736,7 @@ def integrate_physical_one(
                     modes[ELECTRICAL] = 1.0
                 else:
                     modes[JOINT] = 1.0 if switches_end[JOINT] >= 0.0 else -1.0
-                current_end = ep.physical_derivative_commanded(command_end[0], command_end[1], command_end[2], s1, c, modes, k_end, switches_end)
+                current_end = _derivative(command_end[0], command_end[1], command_end[2], c, work, S1, K_END, switch_work, SWITCHES_END)
             current_start = current_end
             for k in range(N_SWITCHES):
                 switches_start[k] = switches_end[k]
