@@ -75,6 +75,9 @@ def main(argv=None) -> int:
     parser.add_argument("--single", metavar="NxI", help="the single-objective runs' particles x iterations "
                         "(default: half the particles, the same iterations)")
     parser.add_argument("--optima-cache", type=Path, help="JSON file keeping the single-objective optima between runs")
+    parser.add_argument("--mopso-seed-offset", type=int, default=0, metavar="K",
+                        help="run the front with seed + K against the optima of seed (a control: with K = 0 both "
+                        "generators start from the same seed, so their first random draws coincide)")
     args = parser.parse_args(argv)
     overrides = {}
     for item in args.set:
@@ -90,11 +93,12 @@ def main(argv=None) -> int:
                      f"multi-objective run's budget ({mopso.n_particles} x {mopso.n_iterations})")
     cache = json.loads(args.optima_cache.read_text()) if args.optima_cache and args.optima_cache.exists() else {}
     covered = total = 0
+    missed = dict.fromkeys(OBJECTIVES, 0)
     print(f"MOPSO {mopso.n_particles} x {mopso.n_iterations} against PSO {particles} x {iterations} per objective; "
-          f"overrides {overrides or 'none'}")
+          f"overrides {overrides or 'none'}; front seeds offset by {args.mopso_seed_offset}")
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         started = time.perf_counter()
-        settings = ParetoSettings(mopso=mopso.replace(seed=seed))
+        settings = ParetoSettings(mopso=mopso.replace(seed=seed + args.mopso_seed_offset))
         front = run_pareto(settings, in_process_evaluator(settings.run)).front_values
         cells = []
         for objective in OBJECTIVES:
@@ -104,6 +108,7 @@ def main(argv=None) -> int:
             point = cache[key]
             hit = covers(front, point, settings.directions, tolerance=TOLERANCE)
             covered += hit
+            missed[objective] += not hit
             total += 1
             cells.append(f"{objective} ({point[0]:.4f} m/s, COT {point[1]:.4f}): "
                          f"{'covered' if hit else 'MISSED'}, shortfall {shortfall(front, point, settings.directions):.4f}")
@@ -112,7 +117,8 @@ def main(argv=None) -> int:
               + f" ({time.perf_counter() - started:.0f} s)", flush=True)
         if args.optima_cache:
             args.optima_cache.write_text(json.dumps(cache, indent=1))
-    print(f"covered {covered} of {total} optima within {TOLERANCE:.0%}")
+    print(f"covered {covered} of {total} optima within {TOLERANCE:.0%} (missed: "
+          + ", ".join(f"{count} {objective} optima" for objective, count in missed.items()) + ")")
     return 0
 
 
