@@ -42,18 +42,17 @@ Measured (optima covered within 1%; seeds 0-19 were used in choosing, 20-99 were
   against the front's end in its objective): at the fast end every missed optimum has the RMS
   current at 0.97-1.00 of the rating and the tail-tip excursion at 0.18-0.20 body lengths (the
   limits 1 and 0.2), and in 6 of the 7 a slim body (a semi-axis of at most 0.026 m, the lower
-  bound 0.02 m);
-  at the slow end the power balance at 0.018-0.020 (the limit 0.02), the excursion at 0.17-0.20
+  bound 0.02 m); at the slow end the power balance at 0.018-0.020 (the limit 0.02), the excursion at 0.17-0.20
   and the speed at 0.080-0.091 m/s (the floor 0.078); the 2 000-episode cost-of-transport optima
   sit on the floor, the power-balance limit and the excursion limit at once, with the peduncle on
-  its lower bound and the span at or near its upper one. In 10 of the 14 the optimum is on
+  its lower bound (and in 3 of 4 the span on its upper one). In 10 of the 14 the optimum is on
   another gear ratio than the front's end (most often 50:1 against the front's 30:1 or 70:1 at
-  the slow end), but the rest of the design differs as well, and the front's swarm had tried that
-  ratio in most of them (seed 1: 159 episodes at 50:1, the best cost of transport there 0.101
-  against the single run's 0.060); seed 18's fast end is the exception (the single run's 0.61 m/s
-  at 30:1, where the front's swarm spent 10 episodes). The swarm moves in the continuous ratio,
-  rounded to the catalogue at evaluation, and like the single runs it spends most episodes at
-  50:1-100:1.
+  the slow end), but the rest of the design differs as well: in 6 of those 10 the front's swarm
+  had spent 60 or more episodes on that ratio (seed 1: 159 at 50:1, the best cost of transport
+  there 0.101 against the single run's 0.060), in the other 4 10 to 22 (seed 18's fast end: the
+  single run's 0.61 m/s at 30:1, where the front's swarm spent 10). The swarm moves in the
+  continuous ratio, rounded to the catalogue at evaluation, and like the single runs it spends
+  most episodes at 50:1-100:1.
 
   Single changes of the default, seeds 0-19, optima covered of 40 (the default: 26):
   anchor_refinement=5 with refinement_step=0.05 24, with 0.02 24; 8 with 0.05 21; 3 with 0.03

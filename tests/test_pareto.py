@@ -116,8 +116,8 @@ def test_the_front_covers_the_single_objective_optima_of_the_same_total_budget()
     in both speed and cost of transport, or better.
 
     At the default seed 0. It does not hold for every seed at this budget: over seeds 0-9 the
-    front covered 14 of the 20 optima, over seeds 10-19 12 of 20 and over seeds 20-59 44 of 80
-    (both of seeds 0, 2, 4, 6, 9, 10, 11 and 13 of the first 20;
+    front covered 14 of the 20 optima, over seeds 10-19 12 of 20, over seeds 20-59 44 of 80 and
+    over seeds 60-99 43 of 80 (both of seeds 0, 2, 4, 6, 9, 10, 11 and 13 of the first 20;
     benchmarks/bench_pareto_coverage.py --seeds 20; see README). The timeout is for a shared,
     busy machine: the test runs 1 000 physical-model episodes."""
     seed = 0
