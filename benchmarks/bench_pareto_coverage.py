@@ -82,11 +82,12 @@ Measured (optima covered within 1%; seeds 0-19 were used in choosing, 20-99 were
   l2 + 2 CC (the limit becomes a bound, no episode breaks it; the fast end's median rose from
   0.41 to 0.45 m/s) - / - / 106, with 3 speed and 7 cost-of-transport anchors - / - / 84; the anchors' inertia falling to 0.4 by the start of the
   refinement - / - / 102; an anchor whose best had not improved for 5 iterations restarted at a
-  random position - / - / 99. CMA-ES (strategy "cma") on the cost of transport alone at 10 x 25
+  random position - / - / 99; the budget moving between the ends while the anchors fly (after
+  an iteration in which one end improved and the other had not for 3 iterations, one anchor of
+  the stagnant end, keeping at least 2, goes over to the improving one) - / - / 106. CMA-ES (strategy "cma") on the cost of transport alone at 10 x 25
   reaches a median of 0.174 over seeds 0-19, where PSO reaches 0.066. None beats the default by
-  more than the spread of the offset controls, so the default stays. Not tried: a budget share
-  that moves during the run to the end still improving, and near-eligible designs (Deb's rules
-  on the eligibility shortfall) as the ends' leaders.
+  more than the spread of the offset controls, so the default stays. Not tried: near-eligible
+  designs (Deb's rules on the eligibility shortfall) as the ends' leaders.
 """
 
 from __future__ import annotations
