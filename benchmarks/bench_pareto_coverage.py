@@ -88,9 +88,11 @@ Measured (optima covered within 1%; seeds 0-19 were used in choosing, 20-99 were
   iteration in which one end improved and the other had not for 3 iterations, one anchor of the
   stagnant end, keeping at least 2, goes over to the improving one) - / - / 106. CMA-ES (strategy
   "cma") on the cost of transport alone at 10 x 25 reaches a median of 0.174 over seeds 0-19,
-  where PSO reaches 0.066. None beats the default by more than the spread of the offset controls,
-  so the default stays. Not tried: near-eligible designs (Deb's rules on the eligibility
-  shortfall) as the ends' leaders.
+  where PSO reaches 0.066. Near-eligible designs at the ends (ineligible episodes told their
+  objectives, the best in each objective among those breaking the rules by at most 0.02 kept, and
+  every second refining anchor of an end sampling around it while it beats the end's eligible
+  best) - / - / 114 (26/40, 47/80, 41/80). None beats the default by more than the spread of the offset
+  controls, so the default stays.
 """
 
 from __future__ import annotations
