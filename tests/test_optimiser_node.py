@@ -281,12 +281,14 @@ def test_a_pareto_run_through_ros_publishes_and_records_its_front(probe, ros_pro
     from ucika_msgs.msg import ParetoFront
     from ucika_sim.bag import read_bag
     from ucika_optimiser.ros_records import front_from_msg
+    from ucika_sim.visual_topics import LATCHED_QOS
 
     start_worker(ros_processes, probe, "/w1")
-    published = probe.listen(ParetoFront, "/optimiser/front")
+    # The front is latched: a subscription matched at any time before the optimiser exits gets the
+    # last one (with a volatile front and a faster physical batch, CI's probe once matched too late).
+    published = probe.listen(ParetoFront, "/optimiser/front", qos=LATCHED_QOS)
     run = tmp_path / "run"
-    # Long enough (about 4 s) that the probe's subscription is matched before the optimiser exits
-    # (at 10 x 30, with the anchors' end refinement, 4 of 14 runs timed out waiting for the last front).
+    # Long enough (about 3 s) that the probe's subscription is matched before the optimiser exits.
     budget = ("-p", "n_particles:=10", "-p", "n_iterations:=45", "-p", "seed:=2")
     optimiser = ros_processes.run("ucika_optimiser", "optimiser", *optimiser_args(run, *PARETO_ARGS, *budget))
     assert wait_exit(optimiser, 150) == 0, process_log(optimiser)

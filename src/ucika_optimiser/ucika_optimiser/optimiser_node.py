@@ -100,7 +100,9 @@ class OptimiserNode(Node):
         self._declare_parameters()
         self.progress_pub = self.create_publisher(OptimiserProgress, "~/progress", 10)
         self.swarm_pub = self.create_publisher(SwarmState, "~/swarm", 10)
-        self.front_pub = self.create_publisher(ParetoFront, "~/front", 10)
+        # The current front is state, like a map: latched, so a viewer (or a recorder) that joins
+        # late, even in the last iteration, still gets it.
+        self.front_pub = self.create_publisher(ParetoFront, "~/front", vt.LATCHED_QOS)
         self._worker_clients = {}
         self._service_cache = ([], -math.inf)
         self._lock = threading.Lock()
