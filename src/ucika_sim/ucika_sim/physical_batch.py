@@ -463,11 +463,10 @@ def _negative_electrical_energy(h, t0, phase0, c, work, end, end_rate, switch_wo
     together; such dips are too short to be seen from a step's ends as a mode
     of their own. Each factor changes sign at most once within a piece, so the
     dips lie between the factors' sign changes, located here; P_el is smooth
-    between them and integrates with Gauss-Legendre.
+    between them and integrates with Gauss-Legendre. Its callers call it only where
+    :func:`_power_may_dip` holds.
     """
     s0, s1 = work[S0], work[end]
-    if not _power_may_dip(s0, s1, c, current0, current1):
-        return 0.0
     voltage0 = _terminal_voltage(current0, s0[ep.P_DTHETA], c)
     voltage1 = _terminal_voltage(current1, s1[ep.P_DTHETA], c)
     current_flips = (current0 >= 0.0) != (current1 >= 0.0)
