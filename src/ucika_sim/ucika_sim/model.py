@@ -259,6 +259,7 @@ PHYSICAL_COEFFICIENT_NAMES = (
     "inverse_tail_determinant",  # 32: 1 / ((M + m_a)(J + m_a r_f^2) - m_a^2 r_f^2), the motor-driven tail's 2x2 system
     "inverse_friction_speed_s_per_rad",  # 33: 1 / omega_f
     "inverse_gearbox_efficiency",  # 34: 1 / eta_g
+    "coupled_tail_inertia_kg_m2",  # 35: J + m_a r_f^2, the tail's row of the 2x2 system
 )
 N_PHYSICAL_COEFFICIENTS = len(PHYSICAL_COEFFICIENT_NAMES)
 
@@ -372,6 +373,7 @@ def physical_coefficients(designs, options, motor, constants: FixedConstants = F
         1.0 / ((total_mass + added_mass) * (joint_inertia + added_mass * arm**2) - added_mass**2 * arm**2),
         np.inf if motor.friction_speed_rad_s == 0 else 1.0 / motor.friction_speed_rad_s,
         1.0 / efficiency,
+        joint_inertia + added_mass * arm * arm,
     )
     return np.stack(np.broadcast_arrays(*[np.asarray(column, dtype=float) for column in columns]), axis=-1)
 
@@ -456,8 +458,7 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
     if c[13] > 0.0:
         rhs_body = -n0 + other_normal
         rhs_tail = tail_drive + arm * n0 + ped_moment
-        inertia = c[21] + added * arm * arm
-        a_n = (inertia * rhs_body + added * arm * rhs_tail) * c[32]
+        a_n = (c[35] * rhs_body + added * arm * rhs_tail) * c[32]
         ddtheta = (added * arm * rhs_body + (mass + added) * rhs_tail) * c[32]
     else:
         ddtheta = tail_drive

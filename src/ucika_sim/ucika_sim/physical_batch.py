@@ -74,7 +74,7 @@ CACHE_ROWS = 24
 #: within FRICTION_BAND omega_f of 0 are cut into up to MAX_FRICTION_PIECES pieces, each with a
 #: rotor-speed change of at most FRICTION_RESOLUTION omega_f. Measured against the DOP853 reference
 #: on 12 designs at 128 steps per cycle: 6.3e-5 worst relative error uncut, 2.1e-5 cut.
-FRICTION_BAND = 3.0
+FRICTION_BAND = 2.5
 FRICTION_RESOLUTION = 0.5
 MAX_FRICTION_PIECES = 8
 #: Fewest steps per simulated second of the motor-driven tail at the default 128 per cycle.
@@ -566,6 +566,15 @@ def _first_switch(h, t, phase, c, work, switch_work):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _flip(modes, fractions, first_fraction):
+    """Flip the modes of the switches that cross with the first one (the rotor power and the joint
+    power at a tail reversal cross together); a second call flips them back."""
+    for k in range(modes.shape[0]):
+        if fractions[k] <= first_fraction + SIMULTANEOUS:
+            modes[k] = -modes[k]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _all_finite(state):
     """Whether every entry is finite (x - x is NaN for inf and NaN): a loop without a branch per entry."""
     finite = True
@@ -690,23 +699,33 @@ def integrate_physical_one(
                 stiffness, damping, row = _step_coefficients(c, modes, t_event - t, cache, False)
                 phase_event = _exponential_step(t, t_event - t, phase, c, stiffness, damping, cache, row, work, S_EVENT, switch_work)
                 command = _command(phase_event, c)
-                current_event = _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_LEFT, switch_work, SWITCHES)
-                if _power_may_dip(s0, s_event, c, current_start, current_event):
-                    s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
-                        t_event - t, t, phase, c, work, S_EVENT, K_LEFT, switch_work, current_start, current_event
-                    )
-                if not window_done or next_sample < n_samples:
-                    next_sample, window_done = _emit(
-                        t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
-                        sample_times, samples, next_sample, window_state, window_done, end_state, stage,
-                    )
-                # Switches that cross together (the rotor power and the joint power at a tail reversal) flip together.
-                for k in range(N_SWITCHES):
-                    if fractions[k] <= first_fraction + SIMULTANEOUS:
-                        modes[k] = -modes[k]
+                # The modes flip first and the new modes' derivative starts the next piece. The current is
+                # continuous across every located switch (the limits are kinks, the gearbox acts on the
+                # torque), so it is also the piece's end current; the old modes' end derivative (the
+                # piece's interpolant) is needed only where the power may dip or outputs fall in the piece.
+                _flip(modes, fractions, first_fraction)
+                current_event = _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_END, switch_work, SWITCHES_START)
+                may_dip = _power_may_dip(s0, s_event, c, current_start, current_event)
+                outputs_due = (not window_done and t_event >= window_start) or (
+                    next_sample < n_samples and sample_times[next_sample] <= t_event
+                )
+                if may_dip or outputs_due:
+                    _flip(modes, fractions, first_fraction)
+                    _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_LEFT, switch_work, SWITCHES)
+                    if may_dip:
+                        s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
+                            t_event - t, t, phase, c, work, S_EVENT, K_LEFT, switch_work, current_start, current_event
+                        )
+                    if outputs_due:
+                        next_sample, window_done = _emit(
+                            t, t_event, s0, k1, s_event, k_left, False, window_start, duration,
+                            sample_times, samples, next_sample, window_state, window_done, end_state, stage,
+                        )
+                    _flip(modes, fractions, first_fraction)
                 for q in range(n_state):
                     s0[q] = s_event[q]
-                current_start = _derivative(command[0], command[1], command[2], c, work, S0, K1, switch_work, SWITCHES_START)
+                    k1[q] = k_end[q]
+                current_start = current_event
                 peak = max(peak, abs(current_start))
                 t = t_event
                 phase = phase_event
