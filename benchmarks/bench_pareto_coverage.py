@@ -93,6 +93,11 @@ Measured (optima covered within 1%; seeds 0-19 were used in choosing, 20-99 were
   every second refining anchor of an end sampling around it while it beats the end's eligible
   best) - / - / 114 (26/40, 47/80, 41/80). None beats the default by more than the spread of the offset
   controls, so the default stays.
+
+  At four times the budget (--set n_iterations=100 --single 10x100: a front of 2 000 episodes
+  against two single runs of 1 000, seeds 0-9) the default covers 9 of 20 (4 speed and 7
+  cost-of-transport misses; 14 of 20 at the default budget on those seeds): the single runs'
+  fastest designs range from 0.39 to 0.68 m/s, their lowest cost of transport from 0.044 to 0.118.
 """
 
 from __future__ import annotations
