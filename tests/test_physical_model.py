@@ -88,6 +88,36 @@ def test_the_electrical_energy_balance_closes(design):
     assert end[ep.P_JOINT_WORK] == pytest.approx(end[ep.P_TAIL_WORK_OUT] + kinetic, rel=1e-5)
 
 
+def test_a_physical_trajectory_is_sampled_across_the_located_switches():
+    """Samples every 1 ms of a tail the motor cannot drive (the limits and the gearbox switch at
+    every stroke) agree with those of an integration at four times the steps, and the last one is
+    the batch's end state. A sample in a piece that ends at a switch is interpolated with the
+    derivative on the piece's own side of it: with the other side's the rate is off by 3e-3 of
+    its peak and the body's speed by 7e-5 of its, against 5e-6 here."""
+    from ucika_sim.batch import simulate_trajectory
+
+    design = TABLE1.replace(amplitude_rad=math.radians(25), frequency_hz=4.5, fin_span_m=0.38, fin_half_chord_m=0.12)
+    settings = EpisodeSettings(duration_s=6.0, steady_start_s=2.0)
+    sampled = simulate_trajectory(design, settings, sample_period_s=0.001, options=PHYSICAL)
+    finer = simulate_trajectory(design, settings, sample_period_s=0.001, options=PHYSICAL, steps_per_cycle=512)
+    assert sampled.status == finer.status == EpisodeStatus.OK
+    for column in (ep.P_THETA, ep.P_DTHETA, ep.P_VX, ep.P_ELECTRICAL):
+        peak = np.max(np.abs(finer.states[:, column]))
+        assert np.max(np.abs(sampled.states[:, column] - finer.states[:, column])) < 2e-5 * peak, ep.PHYSICAL_STATE_NAMES[column]
+
+    c = physical_coefficients(design.as_array()[None, :], PHYSICAL, STAND_IN_MOTOR)
+    window_start = whole_cycle_window_start(np.array([design.frequency_hz]), settings)
+    end_state = np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan)
+    extras = np.full((1, pb.N_EXTRAS), np.nan)
+    status = np.zeros(1, dtype=np.int64)
+    pb.integrate_physical_batch(
+        c, settings.duration_s, window_start, settings.initial_speed_mps, pb.physical_steps_per_cycle(c, STAND_IN_MOTOR, 128),
+        100.0, np.full((1, 64), np.nan), np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan), end_state, extras, status,
+    )
+    assert status[0] == 0 and extras[0, 1] > 100  # mode changes located
+    assert sampled.states[-1] == pytest.approx(end_state[0], rel=1e-12, abs=1e-15)
+
+
 def test_a_tail_the_motor_cannot_drive_saturates_and_falls_behind():
     fast_big = TABLE1.replace(amplitude_rad=math.radians(25), frequency_hz=4.5, fin_span_m=0.38, fin_half_chord_m=0.12)
     result = evaluate_batch([fast_big], options=PHYSICAL).episode(0)
