@@ -218,7 +218,7 @@ def test_full_scale_tail_commands_never_give_absurd_states(probe, ros_processes)
     joints = probe.listen(JointState, "/joint_states", depth=5000)
     diagnostics = probe.listen(DiagnosticArray, "/diagnostics")
     publisher = probe.node.create_publisher(TailCommand, "/tail_command", 10)
-    probe.spin_until(lambda: probe.node.count_subscribers("/tail_command") > 0, 10, "the simulator's subscription")
+    probe.spin_until(lambda: publisher.get_subscription_count() > 0, 10, "the simulator's subscription matched")
 
     def command(angle, velocity, acceleration):
         return TailCommand(angle_rad=angle, velocity_rad_s=velocity, acceleration_rad_s2=acceleration)
@@ -262,7 +262,7 @@ def test_a_diverging_body_is_a_reported_fault_never_data(probe, ros_processes):
     twists = probe.listen(TwistStamped, "/twist", depth=5000)
     diagnostics = probe.listen(DiagnosticArray, "/diagnostics")
     publisher = probe.node.create_publisher(JointState, "/motor/joint_states", 10)
-    probe.spin_until(lambda: probe.node.count_subscribers("/motor/joint_states") > 0, 10, "the simulator's subscription")
+    probe.spin_until(lambda: publisher.get_subscription_count() > 0, 10, "the simulator's subscription matched")
     # Full-scale alternating encoder readings: every one refused now (the rate or its difference is beyond the limits).
     started = time.monotonic()
     publish_alternating(probe, publisher, lambda p, v: JointState(name=["tail_joint"], position=[p], velocity=[v]), (1.57, 49.9), 2.0)
@@ -331,7 +331,7 @@ def test_bad_parameter_sets_and_tail_frames_are_refused_by_name(probe, ros_proce
     assert get_parameter(probe, "publish_rate_hz") == 20.0
 
     publisher = probe.node.create_publisher(TailCommand, "/tail_command", 10)
-    probe.spin_until(lambda: probe.node.count_subscribers("/tail_command") > 0, 10, "the simulator's subscription")
+    probe.spin_until(lambda: publisher.get_subscription_count() > 0, 10, "the simulator's subscription matched")
     msg = TailCommand()
     msg.header.frame_id = "x" * 100_000
     msg.header.stamp = probe.node.get_clock().now().to_msg()
@@ -360,7 +360,7 @@ def test_bad_commands_sent_ahead_are_refused_by_name_and_never_buffered(probe, r
     diagnostics = probe.listen(DiagnosticArray, "/diagnostics")
     clocks = probe.listen(Clock, "/clock")
     publisher = probe.node.create_publisher(TailCommand, "/tail_command", 100)
-    probe.spin_until(lambda: probe.node.count_subscribers("/tail_command") > 0, 10, "the simulator's subscription")
+    probe.spin_until(lambda: publisher.get_subscription_count() > 0, 10, "the simulator's subscription matched")
 
     def command(stamp_ns, angle=0.0):
         msg = TailCommand(angle_rad=angle)

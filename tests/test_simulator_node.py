@@ -179,7 +179,7 @@ def test_started_paused_and_lock_stepped_the_first_step_waits_for_its_tail_sampl
     clocks = probe.listen(Clock, "/clock")
     joints = probe.listen(JointState, "/joint_states")
     publisher = probe.node.create_publisher(TailCommand, "/tail_command", 10)
-    probe.spin_until(lambda: probe.node.count_subscribers("/tail_command") > 0, 10, "the simulator's subscription")
+    probe.spin_until(lambda: publisher.get_subscription_count() > 0, 10, "the simulator's subscription matched")
     assert probe.call(SetBool, "/pause", SetBool.Request(data=False)).message == "running"
     probe.spin_for(1.5)
     assert not any(msg.clock.sec or msg.clock.nanosec for msg in clocks), "stepped without its first tail sample"
@@ -294,7 +294,7 @@ def test_bad_tail_commands_are_rejected_counted_and_harmless(probe, ros_processe
     diagnostics = probe.listen(DiagnosticArray, "/diagnostics")
     poses = probe.listen(PoseStamped, "/pose")
     publisher = probe.node.create_publisher(TailCommand, "/tail_command", 10)
-    probe.spin_until(lambda: probe.node.count_subscribers("/tail_command") > 0, 10, "the simulator's subscription")
+    probe.spin_until(lambda: publisher.get_subscription_count() > 0, 10, "the simulator's subscription matched")
     now = probe.node.get_clock().now()
     bad = [
         TailCommand(angle_rad=math.nan),
