@@ -578,7 +578,7 @@ def servo_linear_part(c, modes):
     efficiency = c[15] if modes[4] > 0.0 else 1.0 / c[15]
     mass = c[6] + c[5]
     added_arm = c[5] * c[3]
-    effective_inertia = c[21] + added_arm * c[3] - added_arm * added_arm / mass
+    effective_inertia = c[35] - added_arm * added_arm / mass
     torque_per_amp = c[14] * efficiency * c[17]
     return torque_per_amp * current_per_angle / effective_inertia, torque_per_amp * current_per_rate / effective_inertia
 

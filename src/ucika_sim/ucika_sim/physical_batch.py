@@ -73,7 +73,9 @@ CACHE_ROWS = 24
 #: The friction's turn at a rotor reversal (:func:`_friction_pieces`): steps whose rotor speed comes
 #: within FRICTION_BAND omega_f of 0 are cut into up to MAX_FRICTION_PIECES pieces, each with a
 #: rotor-speed change of at most FRICTION_RESOLUTION omega_f. Measured against the DOP853 reference
-#: on 12 designs at 128 steps per cycle: 6.3e-5 worst relative error uncut, 2.1e-5 cut.
+#: on 12 designs at 128 steps per cycle: 6.3e-5 worst relative error uncut, 2.1e-5 cut (band 3);
+#: on the test's 21 designs the band of 2.5 keeps band 3's worst errors (2.37e-5 at 128 steps per
+#: cycle, 7.18e-7 at 512), 2 and 1.5 let an interpolant touch the voltage limit on Table 1 at 150:1.
 FRICTION_BAND = 2.5
 FRICTION_RESOLUTION = 0.5
 MAX_FRICTION_PIECES = 8
@@ -489,6 +491,12 @@ def _negative_electrical_energy(h, t0, phase0, c, work, end, end_rate, switch_wo
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _outputs_fall_in(tb, last, window_start, window_done, sample_times, next_sample):
+    """Whether :func:`_emit` has anything to write for a piece that ends at tb (``last``: the episode's last)."""
+    return last or (not window_done and tb >= window_start) or (next_sample < sample_times.shape[0] and sample_times[next_sample] <= tb)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _emit(ta, tb, sa, da, sb, db, last, window_start, duration, sample_times, samples, next_sample, window_state, window_done, end_state, stage):
     """Write the outputs that fall in [ta, tb] from the piece's interpolant; returns (next_sample, window_done)."""
     h = tb - ta
@@ -706,9 +714,7 @@ def integrate_physical_one(
                 _flip(modes, fractions, first_fraction)
                 current_event = _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_END, switch_work, SWITCHES_START)
                 may_dip = _power_may_dip(s0, s_event, c, current_start, current_event)
-                outputs_due = (not window_done and t_event >= window_start) or (
-                    next_sample < n_samples and sample_times[next_sample] <= t_event
-                )
+                outputs_due = _outputs_fall_in(t_event, False, window_start, window_done, sample_times, next_sample)
                 if may_dip or outputs_due:
                     _flip(modes, fractions, first_fraction)
                     _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_LEFT, switch_work, SWITCHES)
@@ -738,7 +744,7 @@ def integrate_physical_one(
                 s1[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
                     t_end - t, t, phase, c, work, S1, K_END, switch_work, current_start, current_end
                 )
-            if last or not window_done or next_sample < n_samples:
+            if _outputs_fall_in(t_end, last, window_start, window_done, sample_times, next_sample):
                 next_sample, window_done = _emit(
                     t, t_end, s0, k1, s1, k_end, last, window_start, duration,
                     sample_times, samples, next_sample, window_state, window_done, end_state, stage,
