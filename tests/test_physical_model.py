@@ -118,6 +118,35 @@ def test_a_physical_trajectory_is_sampled_across_the_located_switches():
     assert sampled.states[-1] == pytest.approx(end_state[0], rel=1e-12, abs=1e-15)
 
 
+def test_the_end_state_is_the_episodes_end_when_a_switch_follows_it_within_the_last_step():
+    """A design (the 56th of the benchmark's 64) whose motor switches after the episode's end but
+    within what was its last step: that step located the switch and ended its last piece there,
+    so the end state was the switch's, 4.4e-4 m further (9.8e-5 relative in mean speed against
+    the DOP853 reference). The last step now ends with the episode."""
+    from ucika_sim.batch import simulate_trajectory
+
+    design = Design(
+        amplitude_rad=0.49910265865612613, frequency_hz=3.1177338978967355,
+        body_vertical_semi_axis_m=0.056929864311685424, body_horizontal_semi_axis_m=0.07641649639279874,
+        peduncle_length_m=0.0350389762179255, fin_span_m=0.3034442066886536,
+        fin_half_chord_m=0.10714895066723469, gear_ratio=66.77610155424443,
+    )
+    settings = EpisodeSettings()
+    c = physical_coefficients(design.as_array()[None, :], PHYSICAL, STAND_IN_MOTOR)
+    window_start = whole_cycle_window_start(np.array([design.frequency_hz]), settings)
+    end_state = np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan)
+    status = np.zeros(1, dtype=np.int64)
+    pb.integrate_physical_batch(
+        c, settings.duration_s, window_start, settings.initial_speed_mps, pb.physical_steps_per_cycle(c, STAND_IN_MOTOR, 128),
+        100.0, np.full((1, 128), np.nan), np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan), end_state,
+        np.full((1, pb.N_EXTRAS), np.nan), status,
+    )
+    # the state sampled at 30 s in an episode that goes on past it
+    longer = simulate_trajectory(design, EpisodeSettings(duration_s=30.5), sample_period_s=0.5, options=PHYSICAL)
+    assert status[0] == 0 and longer.status == EpisodeStatus.OK and longer.time_s[60] == 30.0
+    assert end_state[0, ep.P_X] == pytest.approx(longer.states[60, ep.P_X], abs=1e-9)
+    assert end_state[0, ep.P_VX] == pytest.approx(longer.states[60, ep.P_VX], rel=1e-7)
+
 def test_a_tail_the_motor_cannot_drive_saturates_and_falls_behind():
     fast_big = TABLE1.replace(amplitude_rad=math.radians(25), frequency_hz=4.5, fin_span_m=0.38, fin_half_chord_m=0.12)
     result = evaluate_batch([fast_big], options=PHYSICAL).episode(0)
@@ -221,9 +250,12 @@ def test_the_friction_turn_is_cut_finer_only_where_the_rotor_reverses_fast():
     c = physical_coefficients(TABLE1.as_array(), PHYSICAL, STAND_IN_MOTOR)
     ratio, friction_speed, h = c[14], c[20], 0.005
     resolution = pb.FRICTION_RESOLUTION * friction_speed
+    # the cut's resolution follows the step: FRICTION_RESOLUTION omega_f at 512 steps per cycle, twice that at 128
+    assert pb.friction_resolution(c, 512) == pytest.approx(resolution, rel=1e-15)
+    assert pb.friction_resolution(c, 128) == pytest.approx(2.0 * resolution, rel=1e-15)
 
     def pieces(rotor_speed, rotor_change, row=c):
-        return pb._friction_pieces(rotor_speed / ratio, rotor_change / ratio / h, h, row)
+        return pb._friction_pieces(rotor_speed / ratio, rotor_change / ratio / h, h, row, resolution)
 
     assert pieces(30.0, -150.0) == pb.MAX_FRICTION_PIECES  # a fast reversal within the step
     assert pieces(300.0, -15.0) == 1  # far from the friction's turn

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba.extending import register_jitable
 
-from .model import body_dynamics, fin_force, harmonic_tail, joint_torque, motor_drive, physical_dynamics
+from .model import body_dynamics, fin_force, harmonic_tail, joint_torque, motor_drive, physical_dynamics_at
 
 X, Y, VX, VY = 0, 1, 2, 3
 THRUST_IMPULSE, TAIL_TRAVEL, THRUST_WORK, MOTOR_WORK, MOTOR_WORK_POSITIVE, Y_INTEGRAL, Y_SQUARED_INTEGRAL = range(4, 11)
@@ -179,6 +179,14 @@ PHYSICAL_MOTION_STATES = (P_Y, P_VX, P_VY)
 def physical_derivative_commanded(theta_cmd, dtheta_cmd, ddtheta_cmd, state, c, modes, out, switches):
     """:func:`physical_derivative` given eq. 1 at that instant (theta_cmd [rad], its rate and acceleration),
     for integrators that evaluate several stages at one time; returns the motor current i [A], signed."""
+    theta = state[P_THETA] if c[13] > 0.0 else theta_cmd
+    return physical_derivative_at(theta_cmd, dtheta_cmd, ddtheta_cmd, np.cos(theta), np.sin(theta), state, c, modes, out, switches)
+
+
+@register_jitable(_nrt=False, inline="always")
+def physical_derivative_at(theta_cmd, dtheta_cmd, ddtheta_cmd, cos_t, sin_t, state, c, modes, out, switches):
+    """:func:`physical_derivative_commanded` given the cosine and sine of the tail angle it uses
+    (theta2 motor-driven, theta_cmd kinematic): an integrator may carry them from step to step."""
     vx = state[P_VX]
     vy = state[P_VY]
     motor_driven = c[13] > 0.0
@@ -201,8 +209,8 @@ def physical_derivative_commanded(theta_cmd, dtheta_cmd, ddtheta_cmd, state, c, 
         electrical = 0.0
         rotor_power = 0.0
         friction = 0.0
-    ax, ay, ddtheta, normal, profile, ped_force, ped_moment, drag_x, drag_y, thrust, _ = physical_dynamics(
-        vx, vy, theta, dtheta, drive, c
+    ax, ay, ddtheta, normal, profile, ped_force, ped_moment, drag_x, drag_y, thrust, _ = physical_dynamics_at(
+        vx, vy, cos_t, sin_t, dtheta, drive, c
     )
     if not motor_driven:
         joint_torque = c[21] * ddtheta - c[3] * normal - ped_moment

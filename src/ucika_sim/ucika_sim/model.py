@@ -424,6 +424,12 @@ def tail_loads_at(vx, vy, cos_t, sin_t, dtheta, c):
 
 @register_jitable(_nrt=False, inline="always")
 def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
+    """:func:`physical_dynamics_at` for a tail angle theta2 [rad]."""
+    return physical_dynamics_at(vx, vy, np.cos(theta), np.sin(theta), dtheta, tail_drive, c)
+
+
+@register_jitable(_nrt=False, inline="always")
+def physical_dynamics_at(vx, vy, cos_t, sin_t, dtheta, tail_drive, c):
     """Body (and, motor-driven, tail) accelerations of the physical model.
 
     ``tail_drive`` is the imposed ddtheta2 [rad/s^2] for the kinematic tail
@@ -445,8 +451,6 @@ def physical_dynamics(vx, vy, theta, dtheta, tail_drive, c):
     peduncle_force, peduncle_moment : along e_n [N] and about the joint [N m]
     drag_x, drag_y : body drag [N], opposing the body velocity
     """
-    cos_t = np.cos(theta)
-    sin_t = np.sin(theta)
     v_t, v_n, n0, profile_drag, ped_force, ped_moment = tail_loads_at(vx, vy, cos_t, sin_t, dtheta, c)
     drag_x = c[7] * vx * np.abs(vx)
     drag_y = c[8] * vy * np.abs(vy)

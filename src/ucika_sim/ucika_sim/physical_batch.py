@@ -72,7 +72,8 @@ N_PACK = 40
 CACHE_ROWS = 24
 #: The friction's turn at a rotor reversal (:func:`_friction_pieces`): steps whose rotor speed comes
 #: within FRICTION_BAND omega_f of 0 are cut into up to MAX_FRICTION_PIECES pieces, each with a
-#: rotor-speed change of at most FRICTION_RESOLUTION omega_f. Measured against the DOP853 reference
+#: rotor-speed change of at most FRICTION_RESOLUTION omega_f at 512 steps per cycle, coarser as the
+#: steps lengthen (:func:`friction_resolution`). Measured against the DOP853 reference
 #: on 12 designs at 128 steps per cycle: 6.3e-5 worst relative error uncut, 2.1e-5 cut (band 3);
 #: on the test's 21 designs the band of 2.5 keeps band 3's worst errors (2.37e-5 at 128 steps per
 #: cycle, 7.18e-7 at 512), 2 and 1.5 let an interpolant touch the voltage limit on Table 1 at 150:1.
@@ -282,16 +283,35 @@ def _fill_row(cache, row, stiffness, damping, h, angular_frequency):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _derivative(theta_cmd, dtheta_cmd, ddtheta_cmd, c, work, state, out, switch_work, switches):
-    """:func:`ucika_sim.episode.physical_derivative_commanded` of ``work``'s row ``state`` into its row ``out``,
-    the switches into ``switch_work``'s row ``switches`` under its MODES; returns the current [A]."""
-    return ep.physical_derivative_commanded(
-        theta_cmd, dtheta_cmd, ddtheta_cmd, work[state], c, switch_work[MODES], work[out], switch_work[switches]
+def _derivative(theta_cmd, dtheta_cmd, ddtheta_cmd, c, work, state, out, switch_work, switches, tail):
+    """:func:`ucika_sim.episode.physical_derivative_at` of ``work``'s row ``state`` into its row ``out``,
+    the switches into ``switch_work``'s row ``switches`` under its MODES; returns the current [A]
+    and the tail angle's (cos, sin).
+
+    ``tail`` is (cos, sin, angle) of the tail angle at the piece's start: a stage's differs from it
+    by a step's rotation at most, so its cosine and sine are that one's rotated (:func:`_turn`),
+    instead of libm's sincos at every stage.
+    """
+    if c[13] > 0.0:
+        cosine, sine = _turn(work[state, ep.P_THETA] - tail[2])
+        cos_t = tail[0] * cosine - tail[1] * sine
+        sin_t = tail[1] * cosine + tail[0] * sine
+    else:
+        cos_t, sin_t = math.cos(theta_cmd), math.sin(theta_cmd)
+    current = ep.physical_derivative_at(
+        theta_cmd, dtheta_cmd, ddtheta_cmd, cos_t, sin_t, work[state], c, switch_work[MODES], work[out], switch_work[switches]
     )
+    return current, cos_t, sin_t
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, switch_work):
+def _tail_trig(angle):
+    """(cos, sin, angle) of a tail angle [rad] from libm: the start of :func:`_derivative`'s rotations."""
+    return math.cos(angle), math.sin(angle), angle
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, switch_work, tail):
     """One step of Krogstad's exponential Runge-Kutta method (ETDRK4-B, J. Comput. Phys. 203, 2005) with frozen modes.
 
     The linear part L (:func:`_linear_part`, the servo's) acts on the tracking
@@ -336,7 +356,7 @@ def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, s
     rate = half_rate + w[row, 10] * n1
     stage[ep.P_THETA] = angle + shift * command_half[0]
     stage[ep.P_DTHETA] = rate + shift * command_half[1]
-    _derivative(command_half[0], command_half[1], command_half[2], c, work, STAGE, K2, switch_work, SWITCHES)
+    _derivative(command_half[0], command_half[1], command_half[2], c, work, STAGE, K2, switch_work, SWITCHES, tail)
     _note_stage(modes, switches, stage_flags)
     n2 = k2[ep.P_DTHETA] - shift * command_half[2] + stiffness * angle + damping * rate
     for q in ep.PHYSICAL_MOTION_STATES:
@@ -345,7 +365,7 @@ def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, s
     rate = half_rate + w[row, 10] * n1 + w[row, 14] * (n2 - n1)
     stage[ep.P_THETA] = angle + shift * command_half[0]
     stage[ep.P_DTHETA] = rate + shift * command_half[1]
-    _derivative(command_half[0], command_half[1], command_half[2], c, work, STAGE, K3, switch_work, SWITCHES)
+    _derivative(command_half[0], command_half[1], command_half[2], c, work, STAGE, K3, switch_work, SWITCHES, tail)
     _note_stage(modes, switches, stage_flags)
     for k in range(switches.shape[0]):
         switches_mid[k] = switches[k]
@@ -356,7 +376,7 @@ def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, s
     rate = full_rate + w[row, 22] * n1 + w[row, 26] * (n3 - n1)
     stage[ep.P_THETA] = angle + shift * command1[0]
     stage[ep.P_DTHETA] = rate + shift * command1[1]
-    _derivative(command1[0], command1[1], command1[2], c, work, STAGE, K4, switch_work, SWITCHES)
+    _derivative(command1[0], command1[1], command1[2], c, work, STAGE, K4, switch_work, SWITCHES, tail)
     n4 = k4[ep.P_DTHETA] - shift * command1[2] + stiffness * angle + damping * rate
     for q in range(s0.shape[0]):
         s1[q] = s0[q] + h / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q])
@@ -536,6 +556,23 @@ def _crossing_before(x, h, t, phase, c, work, switch_work, k, start_value):
     return _crossing(h, t, phase, c, work, S1, K_END, switch_work, k, mode > 0.0, start_value, value, x)
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
+def _all_quiet(switch_work):
+    """Whether no switch can cross within the piece: none ends on the other side of its mode, none was
+    seen flipped by a stage, none turns (its parabola's vertex within the piece). One pass without
+    branches: most pieces are quiet, and the search's branches per switch mispredicted."""
+    modes, flags = switch_work[MODES], switch_work[STAGE_FLAGS]
+    g_start, g_mid, g_end = switch_work[SWITCHES_START], switch_work[SWITCHES_MID], switch_work[SWITCHES_END]
+    loud = False
+    for k in range(N_SWITCHES):
+        a = 2.0 * g_start[k] - 4.0 * g_mid[k] + 2.0 * g_end[k]
+        b = -3.0 * g_start[k] + 4.0 * g_mid[k] - g_end[k]
+        turning = (0.0 < -b * a) & (-b * a < 2.0 * a * a)
+        flipped = (g_end[k] >= 0.0) != (modes[k] > 0.0)
+        loud |= (turning | flipped | (flags[k] > 0.0)) & (k != ELECTRICAL)
+    return not loud
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _first_switch(h, t, phase, c, work, switch_work):
     """(switch, fraction) of the first switch to cross within the step from t of length h (``work``'s
@@ -547,6 +584,10 @@ def _first_switch(h, t, phase, c, work, switch_work):
     switches_start, switches_mid, switches_end = switch_work[SWITCHES_START], switch_work[SWITCHES_MID], switch_work[SWITCHES_END]
     first = -1
     first_fraction = 2.0
+    if _all_quiet(switch_work):
+        for k in range(N_SWITCHES):
+            fractions[k] = 2.0
+        return first, first_fraction
     for k in range(N_SWITCHES):
         fractions[k] = 2.0
         if k == ELECTRICAL:
@@ -592,7 +633,19 @@ def _all_finite(state):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _friction_pieces(rate, acceleration, h, c):
+def friction_resolution(c, steps_per_cycle):
+    """Largest rotor-speed change [rad/s] of one piece of a step cut at the friction's turn.
+
+    FRICTION_RESOLUTION omega_f at 512 steps per cycle, times sqrt(512 / steps_per_cycle): the cut's
+    error stays below the method's own at every step. On the test's 21 designs the worst errors
+    are unchanged by it (2.37e-5 at 128 steps per cycle, where the cut is twice as coarse, and
+    7.18e-7 at 512); the median at 128 rises from 3.0e-7 to 4.3e-7.
+    """
+    return FRICTION_RESOLUTION * math.sqrt(512.0 / steps_per_cycle) * c[20]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _friction_pieces(rate, acceleration, h, c, resolution):
     """Pieces (1, 2, 4 or 8) to cut a step of length h [s] into where the motor friction's tanh turns.
 
     tanh(omega_m / omega_f) turns within a few omega_f of rotor speed; at a
@@ -600,9 +653,9 @@ def _friction_pieces(rate, acceleration, h, c):
     a step, and a step across it loses the method's order. Where the rotor
     speed, extrapolated from the tail's rate [rad/s] and acceleration [rad/s^2]
     at the step's start, comes within FRICTION_BAND omega_f of 0, the step is
-    cut so that the rotor speed changes by at most FRICTION_RESOLUTION omega_f
-    per piece (at most MAX_FRICTION_PIECES). A rotor that turns slowly through
-    the band (a small amplitude, a low gear ratio) keeps its whole step.
+    cut so that the rotor speed changes by at most ``resolution`` [rad/s] per
+    piece (:func:`friction_resolution`; at most MAX_FRICTION_PIECES). A rotor that
+    turns slowly through the band (a small amplitude, a low gear ratio) keeps its whole step.
     """
     if c[13] <= 0.0 or c[19] <= 0.0:
         return 1
@@ -611,7 +664,7 @@ def _friction_pieces(rate, acceleration, h, c):
     end = start + change
     pieces = 1
     if (start >= 0.0) != (end >= 0.0) or min(abs(start), abs(end)) < FRICTION_BAND * c[20]:
-        while pieces < MAX_FRICTION_PIECES and abs(change) > FRICTION_RESOLUTION * c[20] * pieces:
+        while pieces < MAX_FRICTION_PIECES and abs(change) > resolution * pieces:
             pieces *= 2
     return pieces
 
@@ -651,6 +704,7 @@ def integrate_physical_one(
     phase = (0.0, 1.0)  # (sin, cos) of eq. 1's phase omega t
     command = _command(phase, c)
     regeneration_loss = 1.0 - c[28]
+    resolution = friction_resolution(c, steps_per_cycle)
     if c[13] > 0.0:
         consistent_modes(s0[ep.P_THETA], s0[ep.P_DTHETA], command[0], command[1], c, modes)
         modes[ELECTRICAL] = 1.0
@@ -659,7 +713,8 @@ def integrate_physical_one(
             modes[k] = 1.0
         ep.physical_derivative(0.0, s0, c, modes, k1, switches)
         modes[JOINT] = 1.0 if switches[JOINT] >= 0.0 else -1.0
-    current_start = _derivative(command[0], command[1], command[2], c, work, S0, K1, switch_work, SWITCHES_START)
+    tail = _tail_trig(s0[ep.P_THETA])
+    current_start = _derivative(command[0], command[1], command[2], c, work, S0, K1, switch_work, SWITCHES_START, tail)[0]
     peak = abs(current_start)
     cycle_x[0] = s0[ep.P_X]
     window_done = window_start <= 0.0
@@ -680,21 +735,23 @@ def integrate_physical_one(
             step_in_cycle = 0
         # A rotor reversal within the step: the friction's tanh turns within a few omega_f of rotor
         # speed, in a millisecond or two; the step is cut into pieces short against that turn. The
-        # last step, which may end past the episode, stays whole (its end state is interpolated in it).
-        pieces = _friction_pieces(s0[ep.P_DTHETA], k1[ep.P_DTHETA], dt, c) if i < n_steps - 1 else 1
+        # last step, shortened to end with the episode, stays whole.
+        pieces = _friction_pieces(s0[ep.P_DTHETA], k1[ep.P_DTHETA], dt, c, resolution) if i < n_steps - 1 else 1
         t = i * dt
         for piece in range(pieces):
-            t_end = (i + 1) * dt if piece == pieces - 1 else i * dt + (piece + 1) * (dt / pieces)
             last = i == n_steps - 1 and piece == pieces - 1
+            # The last step ends at the episode's end: one past it that located a switch past the end
+            # would end its last piece at the switch, and give the switch's state as the end state.
+            t_end = duration if last else ((i + 1) * dt if piece == pieces - 1 else i * dt + (piece + 1) * (dt / pieces))
             events = 0
             while True:
                 h = t_end - t
                 stiffness, damping, row = _step_coefficients(c, modes, h, cache, events == 0)
-                phase_end = _exponential_step(t, h, phase, c, stiffness, damping, cache, row, work, S1, switch_work)
+                phase_end = _exponential_step(t, h, phase, c, stiffness, damping, cache, row, work, S1, switch_work, tail)
                 if not _all_finite(s1):
                     return _NON_FINITE
                 command_end = _command(phase_end, c)
-                current_end = _derivative(command_end[0], command_end[1], command_end[2], c, work, S1, K_END, switch_work, SWITCHES_END)
+                current_end, cos_end, sin_end = _derivative(command_end[0], command_end[1], command_end[2], c, work, S1, K_END, switch_work, SWITCHES_END, tail)
                 if events < MAX_EVENTS_PER_STEP:
                     first, first_fraction = _first_switch(h, t, phase, c, work, switch_work)
                 else:
@@ -705,19 +762,19 @@ def integrate_physical_one(
                 # Redo the step up to the switch, flip that mode, go on from there.
                 t_event = t + first_fraction * h
                 stiffness, damping, row = _step_coefficients(c, modes, t_event - t, cache, False)
-                phase_event = _exponential_step(t, t_event - t, phase, c, stiffness, damping, cache, row, work, S_EVENT, switch_work)
+                phase_event = _exponential_step(t, t_event - t, phase, c, stiffness, damping, cache, row, work, S_EVENT, switch_work, tail)
                 command = _command(phase_event, c)
                 # The modes flip first and the new modes' derivative starts the next piece. The current is
                 # continuous across every located switch (the limits are kinks, the gearbox acts on the
                 # torque), so it is also the piece's end current; the old modes' end derivative (the
                 # piece's interpolant) is needed only where the power may dip or outputs fall in the piece.
                 _flip(modes, fractions, first_fraction)
-                current_event = _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_END, switch_work, SWITCHES_START)
+                current_event, cos_event, sin_event = _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_END, switch_work, SWITCHES_START, tail)
                 may_dip = _power_may_dip(s0, s_event, c, current_start, current_event)
                 outputs_due = _outputs_fall_in(t_event, False, window_start, window_done, sample_times, next_sample)
                 if may_dip or outputs_due:
                     _flip(modes, fractions, first_fraction)
-                    _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_LEFT, switch_work, SWITCHES)
+                    _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_LEFT, switch_work, SWITCHES, tail)
                     if may_dip:
                         s_event[ep.P_ELECTRICAL_COUNTED] -= regeneration_loss * _negative_electrical_energy(
                             t_event - t, t, phase, c, work, S_EVENT, K_LEFT, switch_work, current_start, current_event
@@ -732,6 +789,7 @@ def integrate_physical_one(
                     s0[q] = s_event[q]
                     k1[q] = k_end[q]
                 current_start = current_event
+                tail = (cos_event, sin_event, s0[ep.P_THETA])
                 peak = max(peak, abs(current_start))
                 t = t_event
                 phase = phase_event
@@ -749,7 +807,7 @@ def integrate_physical_one(
                     t, t_end, s0, k1, s1, k_end, last, window_start, duration,
                     sample_times, samples, next_sample, window_state, window_done, end_state, stage,
                 )
-            if piece == pieces - 1 and cycle_end and not (last and t_end > duration * (1.0 + 1e-12)):
+            if piece == pieces - 1 and cycle_end and not (last and (i + 1) * dt > duration * (1.0 + 1e-12)):
                 cycle = (i + 1) // steps_per_cycle
                 if cycle < cycle_x.shape[0]:
                     cycle_x[cycle] = s1[ep.P_X]
@@ -760,8 +818,9 @@ def integrate_physical_one(
                     modes[ELECTRICAL] = 1.0
                 else:
                     modes[JOINT] = 1.0 if switches_end[JOINT] >= 0.0 else -1.0
-                current_end = _derivative(command_end[0], command_end[1], command_end[2], c, work, S1, K_END, switch_work, SWITCHES_END)
+                current_end, cos_end, sin_end = _derivative(command_end[0], command_end[1], command_end[2], c, work, S1, K_END, switch_work, SWITCHES_END, tail)
             current_start = current_end
+            tail = (cos_end, sin_end, s1[ep.P_THETA])
             for k in range(N_SWITCHES):
                 switches_start[k] = switches_end[k]
             for q in range(n_state):
@@ -771,6 +830,7 @@ def integrate_physical_one(
             if piece == pieces - 1 and cycle_end:
                 # The phase is carried by rotations (:func:`_advance`); libm resets their rounding once a cycle.
                 phase = (math.sin(c[1] * t_end), math.cos(c[1] * t_end))
+                tail = _tail_trig(s1[ep.P_THETA])
             command = _command(phase, c)
             t = t_end
     extras[0] = peak
