@@ -287,28 +287,26 @@ def _fill_row(cache, row, stiffness, damping, h, angular_frequency):
 def _derivative(theta_cmd, dtheta_cmd, ddtheta_cmd, c, work, state, out, switch_work, switches, tail):
     """:func:`ucika_sim.episode.physical_derivative_at` of ``work``'s row ``state`` into its row ``out``,
     the switches into ``switch_work``'s row ``switches`` under its MODES; returns the current [A]
-    and the tail angle's (cos, sin).
+    and the tail angle's (sin, cos).
 
-    ``tail`` is (cos, sin, angle) of the tail angle at the piece's start: a stage's differs from it
-    by a step's rotation at most, so its cosine and sine are that one's rotated (:func:`_turn`),
-    instead of libm's sincos at every stage.
+    ``tail`` is (sin, cos, angle) of the tail angle at the piece's start: a stage's differs from it
+    by a step's rotation at most, so its sine and cosine are that one's advanced (:func:`_advance`,
+    as eq. 1's phase is), instead of libm's sincos at every stage.
     """
     if c[13] > 0.0:
-        cosine, sine = _turn(work[state, ep.P_THETA] - tail[2])
-        cos_t = tail[0] * cosine - tail[1] * sine
-        sin_t = tail[1] * cosine + tail[0] * sine
+        sin_t, cos_t = _advance((tail[0], tail[1]), work[state, ep.P_THETA] - tail[2])
     else:
         cos_t, sin_t = math.cos(theta_cmd), math.sin(theta_cmd)
     current = ep.physical_derivative_at(
         theta_cmd, dtheta_cmd, ddtheta_cmd, cos_t, sin_t, work[state], c, switch_work[MODES], work[out], switch_work[switches]
     )
-    return current, cos_t, sin_t
+    return current, sin_t, cos_t
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _tail_trig(angle):
-    """(cos, sin, angle) of a tail angle [rad] from libm: the start of :func:`_derivative`'s rotations."""
-    return math.cos(angle), math.sin(angle), angle
+    """(sin, cos, angle) of a tail angle [rad] from libm: the start of :func:`_derivative`'s rotations."""
+    return math.sin(angle), math.cos(angle), angle
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -752,7 +750,7 @@ def integrate_physical_one(
                 if not _all_finite(s1):
                     return _NON_FINITE
                 command_end = _command(phase_end, c)
-                current_end, cos_end, sin_end = _derivative(command_end[0], command_end[1], command_end[2], c, work, S1, K_END, switch_work, SWITCHES_END, tail)
+                current_end, sin_end, cos_end = _derivative(command_end[0], command_end[1], command_end[2], c, work, S1, K_END, switch_work, SWITCHES_END, tail)
                 if events < MAX_EVENTS_PER_STEP:
                     first, first_fraction = _first_switch(h, t, phase, c, work, switch_work)
                 else:
@@ -770,7 +768,7 @@ def integrate_physical_one(
                 # torque), so it is also the piece's end current; the old modes' end derivative (the
                 # piece's interpolant) is needed only where the power may dip or outputs fall in the piece.
                 _flip(modes, fractions, first_fraction)
-                current_event, cos_event, sin_event = _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_END, switch_work, SWITCHES_START, tail)
+                current_event, sin_event, cos_event = _derivative(command[0], command[1], command[2], c, work, S_EVENT, K_END, switch_work, SWITCHES_START, tail)
                 may_dip = _power_may_dip(s0, s_event, c, current_start, current_event)
                 outputs_due = _outputs_fall_in(t_event, False, window_start, window_done, sample_times, next_sample)
                 if may_dip or outputs_due:
@@ -790,7 +788,7 @@ def integrate_physical_one(
                     s0[q] = s_event[q]
                     k1[q] = k_end[q]
                 current_start = current_event
-                tail = (cos_event, sin_event, s0[ep.P_THETA])
+                tail = (sin_event, cos_event, s0[ep.P_THETA])
                 peak = max(peak, abs(current_start))
                 t = t_event
                 phase = phase_event
@@ -819,9 +817,9 @@ def integrate_physical_one(
                     modes[ELECTRICAL] = 1.0
                 else:
                     modes[JOINT] = 1.0 if switches_end[JOINT] >= 0.0 else -1.0
-                current_end, cos_end, sin_end = _derivative(command_end[0], command_end[1], command_end[2], c, work, S1, K_END, switch_work, SWITCHES_END, tail)
+                current_end, sin_end, cos_end = _derivative(command_end[0], command_end[1], command_end[2], c, work, S1, K_END, switch_work, SWITCHES_END, tail)
             current_start = current_end
-            tail = (cos_end, sin_end, s1[ep.P_THETA])
+            tail = (sin_end, cos_end, s1[ep.P_THETA])
             for k in range(N_SWITCHES):
                 switches_start[k] = switches_end[k]
             for q in range(n_state):
