@@ -88,6 +88,21 @@ def test_the_electrical_energy_balance_closes(design):
     assert end[ep.P_JOINT_WORK] == pytest.approx(end[ep.P_TAIL_WORK_OUT] + kinetic, rel=1e-5)
 
 
+def _batch_end_state(design, settings):
+    """(status, end state, extras) of one design through the physical batch kernel at 128 steps per cycle."""
+    c = physical_coefficients(design.as_array()[None, :], PHYSICAL, STAND_IN_MOTOR)
+    window_start = whole_cycle_window_start(np.array([design.frequency_hz]), settings)
+    end_state = np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan)
+    extras = np.full((1, pb.N_EXTRAS), np.nan)
+    status = np.zeros(1, dtype=np.int64)
+    n_cycles = int(settings.duration_s * design.frequency_hz) + 2
+    pb.integrate_physical_batch(
+        c, settings.duration_s, window_start, settings.initial_speed_mps, pb.physical_steps_per_cycle(c, STAND_IN_MOTOR, 128),
+        100.0, np.full((1, n_cycles), np.nan), np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan), end_state, extras, status,
+    )
+    return status[0], end_state[0], extras[0]
+
+
 def test_a_physical_trajectory_is_sampled_across_the_located_switches():
     """Samples every 1 ms of a tail the motor cannot drive (the limits and the gearbox switch at
     every stroke) agree with those of an integration at four times the steps, and the last one is
@@ -105,17 +120,9 @@ def test_a_physical_trajectory_is_sampled_across_the_located_switches():
         peak = np.max(np.abs(finer.states[:, column]))
         assert np.max(np.abs(sampled.states[:, column] - finer.states[:, column])) < 2e-5 * peak, ep.PHYSICAL_STATE_NAMES[column]
 
-    c = physical_coefficients(design.as_array()[None, :], PHYSICAL, STAND_IN_MOTOR)
-    window_start = whole_cycle_window_start(np.array([design.frequency_hz]), settings)
-    end_state = np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan)
-    extras = np.full((1, pb.N_EXTRAS), np.nan)
-    status = np.zeros(1, dtype=np.int64)
-    pb.integrate_physical_batch(
-        c, settings.duration_s, window_start, settings.initial_speed_mps, pb.physical_steps_per_cycle(c, STAND_IN_MOTOR, 128),
-        100.0, np.full((1, 64), np.nan), np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan), end_state, extras, status,
-    )
-    assert status[0] == 0 and extras[0, 1] > 100  # mode changes located
-    assert sampled.states[-1] == pytest.approx(end_state[0], rel=1e-12, abs=1e-15)
+    status, end_state, extras = _batch_end_state(design, settings)
+    assert status == 0 and extras[1] > 100  # mode changes located
+    assert sampled.states[-1] == pytest.approx(end_state, rel=1e-12, abs=1e-15)
 
 
 def test_the_end_state_is_the_episodes_end_when_a_switch_follows_it_within_the_last_step():
@@ -131,21 +138,13 @@ def test_the_end_state_is_the_episodes_end_when_a_switch_follows_it_within_the_l
         peduncle_length_m=0.0350389762179255, fin_span_m=0.3034442066886536,
         fin_half_chord_m=0.10714895066723469, gear_ratio=66.77610155424443,
     )
-    settings = EpisodeSettings()
-    c = physical_coefficients(design.as_array()[None, :], PHYSICAL, STAND_IN_MOTOR)
-    window_start = whole_cycle_window_start(np.array([design.frequency_hz]), settings)
-    end_state = np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan)
-    status = np.zeros(1, dtype=np.int64)
-    pb.integrate_physical_batch(
-        c, settings.duration_s, window_start, settings.initial_speed_mps, pb.physical_steps_per_cycle(c, STAND_IN_MOTOR, 128),
-        100.0, np.full((1, 128), np.nan), np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan), end_state,
-        np.full((1, pb.N_EXTRAS), np.nan), status,
-    )
+    status, end_state, _ = _batch_end_state(design, EpisodeSettings())
     # the state sampled at 30 s in an episode that goes on past it
     longer = simulate_trajectory(design, EpisodeSettings(duration_s=30.5), sample_period_s=0.5, options=PHYSICAL)
-    assert status[0] == 0 and longer.status == EpisodeStatus.OK and longer.time_s[60] == 30.0
-    assert end_state[0, ep.P_X] == pytest.approx(longer.states[60, ep.P_X], abs=1e-9)
-    assert end_state[0, ep.P_VX] == pytest.approx(longer.states[60, ep.P_VX], rel=1e-7)
+    assert status == 0 and longer.status == EpisodeStatus.OK and longer.time_s[60] == 30.0
+    assert end_state[ep.P_X] == pytest.approx(longer.states[60, ep.P_X], abs=1e-9)
+    assert end_state[ep.P_VX] == pytest.approx(longer.states[60, ep.P_VX], rel=1e-7)
+
 
 def test_a_tail_the_motor_cannot_drive_saturates_and_falls_behind():
     fast_big = TABLE1.replace(amplitude_rad=math.radians(25), frequency_hz=4.5, fin_span_m=0.38, fin_half_chord_m=0.12)
