@@ -11,7 +11,7 @@ rotor reverses), and the positive part of the joint power in the integrals.
 A fixed step across them loses its order (errors of 1e-4 relative, not
 1e-8), so each is a switching function whose sign, the mode, is held fixed
 within a step: when a trial step ends with a mode changed, the crossing is
-found on the step's cubic Hermite interpolant (Illinois' regula falsi), the
+found on the step's cubic Hermite interpolant (Anderson-Bjorck's regula falsi), the
 step is redone up to it, the mode flips and the step goes on from there.
 Every piece is then smooth and the method keeps its 4th order. The
 electrical power's positive part is the exception: its dips below zero last
@@ -52,11 +52,12 @@ MAX_EVENTS_PER_STEP = 8
 #: The electrical power's switch: the batch holds its mode at +1 and subtracts the dips
 #: below 0 (:func:`_negative_electrical_energy`) instead of stepping to them.
 ELECTRICAL = SWITCH_NAMES.index("electrical_power")
-#: Switches located within this fraction of a step of the first flip with it.
-SIMULTANEOUS = 1e-9
-#: A switch's crossing is bracketed to this fraction of its step (2e-12 s at 128 steps per cycle
-#: of 4 Hz: the state's error from it is below the method's by orders of magnitude).
-CROSSING_TOLERANCE = 1e-9
+#: A switch's crossing is bracketed to this fraction of its step (2e-10 s at 128 steps per cycle
+#: of 4 Hz). The test's 21 designs keep their worst and median errors against the DOP853 reference
+#: to three digits at 1e-7, 1e-8 and 1e-9; 1e-7 takes 4.3 evaluations per crossing, 1e-9 4.6 (2 designs).
+CROSSING_TOLERANCE = 1e-7
+#: Switches located within this fraction of a step of the first flip with it: each is known to that.
+SIMULTANEOUS = CROSSING_TOLERANCE
 #: The rotor power's and the joint power's switches: of one sign for the motor-driven tail.
 ROTOR = SWITCH_NAMES.index("rotor_power")
 JOINT = SWITCH_NAMES.index("joint_power")
@@ -435,27 +436,40 @@ def _terminal_voltage(current, rate, c):
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _crossing(h, t0, phase0, c, work, end, end_rate, switch_work, k, start_positive, low_value, high_value, b):
     """Fraction of the step in (0, b] where function k of :func:`_switch_at`, of sign
-    ``start_positive`` at 0, changes sign (Illinois' regula falsi)."""
+    ``start_positive`` at 0, changes sign.
+
+    Regula falsi with Anderson and Bjorck's scaling (BIT 13, 1973): where the
+    same end is kept twice, the other end's value is scaled by 1 - f(x) / f(old
+    end) instead of Illinois' 1/2, which overshot by as much as it had missed
+    (6.5 evaluations per crossing; 4.3 now, on 2 designs). Each point stays half
+    a tolerance inside the bracket (Brent's device), so the bracket closes at the
+    point after the estimate has converged, and a point where f is exactly 0
+    (it counts as the start's side) is followed by one just past it, not bisection.
+    """
     a = 0.0
     fa, fb = low_value, high_value
     side = 0
+    margin = 0.5 * CROSSING_TOLERANCE
     for _ in range(60):
         if fb == fa:
             x = 0.5 * (a + b)
         else:
             x = (a * fb - b * fa) / (fb - fa)
-            if not (a < x < b):
+            if not (a <= x <= b):
                 x = 0.5 * (a + b)
+        x = min(max(x, a + margin), b - margin)
         fx = _switch_at(x, h, t0, phase0, c, work, end, end_rate, switch_work, k)
         if (fx >= 0.0) == start_positive:
-            a, fa = x, fx
             if side == -1:
-                fb *= 0.5
+                scale = 1.0 - fx / fa
+                fb *= scale if scale > 0.0 else 0.5
+            a, fa = x, fx
             side = -1
         else:
-            b, fb = x, fx
             if side == 1:
-                fa *= 0.5
+                scale = 1.0 - fx / fb
+                fa *= scale if scale > 0.0 else 0.5
+            b, fb = x, fx
             side = 1
         if b - a <= CROSSING_TOLERANCE:
             break
@@ -516,17 +530,31 @@ def _outputs_fall_in(tb, last, window_start, window_done, sample_times, next_sam
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _interpolate(theta, h, s0, d0, s1, d1, out):
+    """Cubic Hermite interpolation at fraction theta of a piece of length h, written
+    s0 + h01 (s1 - s0) + h (h10 d0 + h11 d1) (h00 = 1 - h01).
+
+    A component constant over the piece (the saturated time's integral once a launch
+    transient has left the limits, say) then comes back exactly, and a window's difference
+    of it is exactly 0: h00 s0 + h01 s0 is s0 only to an ulp.
+    """
+    _, h10, h01, h11 = hermite_weights(theta)
+    for q in range(s0.shape[0]):
+        out[q] = s0[q] + h01 * (s1[q] - s0[q]) + h * (h10 * d0[q] + h11 * d1[q])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _emit(ta, tb, sa, da, sb, db, last, window_start, duration, sample_times, samples, next_sample, window_state, window_done, end_state, stage):
     """Write the outputs that fall in [ta, tb] from the piece's interpolant; returns (next_sample, window_done)."""
     h = tb - ta
     if not window_done and (tb >= window_start or last):
-        _hermite(min(max((window_start - ta) / h, 0.0), 1.0), h, sa, da, sb, db, window_state)
+        _interpolate(min(max((window_start - ta) / h, 0.0), 1.0), h, sa, da, sb, db, window_state)
         window_done = True
     if last:
-        _hermite(min(max((duration - ta) / h, 0.0), 1.0), h, sa, da, sb, db, end_state)
+        _interpolate(min(max((duration - ta) / h, 0.0), 1.0), h, sa, da, sb, db, end_state)
     n_samples = sample_times.shape[0]
     while next_sample < n_samples and (sample_times[next_sample] <= tb or last):
-        _hermite(min(max((sample_times[next_sample] - ta) / h, 0.0), 1.0), h, sa, da, sb, db, stage)
+        _interpolate(min(max((sample_times[next_sample] - ta) / h, 0.0), 1.0), h, sa, da, sb, db, stage)
         for q in range(stage.shape[0]):
             samples[next_sample, q] = stage[q]
         next_sample += 1
