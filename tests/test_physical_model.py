@@ -298,6 +298,25 @@ def test_the_phase_carried_by_rotations_stays_on_libms():
     assert abs(carried[0] - phase[0]) <= 1e-12 and abs(carried[1] - phase[1]) <= 1e-12
 
 
+def test_the_interpolant_gives_back_a_component_that_stays_constant_over_its_piece():
+    # A window's saturated time is a difference of two interpolated integrals: once a launch transient
+    # has left the limits, the integral stays put, and the difference must be exactly 0, not an ulp.
+    rng = np.random.default_rng(3)
+    start = rng.uniform(1e-4, 10.0, 64)
+    rate = np.zeros(64)
+    out = np.empty(64)
+    for theta in np.linspace(0.0, 1.0, 101):
+        pb._interpolate(theta, 0.002, start, rate, start, rate, out)
+        assert np.array_equal(out, start)
+    # And it is the cubic Hermite interpolant: the same as the paper batch's at a general piece.
+    end, end_rate, start_rate = rng.normal(size=64), rng.normal(size=64), rng.normal(size=64)
+    want = np.empty(64)
+    for theta in (0.0, 0.3, 0.5, 0.9, 1.0):
+        pb._interpolate(theta, 0.002, start, start_rate, end, end_rate, out)
+        pb._hermite(theta, 0.002, start, start_rate, end, end_rate, want)
+        np.testing.assert_allclose(out, want, rtol=1e-14, atol=1e-14)
+
+
 def test_helmbold_lift_slope_and_the_gear_catalogue():
     assert lift_slope_per_rad(0.26 / 0.14, True) == pytest.approx(2.47, abs=0.01)  # MODEL.md: 2.47 /rad for Table 1
     assert lift_slope_per_rad(5.0, False) == pytest.approx(2 * math.pi)
