@@ -153,6 +153,14 @@ def process_log(proc: subprocess.Popen) -> str:
     return Path(path).read_text(errors='replace')
 
 
+#: How long a stopped node may stay in another participant's view of the graph [s]. Its DDS
+#: participant announces its removal once, best-effort; where that one message is lost, the peers
+#: drop the participant only when its lease runs out (Fast DDS's default lease: 20 s, renewed every
+#: 3 s). A CI run once saw the simulator still listed 10 s after a clean exit 0; that loss is the
+#: likeliest cause (it did not recur in 80 runs on an idle machine).
+GRAPH_LEAVE_TIMEOUT_S = 30.0
+
+
 def stop_process(proc: subprocess.Popen, sig: int = signal.SIGINT,
                  timeout: float = 15.0) -> int:
     """Send sig, wait up to timeout for exit and return the exit code.

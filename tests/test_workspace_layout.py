@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from ros_helpers import (INSTALL_DIR, REPO_ROOT, installed_executable, wait_for_node,
-                         wait_until)
+from ros_helpers import (GRAPH_LEAVE_TIMEOUT_S, INSTALL_DIR, REPO_ROOT, installed_executable,
+                         wait_for_node, wait_until)
 
 # (package, executable, node name it creates or None for non-node tools)
 EXECUTABLES = [
@@ -67,7 +67,7 @@ def test_core_package_does_not_import_ros():
     assert result.returncode == 0, result.stderr
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(90)  # start-up 20 s, stop 15 s and leaving the graph 30 s at worst
 @pytest.mark.parametrize('package, executable, node_name', NODES)
 def test_node_starts_like_ros2_run_and_stops_on_sigint(package, executable, node_name,
                                                       ros_node, ros_processes):
@@ -76,7 +76,7 @@ def test_node_starts_like_ros2_run_and_stops_on_sigint(package, executable, node
     ros_processes.assert_clean_stop(proc, signal.SIGINT, timeout=15)
     # Gone from the graph once stopped.
     assert wait_until(lambda: (node_name, '/') not in ros_node.get_node_names_and_namespaces(),
-                      timeout=10), f'{node_name} still in the graph after exit'
+                      timeout=GRAPH_LEAVE_TIMEOUT_S), f'{node_name} still in the graph after exit'
 
 
 @pytest.mark.timeout(150)
@@ -91,7 +91,7 @@ def test_node_stops_cleanly_when_signalled_during_startup(sig, ros_node, ros_pro
         wait_for_node(ros_node, 'simulator', timeout=20, proc=proc)
         ros_processes.assert_clean_stop(proc, sig, timeout=15)
         assert wait_until(lambda: ('simulator', '/') not in ros_node.get_node_names_and_namespaces(),
-                          timeout=10), 'simulator still in the graph after exit'
+                          timeout=GRAPH_LEAVE_TIMEOUT_S), 'simulator still in the graph after exit'
 
 
 @pytest.mark.timeout(60)
