@@ -298,6 +298,17 @@ def test_the_phase_carried_by_rotations_stays_on_libms():
     assert abs(carried[0] - phase[0]) <= 1e-12 and abs(carried[1] - phase[1]) <= 1e-12
 
 
+def test_a_crossing_bracket_already_within_the_tolerance_is_returned_as_it_is():
+    # A switch's parabola may turn just after a step's start: the bracket up to its vertex is then
+    # shorter than the tolerance, with no room for the search's margins inside it.
+    c = physical_coefficients(TABLE1.as_array(), PHYSICAL, STAND_IN_MOTOR)
+    work = np.zeros((pb.N_STATE_ROWS, ep.PHYSICAL_STATE_SIZE))
+    switch_work = np.ones((pb.N_SWITCH_ROWS, pb.N_SWITCHES))
+    for short in (1e-9, 0.5 * pb.CROSSING_TOLERANCE, pb.CROSSING_TOLERANCE):
+        fraction = pb._crossing(1e-3, 0.0, (0.0, 1.0), c, work, pb.S1, pb.K_END, switch_work, 0, True, 1.0, -1.0, short)
+        assert fraction == short
+
+
 def test_the_interpolant_gives_back_a_component_that_stays_constant_over_its_piece():
     # A window's saturated time is a difference of two interpolated integrals: once a launch transient
     # has left the limits, the integral stays put, and the difference must be exactly 0, not an ulp.

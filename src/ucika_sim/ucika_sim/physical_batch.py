@@ -451,6 +451,10 @@ def _crossing(h, t0, phase0, c, work, end, end_rate, switch_work, k, start_posit
     side = 0
     margin = 0.5 * CROSSING_TOLERANCE
     for _ in range(60):
+        # Tested first: a bracket already this short (a switch's parabola turning just after the
+        # start) has no room for the margins, and b is known past the switch.
+        if b - a <= CROSSING_TOLERANCE:
+            break
         if fb == fa:
             x = 0.5 * (a + b)
         else:
@@ -471,8 +475,6 @@ def _crossing(h, t0, phase0, c, work, end, end_rate, switch_work, k, start_posit
                 fa *= scale if scale > 0.0 else 0.5
             b, fb = x, fx
             side = 1
-        if b - a <= CROSSING_TOLERANCE:
-            break
     return b  # the first point known to be past the switch
 
 
