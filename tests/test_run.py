@@ -11,7 +11,9 @@ from ucika_optimiser.run import (
     EvaluationStopped,
     RunSettings,
     design_key,
+    eligibility_violation,
     in_process_evaluator,
+    ineligibility,
     objective_value,
     run_optimisation,
     span_chord_violation,
@@ -68,6 +70,20 @@ def test_objective_rules():
     assert not math.isnan(objective_value(record_of(TABLE1, late), RunSettings(episode=late.episode, require_steady=False)))
     failed = EpisodeRecord.failed(TABLE1.as_array(), EpisodeStatus.DIVERGED, "diverged")
     assert math.isnan(objective_value(failed, PAPER))
+
+
+def test_a_tail_the_motor_cannot_drive_does_not_count_for_the_physical_run():
+    # The test (c): saturated and behind (tests/test_physical_model.py), and ineligible here,
+    # by each motor rule in turn once the rules before it are relaxed.
+    fast_big = TABLE1.replace(amplitude_rad=math.radians(25), frequency_hz=4.5, fin_span_m=0.38, fin_half_chord_m=0.12)
+    easy = TABLE1.replace(gear_ratio=150.0)
+    settings = RunSettings.physical(min_mean_speed_mps=0.0)
+    undrivable, drivable = in_process_evaluator(settings)([fast_big.as_array(), easy.as_array()])
+    assert undrivable.ok and ineligibility(undrivable, settings).startswith("RMS current")
+    assert eligibility_violation(undrivable, settings) > 0 and math.isnan(objective_value(undrivable, settings))
+    loose_current = RunSettings.physical(min_mean_speed_mps=0.0, max_rms_current_ratio=10.0)
+    assert ineligibility(undrivable, loose_current).startswith("tracking error")
+    assert ineligibility(drivable, settings) == "" and objective_value(drivable, settings) > 0
 
 
 def test_paper_budget_beats_table1_and_a_larger_budget_does_better():
