@@ -138,8 +138,9 @@ def physical_section(designs, paper_batch_time, args) -> None:
     paper_batch_time = min(paper_batch_time, min(paper_times))
     n = len(designs)
     print(f"paper batch     : {paper_batch_time:8.3f} s  {n / paper_batch_time:9.1f} episodes/s (alternated with the next, best of 5)")
+    ratio = paper_batch_time / physical_time
     print(f"physical batch  : {physical_time:8.3f} s  {n / physical_time:9.1f} episodes/s "
-          f"({paper_batch_time / physical_time:.3f} of the paper model's {n / paper_batch_time:.1f}; target >= 0.5: {'met' if paper_batch_time / physical_time >= 0.5 else 'not met'})")
+          f"({ratio:.3f} of the paper model's {n / paper_batch_time:.1f}; target >= 0.5: {'met' if ratio >= 0.5 else 'not met'})")
     paper_cpu, physical_cpu = single_thread_cpu_seconds(designs, args.steps_per_cycle)
     print(f"one thread, CPU time: paper {paper_cpu:.3f} s, physical {physical_cpu:.3f} s "
           f"({paper_cpu / physical_cpu:.3f} of the paper model's episodes per CPU second)")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from ucika_sim import episode as ep
 from ucika_sim import physical_batch as pb
-from ucika_sim.batch import evaluate_batch
+from ucika_sim.batch import _hermite, evaluate_batch
 from ucika_sim.design import TABLE1, Design, random_designs
 from ucika_sim.episode import EpisodeSettings
 from ucika_sim.metrics import EpisodeStatus, whole_cycle_window_start
@@ -324,7 +324,7 @@ def test_the_interpolant_gives_back_a_component_that_stays_constant_over_its_pie
     want = np.empty(64)
     for theta in (0.0, 0.3, 0.5, 0.9, 1.0):
         pb._interpolate(theta, 0.002, start, start_rate, end, end_rate, out)
-        pb._hermite(theta, 0.002, start, start_rate, end, end_rate, want)
+        _hermite(theta, 0.002, start, start_rate, end, end_rate, want)
         np.testing.assert_allclose(out, want, rtol=1e-14, atol=1e-14)
 
 

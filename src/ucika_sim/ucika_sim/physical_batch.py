@@ -38,7 +38,7 @@ import numba
 import numpy as np
 
 from . import episode as ep
-from .batch import _hermite, hermite_weights
+from .batch import hermite_weights
 from .metrics import EpisodeStatus
 from .model import N_SWITCHES, SWITCH_NAMES, consistent_modes, motor_drive, servo_linear_part
 
@@ -422,7 +422,7 @@ def _switch_at(theta, h, t0, phase0, c, work, end, end_rate, switch_work, k):
         if k == TERMINAL_VOLTAGE:
             return _terminal_voltage(current, rate, c)
         return switches[k]
-    _hermite(theta, h, s0, d0, s1, d1, work[STAGE])
+    _interpolate(theta, h, s0, d0, s1, d1, work[STAGE])
     ep.physical_derivative(t0 + theta * h, work[STAGE], c, modes, work[SCRATCH], switches)
     return switches[k]
 
@@ -534,7 +534,8 @@ def _outputs_fall_in(tb, last, window_start, window_done, sample_times, next_sam
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _interpolate(theta, h, s0, d0, s1, d1, out):
     """Cubic Hermite interpolation at fraction theta of a piece of length h, written
-    s0 + h01 (s1 - s0) + h (h10 d0 + h11 d1) (h00 = 1 - h01).
+    s0 + h01 (s1 - s0) + h (h10 d0 + h11 d1) (h00 = 1 - h01): :func:`ucika_sim.batch._hermite`'s
+    cubic, which the paper batch keeps as it is (its results stay bit-identical).
 
     A component constant over the piece (the saturated time's integral once a launch
     transient has left the limits, say) then comes back exactly, and a window's difference
