@@ -91,8 +91,14 @@ Measured (optima covered within 1%; seeds 0-19 were used in choosing, 20-99 were
   where PSO reaches 0.066. Near-eligible designs at the ends (ineligible episodes told their
   objectives, the best in each objective among those breaking the rules by at most 0.02 kept, and
   every second refining anchor of an end sampling around it while it beats the end's eligible
-  best) - / - / 114 (26/40, 47/80, 41/80). None beats the default by more than the spread of the offset
-  controls, so the default stays.
+  best) - / - / 114 (26/40, 47/80, 41/80). Each refining anchor's sample chosen among 17 candidates
+  (its own and 16 more from the same distribution, drawn from a second generator so that the flight
+  is the default's) by a surrogate: scipy's RBFInterpolator (thin-plate spline, the 40 nearest
+  eligible episodes, positions scaled to the box) predicting its objective, candidates that break
+  the known constraint or whose 5 nearest episodes are mostly ineligible left out (surrogate
+  pre-screening, as in Emmerich, Giannakoglou and Naujoks 2006) 29 / 73 / 110 (29/40, 44/80,
+  37/80): a better sample near the end's best does not move the end into a better basin. None
+  beats the default by more than the spread of the offset controls, so the default stays.
 
   At four times the budget (--set n_iterations=100 --single 10x100: a front of 2 000 episodes
   against two single runs of 1 000, seeds 0-9) the default covers 9 of 20 (4 speed and 7
