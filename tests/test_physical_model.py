@@ -5,6 +5,7 @@ import math
 import numba
 import numpy as np
 import pytest
+from design_helpers import EASY_TAIL, UNDRIVABLE_TAIL
 from ucika_sim import episode as ep
 from ucika_sim import physical_batch as pb
 from ucika_sim.batch import _hermite, evaluate_batch
@@ -111,7 +112,7 @@ def test_a_physical_trajectory_is_sampled_across_the_located_switches():
     its peak and the body's speed by 7e-5 of its, against 5e-6 here."""
     from ucika_sim.batch import simulate_trajectory
 
-    design = TABLE1.replace(amplitude_rad=math.radians(25), frequency_hz=4.5, fin_span_m=0.38, fin_half_chord_m=0.12)
+    design = UNDRIVABLE_TAIL
     settings = EpisodeSettings(duration_s=6.0, steady_start_s=2.0)
     sampled = simulate_trajectory(design, settings, sample_period_s=0.001, options=PHYSICAL)
     finer = simulate_trajectory(design, settings, sample_period_s=0.001, options=PHYSICAL, steps_per_cycle=512)
@@ -147,14 +148,13 @@ def test_the_end_state_is_the_episodes_end_when_a_switch_follows_it_within_the_l
 
 
 def test_a_tail_the_motor_cannot_drive_saturates_and_falls_behind():
-    fast_big = TABLE1.replace(amplitude_rad=math.radians(25), frequency_hz=4.5, fin_span_m=0.38, fin_half_chord_m=0.12)
-    result = evaluate_batch([fast_big], options=PHYSICAL).episode(0)
+    result = evaluate_batch([UNDRIVABLE_TAIL], options=PHYSICAL).episode(0)
     assert result.status == "OK"
     assert result.voltage_saturation_fraction > 0.3 or result.current_saturation_fraction > 0.3
     assert result.tracking_error_ratio > 0.2
-    assert result.tail_amplitude < 0.8 * fast_big.amplitude_rad
+    assert result.tail_amplitude < 0.8 * UNDRIVABLE_TAIL.amplitude_rad
     assert result.rms_current_ratio > 1.0  # beyond the continuous rating
-    easy = evaluate_batch([TABLE1.replace(gear_ratio=150.0)], options=PHYSICAL).episode(0)
+    easy = evaluate_batch([EASY_TAIL], options=PHYSICAL).episode(0)
     assert easy.voltage_saturation_fraction == 0 and easy.current_saturation_fraction == 0
     assert easy.tracking_error_ratio < 0.1
 

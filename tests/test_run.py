@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from design_helpers import EASY_TAIL, UNDRIVABLE_TAIL
 from ucika_optimiser.pso import PSOSettings
 from ucika_optimiser.run import (
     EpisodeRecord,
@@ -75,10 +76,8 @@ def test_objective_rules():
 def test_a_tail_the_motor_cannot_drive_does_not_count_for_the_physical_run():
     # The test (c): saturated and behind (tests/test_physical_model.py), and ineligible here,
     # by each motor rule in turn once the rules before it are relaxed.
-    fast_big = TABLE1.replace(amplitude_rad=math.radians(25), frequency_hz=4.5, fin_span_m=0.38, fin_half_chord_m=0.12)
-    easy = TABLE1.replace(gear_ratio=150.0)
     settings = RunSettings.physical(min_mean_speed_mps=0.0)
-    undrivable, drivable = in_process_evaluator(settings)([fast_big.as_array(), easy.as_array()])
+    undrivable, drivable = in_process_evaluator(settings)([UNDRIVABLE_TAIL.as_array(), EASY_TAIL.as_array()])
     assert undrivable.ok and ineligibility(undrivable, settings).startswith("RMS current")
     assert eligibility_violation(undrivable, settings) > 0 and math.isnan(objective_value(undrivable, settings))
     loose_current = RunSettings.physical(min_mean_speed_mps=0.0, max_rms_current_ratio=10.0)

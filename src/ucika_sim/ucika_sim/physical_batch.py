@@ -404,6 +404,21 @@ def _suspect_extremum(g0, g_mid, g1, mode, flagged):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _interpolate(theta, h, s0, d0, s1, d1, out):
+    """Cubic Hermite interpolation at fraction theta of a piece of length h, written
+    s0 + h01 (s1 - s0) + h (h10 d0 + h11 d1) (h00 = 1 - h01): :func:`ucika_sim.batch._hermite`'s
+    cubic, which the paper batch keeps as it is (its results stay bit-identical).
+
+    A component constant over the piece (the saturated time's integral once a launch
+    transient has left the limits, say) then comes back exactly, and a window's difference
+    of it is exactly 0: h00 s0 + h01 s0 is s0 only to an ulp.
+    """
+    _, h10, h01, h11 = hermite_weights(theta)
+    for q in range(s0.shape[0]):
+        out[q] = s0[q] + h01 * (s1[q] - s0[q]) + h * (h10 * d0[q] + h11 * d1[q])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _switch_at(theta, h, t0, phase0, c, work, end, end_rate, switch_work, k):
     """Switching function k at fraction theta of a step, on its Hermite interpolant from ``work``'s
     rows S0, K1 to rows ``end``, ``end_rate`` (k = CURRENT, TERMINAL_VOLTAGE: the two factors of
@@ -529,21 +544,6 @@ def _negative_electrical_energy(h, t0, phase0, c, work, end, end_rate, switch_wo
 def _outputs_fall_in(tb, last, window_start, window_done, sample_times, next_sample):
     """Whether :func:`_emit` has anything to write for a piece that ends at tb (``last``: the episode's last)."""
     return last or (not window_done and tb >= window_start) or (next_sample < sample_times.shape[0] and sample_times[next_sample] <= tb)
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _interpolate(theta, h, s0, d0, s1, d1, out):
-    """Cubic Hermite interpolation at fraction theta of a piece of length h, written
-    s0 + h01 (s1 - s0) + h (h10 d0 + h11 d1) (h00 = 1 - h01): :func:`ucika_sim.batch._hermite`'s
-    cubic, which the paper batch keeps as it is (its results stay bit-identical).
-
-    A component constant over the piece (the saturated time's integral once a launch
-    transient has left the limits, say) then comes back exactly, and a window's difference
-    of it is exactly 0: h00 s0 + h01 s0 is s0 only to an ulp.
-    """
-    _, h10, h01, h11 = hermite_weights(theta)
-    for q in range(s0.shape[0]):
-        out[q] = s0[q] + h01 * (s1[q] - s0[q]) + h * (h10 * d0[q] + h11 * d1[q])
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
