@@ -23,21 +23,22 @@ Measured (optima covered within 1%; seeds 0-19 were used in choosing, 20-99 were
     DEFAULT_MOPSO                          seeds 0-19 (0-9, 10-19)  20-59  60-99  all      mean shortfall 0-19 / 20-59
     the default (end refinement)           26/40 (14, 12)           44/80  43/80  113/200  0.059 / 0.095
     without it (anchor_refinement=0)       23/40 (13, 10)           42/80  -      65/120   0.093 / 0.102
-    the default, --mopso-seed-offset 1000  21/40                    46/80  39/80  106/200
+    the default, --mopso-seed-offset 1000  21/40                    45/80  39/80  105/200
     the default, --mopso-seed-offset 2000  18/40                    37/80  37/80  92/200
 
   Of the default's 87 misses over seeds 0-99, 40 are at the fast end and 47 at the slow one; at
   the slow end 45 of the 47 are the front's lowest cost of transport falling short (by 2% to 146%,
   the median 25%), at the fast end 23 of 40 the front's top speed and 17 the cost of transport at
   that speed. Both searches are far from converged at this budget: single-objective PSO runs of 20
-  x 100 = 2 000 episodes (seeds 0-3) reach a cost of transport of 0.041-0.046 and 0.46-0.74 m/s,
+  x 100 = 2 000 episodes (seeds 0-3) reach a cost of transport of 0.042-0.046 and 0.46-0.74 m/s,
   where the 250-episode runs' medians over seeds 0-99 are 0.064 and 0.37 m/s (the fronts' 0.069
   and 0.41 m/s), and the median best cost of transport over seeds 0-19 still falls by 10% (front)
   and 20% (single) over the last six iterations. With the front on other seeds than the optima
   (the offset rows; with the same seed both generators' first matrix of random starts coincides,
   so those of the front's first ten particles that keep the constraint start where the single
-  runs' do: 0, 1 and 4 of 10 at seeds 0, 1 and 2) the default covers 106 and 92 of 200: the
-  same-seed figure is within that spread.
+  runs' do: 0, 1 and 4 of 10 at seeds 0, 1 and 2) the default covers 105 and 92 of 200 (106 and
+  92 before the physical batch's seventh pass): the two controls differ by 13, and the same-seed
+  figure is 8 above the better one.
 
   What the missed optima are (the default, seeds 0-19, 14 misses, each single-objective optimum
   against the front's end in its objective): at the fast end every missed optimum has the RMS
