@@ -24,15 +24,25 @@ from ucika_sim.design import TABLE1
 from ucika_sim.metrics import EpisodeStatus
 from ucika_sim.model_options import nearest_gear_ratio
 
-SMALL = ParetoSettings(mopso=DEFAULT_MOPSO.replace(n_particles=10, n_iterations=8, seed=2))
+# The swarm's front (its budget is fixed); the default, epsilon-constraint front is tested below.
+SMALL = ParetoSettings(objectives=("speed", "cost_of_transport"), strategy="mopso", mopso=DEFAULT_MOPSO.replace(n_particles=10, n_iterations=8, seed=2))
 
 
 def test_settings_validate_default_directions_and_round_trip():
     settings = ParetoSettings()
-    assert settings.objectives == ("speed", "cost_of_transport")
-    assert settings.directions == ("maximise", "minimise") == settings.mopso.directions
+    assert settings.objectives == ("speed", "eta_electrical") and settings.strategy == "epsilon"
+    assert settings.directions == ("maximise", "maximise") == settings.mopso.directions
     assert settings.run.objective == "speed" and not settings.run.model.is_paper
     assert ParetoSettings.from_dict(json.loads(settings.to_json())) == settings
+    assert ParetoSettings.from_dict(json.loads(SMALL.to_json())) == SMALL
+    # A run recorded before the strategy was a setting was the swarm's, and resumes as one.
+    old = json.loads(SMALL.to_json())
+    del old["strategy"], old["front"]
+    assert ParetoSettings.from_dict(old).strategy == "mopso"
+    with pytest.raises(ValueError, match="two objectives"):
+        ParetoSettings(objectives=("speed", "cost_of_transport", "eta_electrical"), strategy="epsilon")
+    with pytest.raises(ValueError, match="strategy"):
+        ParetoSettings(strategy="nsga")
     three = ParetoSettings(objectives=("speed", "cost_of_transport", "eta_electrical"), directions=("maximise", "minimise", "minimise"))
     assert ParetoSettings.from_dict(three.to_dict()) == three and three.mopso.directions[2] == "minimise"
     with pytest.raises(ValueError, match="two or three"):
@@ -109,25 +119,40 @@ def test_resume_from_the_recorded_episodes_gives_the_identical_archive():
     assert resumed.history == full.history
 
 
-@pytest.mark.timeout(600)
-def test_the_front_covers_the_single_objective_optima_of_the_same_total_budget():
-    """One multi-objective run of 20 x 25 = 500 episodes against two single-objective PSO runs of
-    10 x 25 = 250 episodes each (the same total): some front design is within 1% of each optimum
-    in both speed and cost of transport, or better.
+@pytest.mark.timeout(900)
+def test_the_default_front_ends_at_the_single_objective_optima_and_resumes_bit_identically():
+    """The default front (speed against eta_electrical, epsilon-constraint) at seed 3: its ends are the
+    multi-start optima of each objective alone (the benchmark checks them over ten seeds against the best
+    known values), it is non-dominated, at catalogue gear ratios, and a run killed mid-way resumes to it."""
+    settings = ParetoSettings(mopso=DEFAULT_MOPSO.replace(seed=3))
+    evaluate = in_process_evaluator(settings.run)
+    front = run_pareto(settings, evaluate)
+    assert len(front.front_values) >= 8 and front.search["stop_reason"] == "converged"
+    for k, objective in enumerate(settings.objectives):
+        single = RunSettings.physical(objective=objective, pso=PSOSettings(seed=3))
+        optimum = run_optimisation(single, in_process_evaluator(single)).best_value
+        assert front.front_values[:, k].max() == pytest.approx(optimum, rel=1e-9), objective
+    gains = front.front_values * settings.signs
+    for k, row in enumerate(gains):
+        others = np.delete(gains, k, axis=0)
+        assert not np.any(np.all(others >= row, axis=1) & np.any(others > row, axis=1))
+    assert all(design[-1] == nearest_gear_ratio(design[-1]) for design in front.front_designs)
+    interior = front.search["interior"]
+    assert len(interior) == settings.front.interior_points and all(level["best_value"] is not None for level in interior)
+    logged, calls = [], []
 
-    At the default seed 0. It does not hold for every seed at this budget: over seeds 0-9 the
-    front covered 14 of the 20 optima, over seeds 10-19 12 of 20, over seeds 20-59 44 of 80 and
-    over seeds 60-99 43 of 80 (both of seeds 0, 2, 4, 6, 9, 10, 11 and 13 of the first 20;
-    benchmarks/bench_pareto_coverage.py --seeds 20; see README). The timeout is for a shared,
-    busy machine: the test runs 1 000 physical-model episodes."""
-    seed = 0
-    settings = ParetoSettings(mopso=DEFAULT_MOPSO.replace(seed=seed))
-    front = run_pareto(settings, in_process_evaluator(settings.run)).front_values
-    for objective in ("speed", "cost_of_transport"):
-        single = RunSettings.physical(objective=objective, pso=PSOSettings(n_particles=10, n_iterations=25, seed=seed))
-        optimum = run_optimisation(single, in_process_evaluator(single)).best_record.metrics
-        point = [optimum["mean_speed"], optimum["cost_of_transport"]]
-        assert covers(front, point, settings.directions, tolerance=0.01), (objective, point, front[[0, -1]])
+    def dying(designs):
+        calls.append(len(designs))
+        if len(calls) == 40:
+            raise EvaluationStopped("killed", evaluate(designs)[:1] + [None] * (len(designs) - 1))
+        return evaluate(designs)
+
+    stopped = run_pareto(settings, dying, on_episode=lambda record, iteration, particle: logged.append(record))
+    assert stopped.stopped_early == "killed"
+    resumed = run_pareto(settings, evaluate, recorded={design_key(record.design): record for record in logged})
+    assert resumed.episodes_reused == len(logged) and resumed.episodes_reused + resumed.episodes_evaluated == len(front.records)
+    assert np.array_equal(resumed.front_values, front.front_values) and np.array_equal(resumed.front_designs, front.front_designs)
+    assert resumed.history == front.history
 
 
 def test_run_folder_files(tmp_path):
@@ -159,7 +184,7 @@ def test_both_kinds_of_summary_record_a_run_alike(tmp_path):
 
     evaluate = in_process_evaluator(SMALL.run)
     table1 = evaluate(TABLE1.as_array()[None, :])[0]
-    single_settings = dataclasses.replace(SMALL.run, pso=PSOSettings(n_particles=4, n_iterations=3, seed=5))
+    single_settings = dataclasses.replace(SMALL.run, strategy="pso", pso=PSOSettings(n_particles=4, n_iterations=3, seed=5))
     single = run_optimisation(single_settings, evaluate)
     front = run_pareto(SMALL, evaluate)
     extra = {"wall_time_s": 2.5, "bag": "bag"}

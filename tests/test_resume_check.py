@@ -16,7 +16,7 @@ from ucika_sim.metrics import EpisodeStatus
 
 SHORT = EpisodeSettings(duration_s=10.0, steady_start_s=5.0)
 PAPER = RunSettings(pso=PSOSettings(n_particles=5, n_iterations=6), episode=SHORT)
-PHYSICAL = RunSettings.physical(pso=PSOSettings(n_particles=5, n_iterations=6), episode=SHORT)
+PHYSICAL = RunSettings.physical(strategy="pso", pso=PSOSettings(n_particles=5, n_iterations=6), episode=SHORT)
 
 
 def bag_of(settings):
@@ -123,7 +123,9 @@ def test_a_best_that_cannot_be_evaluated_stops_the_check(paper_bag):
 
 
 def test_a_front_checks_the_best_of_each_objective():
-    settings = ParetoSettings(mopso=DEFAULT_MOPSO.replace(n_particles=10, n_iterations=8, seed=2))  # physical, 30 s episodes
+    settings = ParetoSettings(  # physical, 30 s episodes
+        objectives=("speed", "cost_of_transport"), strategy="mopso", mopso=DEFAULT_MOPSO.replace(n_particles=10, n_iterations=8, seed=2)
+    )
     from ucika_optimiser.pareto import run_pareto
 
     result = run_pareto(settings, in_process_evaluator(settings.run))

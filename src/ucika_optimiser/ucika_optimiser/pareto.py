@@ -23,17 +23,27 @@ from typing import Callable, Optional
 import numpy as np
 from ucika_sim.metrics import OBJECTIVE_DIRECTIONS, OBJECTIVES
 
+from ucika_sim.model_options import GEAR_RATIOS
+
+from .epsilon_front import EpsilonConstraintFront, EpsilonFrontSettings
 from .mopso import MOPSOSettings, MultiObjectiveSwarm
 from .run import (
     DIRECTIONS,
+    GEAR,
     ConstraintViolation,
     EpisodeRecord,
     Evaluator,
     GenerationEvaluator,
     RunSettings,
     design_key,
+    episode_margins,
     ineligibility,
+    known_margins,
 )
+
+#: Searches of a front: the epsilon-constraint method (ucika_optimiser.epsilon_front, the default for
+#: two objectives) or the multi-objective swarm (ucika_optimiser.mopso, the only one for three).
+FRONT_STRATEGIES = ("epsilon", "mopso")
 
 #: Objectives that need the motor-driven tail of the physical model.
 MOTOR_OBJECTIVES = ("eta_electrical", "cost_of_transport")
@@ -75,13 +85,19 @@ class ParetoSettings:
         own (ucika_sim.metrics.OBJECTIVE_DIRECTIONS: cost of transport
         minimised, the others maximised).
     mopso: the swarm's settings (size, iterations, seed, archive size, ...);
-        its directions are set from ``directions``.
+        its directions are set from ``directions``; its seed is the run's.
+    strategy: "epsilon" or "mopso" (FRONT_STRATEGIES); empty: epsilon for two
+        objectives, mopso for three.
+    front: the epsilon-constraint search's settings (its multistart seed is
+        the run's, mopso's).
     """
 
     run: RunSettings = RunSettings.physical()
-    objectives: tuple = ("speed", "cost_of_transport")
+    objectives: tuple = ("speed", "eta_electrical")
     directions: tuple = ()
     mopso: MOPSOSettings = DEFAULT_MOPSO
+    strategy: str = ""
+    front: EpsilonFrontSettings = EpsilonFrontSettings()
 
     def __post_init__(self):
         objectives = tuple(self.objectives)
@@ -107,9 +123,27 @@ class ParetoSettings:
         object.__setattr__(self, "run", run)
         if self.mopso.directions != directions:
             object.__setattr__(self, "mopso", self.mopso.replace(directions=directions))
+        strategy = self.strategy or ("epsilon" if len(objectives) == 2 else "mopso")
+        if strategy not in FRONT_STRATEGIES:
+            raise ValueError(f"strategy = {self.strategy!r} is invalid: choose one of {', '.join(FRONT_STRATEGIES)}")
+        if strategy == "epsilon" and len(objectives) != 2:
+            raise ValueError("strategy 'epsilon' takes two objectives: a front of three is the swarm's (strategy 'mopso')")
+        object.__setattr__(self, "strategy", strategy)
+        if not isinstance(self.front, EpsilonFrontSettings):
+            raise ValueError(f"front must be an EpsilonFrontSettings, got {type(self.front).__name__}")
+        if self.front.multistart.seed != self.mopso.seed:
+            object.__setattr__(self, "front", self.front.replace(multistart=self.front.multistart.replace(seed=self.mopso.seed)))
+
+    @property
+    def iterations_total(self) -> int:
+        """Planned iterations; 0 for the epsilon-constraint search (it stops on convergence)."""
+        return 0 if self.strategy == "epsilon" else self.mopso.n_iterations
 
     @property
     def episodes_total(self) -> int:
+        """The run's episode budget (the epsilon-constraint search's cap; it usually stops well before it)."""
+        if self.strategy == "epsilon":
+            return 2 * self.front.multistart.max_evaluations + self.front.interior_points * self.front.search_evaluations
         return self.mopso.n_particles * self.mopso.n_iterations
 
     @property
@@ -120,7 +154,8 @@ class ParetoSettings:
     def to_dict(self) -> dict:
         mopso = dataclasses.asdict(self.mopso)
         mopso["directions"] = list(self.directions)
-        return {"objectives": list(self.objectives), "directions": list(self.directions), "mopso": mopso, "run": self.run.to_dict()}
+        return {"objectives": list(self.objectives), "directions": list(self.directions), "mopso": mopso, "run": self.run.to_dict(),
+                "strategy": self.strategy, "front": self.front.to_dict()}
 
     @classmethod
     def from_dict(cls, data: dict) -> "ParetoSettings":
@@ -134,6 +169,9 @@ class ParetoSettings:
             objectives=tuple(data["objectives"]),
             directions=tuple(data["directions"]),
             mopso=MOPSOSettings(**mopso),
+            # A run recorded before the epsilon-constraint search was the swarm's.
+            strategy=data.get("strategy", "mopso"),
+            front=EpsilonFrontSettings.from_dict(data["front"]) if "front" in data else EpsilonFrontSettings(),
         )
 
     def to_json(self) -> str:
@@ -178,6 +216,7 @@ class ParetoResult:
     failures: int
     records: list = field(repr=False, default_factory=list)
     stopped_early: str = ""
+    search: dict = field(default_factory=dict)  # what the front's search reports (epsilon: its ends' and levels' searches)
 
 
 def run_pareto(
@@ -199,19 +238,28 @@ def run_pareto(
     run = settings.run
     free = run.free
     constraint = ConstraintViolation(run)
-    swarm = MultiObjectiveSwarm(np.array(run.lower)[free], np.array(run.upper)[free], settings.mopso, constraint=constraint)
+    swarm = make_front_strategy(settings, constraint)
+    epsilon = settings.strategy == "epsilon"
+    # The epsilon-constraint search places the gear ratio itself (relaxed, then at catalogue values).
+    designs_of = run.full_positions if epsilon else run.designs_from_positions
     generation = GenerationEvaluator(evaluate, recorded, on_episode)
     all_records = []
     by_key = {}
     history = []
     while not swarm.done and not (should_stop and should_stop()):
         swarm_positions = swarm.ask()
-        records = generation(run.designs_from_positions(swarm_positions), swarm.iteration)
+        records = generation(designs_of(swarm_positions), swarm.iteration)
         if records is None:
             break
         values = np.array([objective_values(record, settings) for record in records])
         constraint.learn(swarm_positions, records)
-        swarm.tell(values)
+        if epsilon:
+            objectives = np.array([
+                [record.metrics[OBJECTIVES[name]] if record.ok else math.nan for name in settings.objectives] for record in records
+            ])
+            swarm.tell(values, objectives=objectives, margins=np.array([episode_margins(record, run) for record in records]))
+        else:
+            swarm.tell(values)
         all_records.extend(records)
         by_key.update((design_key(record.design), record) for record in records)
         _, front_designs, front_values = _sorted_front(swarm, run)
@@ -237,6 +285,8 @@ def run_pareto(
                     reused=generation.reused,
                 )
             )
+    if hasattr(swarm, "close"):
+        swarm.close()
     archive, front_designs, front_values = _sorted_front(swarm, run)
     return ParetoResult(
         settings=settings,
@@ -250,7 +300,22 @@ def run_pareto(
         failures=generation.failures,
         records=all_records,
         stopped_early=generation.stopped_early,
+        search=swarm.report() if hasattr(swarm, "report") else {},
     )
+
+
+def make_front_strategy(settings: ParetoSettings, constraint: Optional[ConstraintViolation] = None):
+    """The front's search of ``settings.strategy`` over the free design fields."""
+    run = settings.run
+    free = run.free
+    lower, upper = np.array(run.lower)[free], np.array(run.upper)[free]
+    if settings.strategy == "epsilon":
+        catalogue = {int(np.count_nonzero(free[:GEAR])): GEAR_RATIOS} if free[GEAR] else {}
+        return EpsilonConstraintFront(
+            lower, upper, settings.front, settings.signs, catalogue=catalogue,
+            known_margins=lambda positions: known_margins(run.full_positions(positions), run),
+        )
+    return MultiObjectiveSwarm(lower, upper, settings.mopso, constraint=constraint)
 
 
 def _sorted_front(swarm: MultiObjectiveSwarm, run: RunSettings):
