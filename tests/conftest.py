@@ -12,11 +12,16 @@ teardown). Plain functions: see ros_helpers.py.
 """
 import itertools
 import os
+import pathlib
 import signal
+import sys
 
 import pytest
 
 import ros_helpers
+
+# The benchmarks' reference values (benchmarks/bench_convergence.py BEST_KNOWN) are the tests' too.
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / 'benchmarks'))
 
 ROS_DOMAIN_ID = ros_helpers.isolate_ros_environment()
 

@@ -102,34 +102,43 @@ def test_main_job_runs_end_to_end(tmp_path):
 
 
 def test_main_job_on_the_physical_model_gives_a_design_that_swims(tmp_path):
-    """The README's main job as it is (the paper's budget): an answer a robot designer can build."""
+    """The README's main job as it is: the converged eta_electrical optimum, a design a robot designer
+    can build, with the limits that hold it and how many searches agree on it."""
+    from bench_convergence import BEST_KNOWN
+
     result = run("ucika-main", "--runs-root", str(tmp_path), "--no-replay", timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
     run_folder = next(p for p in tmp_path.iterdir() if p.is_dir() and p.name != "logs")
     summary = json.loads((run_folder / "summary.json").read_text())
-    assert summary["model"] == "physical" and summary["objective"] == "cost_of_transport" and summary["direction"] == "minimise"
-    assert summary["episodes_evaluated"] == 200
+    assert summary["model"] == "physical" and summary["objective"] == "eta_electrical" and summary["direction"] == "maximise"
+    assert summary["settings"]["strategy"] == "multistart"
+    assert summary["best_value"] >= 0.99 * BEST_KNOWN["eta_electrical"]
     best = summary["best_metrics"]
     launch = summary["settings"]["episode"]["initial_speed_mps"]
     assert best["mean_speed"] >= 1.5 * launch
     assert 0 < best["eta_froude_no_regen"] < 1 and 0 < best["eta_electrical"] < 1
     assert best["rms_current_ratio"] <= 1.0 and best["tracking_error_ratio"] <= 0.1
-    assert summary["best_binding_limit"] in ("voltage", "current", "amplitude", "speed floor", "none")
+    assert any("at its upper bound" in line for line in summary["best_binding_limits"]), summary["best_binding_limits"]
+    assert summary["reproducibility"]["relaxed_searches_agreeing"] >= 2
     assert summary["table1_metrics"]["mean_electrical_power"] > 0  # Table 1 in the same model
     markdown = (run_folder / "summary.md").read_text()
     assert "binding limit" in markdown and "gear ratio" in markdown and "body lengths/s" in markdown
-    assert "binding limit:" in result.stdout and "body lengths/s" in result.stdout
+    assert "Limits that hold the optimum" in markdown
+    assert "limits that hold it there:" in result.stdout and "local searches agree" in result.stdout and "body lengths/s" in result.stdout
 
 
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(300)
 def test_main_job_pareto_leaves_a_front_and_replays_its_knee(tmp_path):
-    result = run("ucika-main", "--pareto", "--runs-root", str(tmp_path), "--particles", "10", "--iterations", "8", "--seed", "2", timeout=170)
+    from bench_convergence import BEST_KNOWN
+
+    result = run("ucika-main", "--pareto", "--runs-root", str(tmp_path), "--seed", "2", timeout=280)
     assert result.returncode == 0, result.stdout + result.stderr
     run_folder = next(p for p in tmp_path.iterdir() if p.is_dir() and p.name != "logs")
-    assert "pareto-speed-cost_of_transport" in run_folder.name
+    assert "pareto-speed-eta_electrical" in run_folder.name
     summary = json.loads((run_folder / "summary.json").read_text())
-    assert summary["objectives"] == ["speed", "cost_of_transport"] and summary["front_size"] >= 3
-    assert summary["episodes_evaluated"] == 80
+    assert summary["objectives"] == ["speed", "eta_electrical"] and summary["front_size"] >= 8
+    fastest, most_efficient = (max(point["metrics"][m] for point in summary["front"]) for m in ("mean_speed", "eta_electrical"))
+    assert fastest >= 0.99 * BEST_KNOWN["speed"] and most_efficient >= 0.99 * BEST_KNOWN["eta_electrical"]
     for name in ("front.csv", "front.png", "summary.md"):
         assert (run_folder / name).stat().st_size > 200, name
     assert (run_folder / "replay" / "metadata.yaml").is_file()

@@ -263,7 +263,10 @@ def in_process_front(n_particles, n_iterations, seed=0):
     from ucika_optimiser.pareto import DEFAULT_MOPSO, ParetoSettings, run_pareto
     from ucika_optimiser.run import in_process_evaluator
 
-    settings = ParetoSettings(mopso=DEFAULT_MOPSO.replace(n_particles=n_particles, n_iterations=n_iterations, seed=seed))
+    settings = ParetoSettings(
+        objectives=("speed", "cost_of_transport"), strategy="mopso",
+        mopso=DEFAULT_MOPSO.replace(n_particles=n_particles, n_iterations=n_iterations, seed=seed),
+    )
     return run_pareto(settings, in_process_evaluator(settings.run))
 
 
@@ -273,7 +276,7 @@ def front_of_csv(path):
     return np.array([[float(row["speed"]), float(row["cost_of_transport"])] for row in csv.DictReader(open(path))])
 
 
-PARETO_ARGS = ("-p", "model:=physical", "-p", "objectives:=[speed, cost_of_transport]")
+PARETO_ARGS = ("-p", "model:=physical", "-p", "objectives:=[speed, cost_of_transport]", "-p", "front_strategy:=mopso")
 
 
 @pytest.mark.timeout(180)

@@ -2,7 +2,8 @@
 
 std_msgs/Header header
 
-# Iterations completed so far, and planned.
+# Iterations completed so far, and planned (0: not known in advance, a search that stops
+# on convergence; episodes_total is then its cap).
 uint32 iteration
 uint32 iterations_total
 # Episodes (design evaluations) completed so far, and planned.

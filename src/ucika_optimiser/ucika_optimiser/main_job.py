@@ -2,11 +2,14 @@
 
 1. starts simulator workers (``ros2 run ucika_sim simulator`` in namespaces
    /worker1, /worker2, ...);
-2. runs the ``optimiser`` on them (default: the physical model, cost of
-   transport minimised, the paper's budget of 5 particles x 40 iterations;
-   ``--paper``: the paper's model and fitness; ``--pareto``: the Pareto
-   front of speed against cost of transport, 20 particles x 25 iterations),
-   which leaves a run folder with its bag, summary and plots;
+2. runs the ``optimiser`` on them (default: the physical model, the paper's
+   criterion, its eq. 20 efficiency counted at the battery (eta_electrical),
+   maximised by the multi-start SQP search, which stops once it has
+   converged; ``--paper``: the paper's model, fitness and PSO of 5 particles
+   x 40 iterations; ``--pareto``: the Pareto front of speed against
+   eta_electrical, its ends searched alone and its inside by the
+   epsilon-constraint method), which leaves a run folder with its bag,
+   summary and plots;
 3. replays the best design (of a front: its knee) live (simulator + tail
    driver, recorded into the run folder; the two are started, held, while
    the optimiser runs);
@@ -43,23 +46,36 @@ def _main(argv=None) -> int:
     parser.add_argument(
         "--objective",
         default=None,
-        help="cost_of_transport (default), eta_electrical, speed, eta_froude_no_regen; with --paper: eta_froude (default), eta_paper, speed",
+        help="eta_electrical (default), speed, cost_of_transport, eta_froude_no_regen; with --paper: eta_froude (default), eta_paper, speed",
     )
     parser.add_argument("--direction", choices=("maximise", "minimise"), default=None, help="default: the objective's own")
     parser.add_argument(
         "--pareto",
         action="store_true",
-        help="a multi-objective run: the Pareto front of --objectives (default 20 particles x 25 iterations)",
+        help="a multi-objective run: the Pareto front of --objectives",
     )
     parser.add_argument(
         "--objectives",
         nargs="+",
         default=None,
         metavar="OBJECTIVE",
-        help="with --pareto: two or three objectives (default: speed cost_of_transport), each in its own direction",
+        help="with --pareto: two or three objectives (default: speed eta_electrical), each in its own direction",
     )
-    parser.add_argument("--particles", type=int, default=None, help="swarm size (default 5, the paper's; --pareto: 20)")
-    parser.add_argument("--iterations", type=int, default=None, help="iterations (default 40, the paper's; --pareto: 25)")
+    parser.add_argument(
+        "--strategy", choices=("multistart", "pso", "cma"), default=None,
+        help="single-objective search (default: multistart; --paper: pso, the paper's)",
+    )
+    parser.add_argument(
+        "--front-strategy", choices=("epsilon", "mopso"), default=None,
+        help="with --pareto: the front's search (default: epsilon for two objectives, mopso for three)",
+    )
+    parser.add_argument("--particles", type=int, default=None, help="pso/cma, or a front of three: swarm size (default 5, the paper's; a front: 20)")
+    parser.add_argument("--iterations", type=int, default=None, help="pso/cma, or a front of three: iterations (default 40, the paper's; a front: 25)")
+    parser.add_argument(
+        "--fix", action="append", default=[], metavar="NAME=VALUE",
+        help="hold a design field at a value (repeatable): a paper symbol (A f a b l2 L CC N_g) or a field name, SI units; "
+        "--fix body=table1 holds a and b at Table 1's",
+    )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--runs-root", default="runs", help="where run folders go (default ./runs)")
     parser.add_argument("--no-replay", action="store_true", help="skip the live replay of the best design")
@@ -72,10 +88,15 @@ def _main(argv=None) -> int:
         args.particles = 20 if args.pareto else 5
     if args.iterations is None:
         args.iterations = 25 if args.pareto else 40
-    objectives = (args.objectives or ["speed", "cost_of_transport"]) if args.pareto else []
+    objectives = (args.objectives or ["speed", "eta_electrical"]) if args.pareto else []
 
     model = "paper" if args.paper else "physical"
-    objective = args.objective or ("eta_froude" if args.paper else "cost_of_transport")
+    objective = args.objective or ("eta_froude" if args.paper else "eta_electrical")
+    strategy = args.strategy or ("pso" if args.paper else "multistart")
+    try:
+        lower, upper = fixed_bounds(args.fix, paper=args.paper)
+    except ValueError as error:
+        parser.error(str(error))
     runs_root = pathlib.Path(args.runs_root).resolve()
     stamp = time.strftime("%Y%m%d-%H%M%S")
     name = f"pareto-{'-'.join(objectives)}" if objectives else objective
@@ -111,6 +132,9 @@ def _main(argv=None) -> int:
             "-p", f"objective:={objective}",
             *(["-p", f"direction:={args.direction}"] if args.direction else []),
             *(["-p", f"objectives:=[{', '.join(objectives)}]"] if objectives else []),
+            *(["-p", f"front_strategy:={args.front_strategy}"] if args.front_strategy else []),
+            "-p", f"strategy:={strategy}",
+            *(["-p", f"lower_bounds:={lower}", "-p", f"upper_bounds:={upper}"] if args.fix else []),
             "-p", f"n_particles:={args.particles}",
             "-p", f"n_iterations:={args.iterations}",
             "-p", f"seed:={args.seed}",
@@ -185,9 +209,51 @@ def _main(argv=None) -> int:
                 if best.get("mean_electrical_power") is not None
                 else f", Froude efficiency without regeneration {best['eta_froude_no_regen']:.3f}"
             )
-            + f"; binding limit: {summary.get('best_binding_limit') or 'none'}"
         )
+        limits = summary.get("best_binding_limits") or []
+        print("ucika-main: limits that hold it there: " + ("; ".join(limits) if limits else "none (the optimum is interior)"))
+        found = summary.get("reproducibility")
+        if found:
+            wanted = found.get("relaxed_gear_ratio")
+            print(
+                f"ucika-main: {found['relaxed_searches_agreeing']} of {found['local_searches']} local searches agree within 1%"
+                + (f"; with any gear ratio the design would want {wanted:.3g}:1" if wanted is not None else "")
+            )
     return 0
+
+
+def fixed_bounds(fixes, paper: bool = False):
+    """The search bounds (lower, upper) as ROS parameter lists, with each ``NAME=VALUE`` of ``fixes`` held:
+    equal bounds. NAME is a field name or the paper's symbol; ``body=table1`` holds a and b at Table 1's.
+    ValueError names a bad entry."""
+    from ucika_sim.design import DESIGN_BOUNDS, DESIGN_FIELDS, PAPER_SYMBOLS, TABLE1
+
+    from .run import PAPER_LOWER, PAPER_UPPER
+
+    lower = list(PAPER_LOWER) if paper else [DESIGN_BOUNDS[name][0] for name in DESIGN_FIELDS]
+    upper = list(PAPER_UPPER) if paper else [DESIGN_BOUNDS[name][1] for name in DESIGN_FIELDS]
+    by_symbol = {symbol: name for name, symbol in PAPER_SYMBOLS.items()}
+    table1 = TABLE1.as_array()
+    for entry in fixes:
+        name, _, text = entry.partition("=")
+        if name == "body" and text == "table1":
+            for field in ("body_vertical_semi_axis_m", "body_horizontal_semi_axis_m"):
+                k = DESIGN_FIELDS.index(field)
+                lower[k] = upper[k] = float(table1[k])
+            continue
+        field = by_symbol.get(name, name)
+        if field not in DESIGN_FIELDS:
+            raise ValueError(f"--fix {entry!r}: {name!r} is no design field (use {', '.join(PAPER_SYMBOLS.values())} or body=table1)")
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f"--fix {entry!r}: {text!r} is not a number") from None
+        low, high = DESIGN_BOUNDS[field]
+        if not low <= value <= high:
+            raise ValueError(f"--fix {entry!r}: {value:g} is outside {field}'s bounds [{low:g}, {high:g}]")
+        k = DESIGN_FIELDS.index(field)
+        lower[k] = upper[k] = value
+    return "[" + ", ".join(repr(float(v)) for v in lower) + "]", "[" + ", ".join(repr(float(v)) for v in upper) + "]"
 
 
 def _interrupt(signum, frame):

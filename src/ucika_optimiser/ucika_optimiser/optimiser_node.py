@@ -47,8 +47,10 @@ from . import ros_records as rr
 from .disk import check_writable, describe
 from .dispatch import WorkerPool
 from .pso import BOUNDARY_MODES, PSOSettings
-from .pareto import DEFAULT_MOPSO, ParetoSettings, is_pareto_settings, knee_index, objective_values, run_pareto
+from .epsilon_front import EpsilonFrontSettings
+from .pareto import DEFAULT_MOPSO, FRONT_STRATEGIES, ParetoSettings, is_pareto_settings, knee_index, objective_values, run_pareto
 from .resume_check import RecordedEpisode, ResumeRefused, check_recorded
+from .multistart import MultiStartSettings
 from .run import PAPER_LOWER, PAPER_UPPER, STRATEGIES, EpisodeRecord, EvaluationStopped, RunSettings, objective_value, run_optimisation
 
 BATCH_SERVICE_TYPE = "ucika_msgs/srv/RunEpisodeBatch"
@@ -139,9 +141,20 @@ class OptimiserNode(Node):
         preset = RunSettings.physical() if physical else RunSettings()
         p("objective", "", _descriptor(f"{', '.join(OBJECTIVES)}; empty: {preset.objective} for this model"))
         p("direction", "", _descriptor("maximise or minimise; empty: the objective's own (cost_of_transport is minimised)"))
-        p("strategy", "pso", _descriptor(f"single-objective search: {' or '.join(STRATEGIES)} (CMA-ES, population n_particles, generations n_iterations)"))
-        p("n_particles", pso.n_particles, _descriptor("swarm size (paper: 5)", 1, 100000, integer=True))
-        p("n_iterations", pso.n_iterations, _descriptor("iterations (paper: 40)", 1, 1000000, integer=True))
+        p(
+            "strategy",
+            "",
+            _descriptor(
+                f"single-objective search: {', '.join(STRATEGIES)} (cma: population n_particles, generations n_iterations; "
+                f"multistart: multi-start SQP, sized by the multistart_* parameters); empty: {preset.strategy} for this model"
+            ),
+        )
+        p("n_particles", pso.n_particles, _descriptor("pso/cma: swarm size (paper: 5)", 1, 100000, integer=True))
+        p("n_iterations", pso.n_iterations, _descriptor("pso/cma: iterations (paper: 40)", 1, 1000000, integer=True))
+        multistart = MultiStartSettings()
+        p("multistart_screen_size", multistart.screen_size, _descriptor("multistart: quasi-random designs screened first", 1, 100000, integer=True))
+        p("multistart_max_starts", multistart.max_starts, _descriptor("multistart: most local searches before rounding (fewer once two agree)", 1, 1000, integer=True))
+        p("multistart_max_evaluations", multistart.max_evaluations, _descriptor("multistart: the run's episode cap", 1, 10000000, integer=True))
         p("seed", pso.seed, _descriptor("random seed; the same seed gives the same run", 0, 2**31 - 1, integer=True))
         p("topology", pso.topology, _descriptor("gbest (the paper's) or lbest (ring)"))
         p("ring_radius", pso.ring_radius, _descriptor("lbest: neighbours on each side", 1, 1000, integer=True))
@@ -178,6 +191,12 @@ class OptimiserNode(Node):
             ),
         )
         p("directions", Parameter.Type.STRING_ARRAY, _descriptor("maximise or minimise per objective of objectives; unset: each one's own"))
+        p(
+            "front_strategy",
+            "",
+            _descriptor(f"multi-objective search: {', '.join(FRONT_STRATEGIES)}; empty: epsilon for two objectives, mopso for three"),
+        )
+        p("front_interior_points", EpsilonFrontSettings().interior_points, _descriptor("epsilon front: designs searched between its ends", 0, 1000, integer=True))
         p("archive_size", DEFAULT_MOPSO.archive_size, _descriptor("multi-objective run: the most front designs kept", 1, 100000, integer=True))
         p("workers", Parameter.Type.STRING_ARRAY, _descriptor("namespaces of simulator workers; unset: every RunEpisodeBatch service of the domain"))
         p("min_workers", 1, _descriptor("start once this many workers are found (within worker_wait_s)", 1, 10000, integer=True))
@@ -216,7 +235,11 @@ class OptimiserNode(Node):
             seed=self.value("seed"),
             archive_size=self.value("archive_size"),
         )
-        return ParetoSettings(run=run, objectives=tuple(objectives), directions=tuple(self.string_array("directions")), mopso=mopso)
+        front = EpsilonFrontSettings(multistart=run.multistart, interior_points=self.value("front_interior_points"))
+        return ParetoSettings(
+            run=run, objectives=tuple(objectives), directions=tuple(self.string_array("directions")), mopso=mopso,
+            strategy=self.value("front_strategy"), front=front,
+        )
 
     def run_settings(self) -> RunSettings:
         """The run's settings from the parameters; ValueError names what is wrong."""
@@ -252,7 +275,12 @@ class OptimiserNode(Node):
             max_rms_current_ratio=self.value("max_rms_current_ratio"),
             max_tracking_error_ratio=self.value("max_tracking_error_ratio"),
             max_tail_tip_excursion_body_lengths=self.value("max_tail_tip_excursion_body_lengths"),
-            strategy=self.value("strategy"),
+            strategy=self.value("strategy") or preset.strategy,
+            multistart=MultiStartSettings(
+                screen_size=self.value("multistart_screen_size"),
+                max_starts=self.value("multistart_max_starts"),
+                max_evaluations=self.value("multistart_max_evaluations"),
+            ),
         )
 
     # -- workers ---------------------------------------------------------
@@ -476,7 +504,10 @@ class OptimiserNode(Node):
         self.get_logger().info(
             f"{'resuming' if resuming else 'starting'} "
             + (f"multi-objective run ({', '.join(pareto.objectives)})" if pareto else f"{settings.objective} run")
-            + f" in {folder}: {budget.n_particles} particles x {budget.n_iterations} iterations, seed {budget.seed}, "
+            + f" in {folder}: "
+            + (f"multi-start SQP (at most {settings.multistart.max_evaluations} episodes)" if not pareto and settings.strategy == "multistart"
+               else f"{budget.n_particles} particles x {budget.n_iterations} iterations")
+            + f", seed {budget.seed}, "
             f"workers {', '.join(workers)}" + (f", {len(recorded)} episodes reused from the bag{checked}" if recorded else "")
         )
         if resuming and bag_folder.exists():
@@ -506,7 +537,7 @@ class OptimiserNode(Node):
         on_episode = self._episode_logger(bag, settings, lambda record: objective_value(record, settings))
         result, wall, table1 = self._search(
             lambda should_stop: run_optimisation(settings, pool.evaluate, on_episode, on_iteration, recorded=recorded, should_stop=should_stop),
-            progress, settings.pso.n_iterations, folder, bag, pool,
+            progress, settings.iterations_total, folder, bag, pool,
         )
         if table1 is None:
             return 0 if not self.running() else 1
@@ -540,7 +571,7 @@ class OptimiserNode(Node):
             progress_msg = OptimiserProgress(
                 header=front.header,
                 iteration=report_.iteration,
-                iterations_total=pareto.mopso.n_iterations,
+                iterations_total=pareto.iterations_total,
                 episodes_done=report_.episodes_done,
                 episodes_total=pareto.episodes_total,
                 objective=objectives_label,
@@ -557,7 +588,7 @@ class OptimiserNode(Node):
         on_episode = self._episode_logger(bag, settings, lambda record: objective_values(record, pareto)[0])
         result, wall, table1 = self._search(
             lambda should_stop: run_pareto(pareto, pool.evaluate, on_episode, on_iteration, recorded=recorded, should_stop=should_stop),
-            progress, pareto.mopso.n_iterations, folder, bag, pool,
+            progress, pareto.iterations_total, folder, bag, pool,
         )
         if table1 is None:
             return 0 if not self.running() else 1
@@ -613,7 +644,7 @@ class OptimiserNode(Node):
             bag.close()
             reason = result.stopped_early or "interrupted"
             self.get_logger().warn(
-                f"{reason}: stopped after {len(result.history)} of {n_iterations} iterations; the bag keeps "
+                f"{reason}: stopped after {len(result.history)}{f' of {n_iterations}' if n_iterations else ''} iterations; the bag keeps "
                 f"every finished episode; continue with -p resume:={folder}"
             )
             return result, wall, None
@@ -677,7 +708,7 @@ class OptimiserNode(Node):
         from tqdm import tqdm
 
         if isinstance(settings, ParetoSettings):
-            return tqdm(total=settings.episodes_total, unit="episode", desc=f"MOPSO {', '.join(settings.objectives)}", dynamic_ncols=True)
+            return tqdm(total=settings.episodes_total, unit="episode", desc=f"{settings.strategy.upper()} {', '.join(settings.objectives)}", dynamic_ncols=True)
         return tqdm(total=settings.episodes_total, unit="episode", desc=f"{settings.strategy.upper()} {settings.objective}", dynamic_ncols=True)
 
 

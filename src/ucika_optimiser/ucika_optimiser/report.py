@@ -10,11 +10,13 @@ import json
 import math
 import pathlib
 
+from typing import Optional
+
 import numpy as np
 from ucika_sim.design import DESIGN_FIELDS, PAPER_SYMBOLS
 from ucika_sim.metrics import METRIC_NAMES, OBJECTIVES
 
-from .run import EpisodeRecord, RunResult, binding_limit
+from .run import GEAR, EpisodeRecord, RunResult, binding_limit, binding_limits
 
 
 def _clean(value):
@@ -67,6 +69,8 @@ def write_summary(folder, result: RunResult, table1: EpisodeRecord, table1_value
         "direction": settings.direction,
         "optimised_metric": OBJECTIVES[settings.objective],
         "best_binding_limit": binding_limit(best, settings) if best is not None else None,
+        "best_binding_limits": binding_limits(best, settings) if best is not None else [],
+        "reproducibility": reproducibility(result.search, settings.strategy),
         "table1_binding_limit": binding_limit(table1, settings) if table1.ok else None,
         "best_value": result.best_value if result.best_design is not None else None,
         "best_design": _design_dict(result.best_design),
@@ -74,6 +78,33 @@ def write_summary(folder, result: RunResult, table1: EpisodeRecord, table1_value
         "table1_value": table1_value,
     }
     return _write_summary(folder, result, table1, settings, settings.pso.seed, own, extra, summary_markdown)
+
+
+def reproducibility(search: dict, strategy: str) -> Optional[dict]:
+    """How sure the multi-start answer is: local searches run, how many ended within the agreement share of
+    the best, and the gear ratio the relaxed (continuous-ratio) optimum wants. None for other strategies."""
+    if strategy != "multistart" or not search:
+        return None
+    searches = search["searches"]
+    return {
+        "stop_reason": search["stop_reason"],
+        "local_searches": len(searches),
+        "final_searches": search["final_searches"],
+        "agreeing_searches": search["agreeing_searches"],
+        "relaxed_searches_agreeing": search.get("relaxed_agreeing", 0),
+        "relaxed_best_value": search["relaxed_best_value"],
+        "relaxed_gear_ratio": None if search["relaxed_best"] is None or len(search["relaxed_best"]) <= GEAR else search["relaxed_best"][GEAR],
+    }
+
+
+def _search_line(summary: dict) -> str:
+    settings = summary["settings"]
+    if settings.get("strategy") == "multistart":
+        found = summary.get("reproducibility") or {}
+        return (f"multi-start SQP, seed {summary['seed']}: {found.get('local_searches', 0)} local searches, "
+                f"{found.get('relaxed_searches_agreeing', 0)} of them agreeing within 1% on the relaxed optimum; stopped: {found.get('stop_reason', 'n/a')}")
+    return (f"seed {summary['seed']}, {settings['pso']['n_particles']} particles x "
+            f"{settings['pso']['n_iterations']} iterations, {settings.get('strategy', 'pso')}, {settings['pso']['topology']}")
 
 
 def _fmt(value) -> str:
@@ -86,9 +117,12 @@ def summary_markdown(summary: dict) -> str:
         f"# Optimisation run: {summary['objective']} ({summary['model']} model)",
         "",
         f"{verb} {summary['optimised_metric']} over {summary['episodes_evaluated'] + summary['episodes_reused']} episodes "
-        f"(seed {summary['seed']}, {summary['settings']['pso']['n_particles']} particles x "
-        f"{summary['settings']['pso']['n_iterations']} iterations, {summary['settings']['pso']['topology']}).",
+        f"({_search_line(summary)}).",
         f"Best {summary['objective']}: {_fmt(summary['best_value'])} (Table 1: {_fmt(summary['table1_value'])}).",
+        "",
+        "Limits that hold the optimum where it is:",
+        "",
+        *([f"- {line}" for line in summary.get("best_binding_limits") or []] or ["- none: the optimum is interior"]),
         "",
         *headline(summary),
         "| parameter | best | Table 1 |",

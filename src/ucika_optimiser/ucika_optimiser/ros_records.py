@@ -89,7 +89,7 @@ def progress_msg(report: IterationReport, settings: RunSettings, stamp) -> Optim
     return OptimiserProgress(
         header=_header(stamp),
         iteration=report.iteration,
-        iterations_total=settings.pso.n_iterations,
+        iterations_total=settings.iterations_total,
         episodes_done=report.episodes_done,
         episodes_total=settings.episodes_total,
         objective=settings.objective,

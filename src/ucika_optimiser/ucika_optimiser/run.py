@@ -22,15 +22,17 @@ from ucika_sim.design import DEFAULT_GEAR_RATIO, DESIGN_BOUNDS, DESIGN_FIELDS, F
 from ucika_sim.episode import EpisodeSettings
 from ucika_sim.fields import checked_number
 from ucika_sim.metrics import METRIC_NAMES, OBJECTIVE_DIRECTIONS, OBJECTIVES, EpisodeStatus
-from ucika_sim.model_options import PAPER, PHYSICAL, PRESETS, STAND_IN_MOTOR, ModelOptions, MotorParameters, nearest_gear_ratio
+from ucika_sim.model_options import GEAR_RATIOS, PAPER, PHYSICAL, PRESETS, STAND_IN_MOTOR, ModelOptions, MotorParameters, nearest_gear_ratio
 
 from .cmaes import check_settings as check_cma_settings
+from .multistart import MultiStartSettings
 from .pso import ParticleSwarm, PSOSettings
 
 
 DIRECTIONS = ("maximise", "minimise")
-#: Search strategies of a single-objective run: the paper's PSO, or CMA-ES (the ``cma`` package).
-STRATEGIES = ("pso", "cma")
+#: Search strategies of a single-objective run: the paper's PSO, CMA-ES (the ``cma`` package), or
+#: multi-start SQP (ucika_optimiser.multistart, the physical model's default).
+STRATEGIES = ("pso", "cma", "multistart")
 GEAR = DESIGN_FIELDS.index("gear_ratio")
 #: Search bounds of the paper's setup: the seven parameters, the gear ratio fixed (the paper has no motor).
 PAPER_LOWER = tuple(DESIGN_BOUNDS[name][0] for name in DESIGN_FIELDS[:GEAR]) + (DEFAULT_GEAR_RATIO,)
@@ -60,8 +62,12 @@ class RunSettings:
     max_tail_tip_excursion_body_lengths: the fish-like amplitude limit, the
         tail tip's peak-to-peak excursion 2 (l2 + 2 CC) sin A in body lengths
         (about 0.2 in swimming fish); 0 = none. A constraint of the search.
-    strategy: "pso" (the paper's) or "cma" (CMA-ES, ucika_optimiser.cmaes:
-        population n_particles, generations n_iterations, the seed of pso).
+    strategy: "pso" (the paper's), "cma" (CMA-ES, ucika_optimiser.cmaes:
+        population n_particles, generations n_iterations, the seed of pso) or
+        "multistart" (ucika_optimiser.multistart, settings ``multistart``, the
+        seed of pso; the physical model's default).
+    multistart: the multi-start search's settings (its seed and direction are
+        taken from ``pso``).
     """
 
     objective: str = "eta_froude"
@@ -79,6 +85,7 @@ class RunSettings:
     max_tracking_error_ratio: float = 0.1
     max_tail_tip_excursion_body_lengths: float = 0.0
     strategy: str = "pso"
+    multistart: MultiStartSettings = MultiStartSettings()
 
     def __post_init__(self):
         if self.strategy not in STRATEGIES:
@@ -93,6 +100,10 @@ class RunSettings:
         object.__setattr__(self, "direction", direction)
         if self.pso.maximize != (direction == "maximise"):
             object.__setattr__(self, "pso", self.pso.replace(maximize=direction == "maximise"))
+        if not isinstance(self.multistart, MultiStartSettings):
+            raise ValueError(f"multistart must be a MultiStartSettings, got {type(self.multistart).__name__}")
+        if self.multistart.maximize != self.pso.maximize or self.multistart.seed != self.pso.seed:
+            object.__setattr__(self, "multistart", self.multistart.replace(maximize=self.pso.maximize, seed=self.pso.seed))
         if isinstance(self.model, str):
             if self.model not in PRESETS:
                 raise ValueError(f"model = {self.model!r} is invalid: choose one of {', '.join(PRESETS)}")
@@ -121,13 +132,15 @@ class RunSettings:
 
     @classmethod
     def physical(cls, **changes) -> "RunSettings":
-        """The physical model's setup: motor-driven tail with losses, cost of transport minimised,
-        the gear ratio searched over the catalogue, the fish-like amplitude limit on, and a speed
-        floor of 0.3 body lengths/s (the low end of a robot fish's useful range: the cost of
-        transport keeps falling as a robot with no fixed power draw slows down, so without a
+        """The physical model's setup: motor-driven tail with losses, the paper's criterion (its
+        eq. 20 efficiency, counted at the battery: eta_electrical) maximised by the multi-start
+        search, the gear ratio searched over the catalogue, the fish-like amplitude limit on, and
+        a speed floor of 0.3 body lengths/s (the low end of a robot fish's useful range: the cost
+        of transport keeps falling as a robot with no fixed power draw slows down, so without a
         floor its optimum is a design that barely swims)."""
         defaults = dict(
-            objective="cost_of_transport",
+            objective="eta_electrical",
+            strategy="multistart",
             min_mean_speed_mps=0.3 * FixedConstants().body_length_m,
             lower=tuple(DESIGN_BOUNDS[name][0] for name in DESIGN_FIELDS),
             upper=tuple(DESIGN_BOUNDS[name][1] for name in DESIGN_FIELDS),
@@ -160,7 +173,15 @@ class RunSettings:
         return designs
 
     @property
+    def iterations_total(self) -> int:
+        """Planned iterations; 0 for the multi-start search (it stops on convergence)."""
+        return 0 if self.strategy == "multistart" else self.pso.n_iterations
+
+    @property
     def episodes_total(self) -> int:
+        """The run's episode budget (the multi-start search's cap; it usually stops before it)."""
+        if self.strategy == "multistart":
+            return self.multistart.max_evaluations
         return self.pso.n_particles * self.pso.n_iterations
 
     def to_dict(self) -> dict:
@@ -180,6 +201,7 @@ class RunSettings:
             "max_tracking_error_ratio": self.max_tracking_error_ratio,
             "max_tail_tip_excursion_body_lengths": self.max_tail_tip_excursion_body_lengths,
             "strategy": self.strategy,
+            "multistart": dataclasses.asdict(self.multistart),
         }
 
     @classmethod
@@ -204,6 +226,7 @@ class RunSettings:
             max_tracking_error_ratio=data.get("max_tracking_error_ratio", 0.1),
             max_tail_tip_excursion_body_lengths=data.get("max_tail_tip_excursion_body_lengths", 0.0),
             strategy=data.get("strategy", "pso"),
+            multistart=MultiStartSettings(**data.get("multistart", {})),
         )
 
     def to_json(self) -> str:
@@ -247,6 +270,37 @@ def tail_tip_excursion_body_lengths(designs, constants: FixedConstants = FixedCo
     designs = np.atleast_2d(np.asarray(designs, dtype=float))
     amplitude, l2, half_chord = designs[:, 0], designs[:, 4], designs[:, 6]
     return 2.0 * (l2 + 2.0 * half_chord) * np.sin(amplitude) / constants.body_length_m
+
+
+def known_margins(designs, settings: RunSettings) -> np.ndarray:
+    """Margins (n, k) of the rules known before simulating designs (n, 8), >= 0 where kept: span > chord,
+    (L - 2 CC) / L less the smallest share that counts, and, when set, the amplitude limit,
+    1 - excursion / limit. What a gradient search linearises, where Deb's rules use violations."""
+    designs = np.atleast_2d(np.asarray(designs, dtype=float))
+    span, half_chord = designs[:, DESIGN_FIELDS.index("fin_span_m")], designs[:, DESIGN_FIELDS.index("fin_half_chord_m")]
+    columns = [(span - 2.0 * half_chord) / span - 1e-9]
+    limit = settings.max_tail_tip_excursion_body_lengths
+    if limit > 0:
+        columns.append(1.0 - tail_tip_excursion_body_lengths(designs) / limit)
+    return np.column_stack(columns)
+
+
+def episode_margins(record: "EpisodeRecord", settings: RunSettings) -> np.ndarray:
+    """Margins of the eligibility rules an episode measures smoothly, >= 0 where kept, each a share of its
+    limit: the speed floor, in the physical model the power balance (both signs), with the motor the RMS
+    current and the tracking error. NaN where the episode failed. The time to steady, counted in whole
+    tail cycles, is no margin: it stays a rule of eligibility alone."""
+    metrics = record.metrics
+    floor = settings.min_mean_speed_mps
+    margins = [(metrics["mean_speed"] - floor) / max(abs(floor), 1e-3)]
+    if settings.require_steady and not settings.model.is_paper:
+        limit = max(settings.max_power_balance_error, 1e-6)
+        margins += [1.0 - metrics["power_balance_error"] / limit, 1.0 + metrics["power_balance_error"] / limit]
+    if settings.model.motor:
+        margins.append(1.0 - metrics["rms_current_ratio"] / max(settings.max_rms_current_ratio, 1e-6))
+        margins.append(1.0 - metrics["tracking_error_ratio"] / max(settings.max_tracking_error_ratio, 1e-6))
+    margins = np.array(margins, dtype=float)
+    return margins if record.ok else np.full(margins.shape, np.nan)
 
 
 class ConstraintViolation:
@@ -342,20 +396,65 @@ def objective_value(record: EpisodeRecord, settings: RunSettings) -> float:
     return float(record.metrics[OBJECTIVES[settings.objective]])
 
 
-def binding_limit(record: EpisodeRecord, settings: RunSettings) -> str:
-    """Which of the robot's limits the design runs against: voltage, current, amplitude, or none."""
+#: A design "sits at" a bound or a limit when within this share of it.
+BINDING_SHARE = 0.01
+#: Units of the design fields, for the binding-limit lines.
+_FIELD_UNITS = {"amplitude_rad": "rad", "frequency_hz": "Hz", "gear_ratio": ":1"}
+
+
+def binding_limits(record: EpisodeRecord, settings: RunSettings) -> list:
+    """Every limit the design runs against, as lines a designer reads: each free design field at or within
+    BINDING_SHARE of a search bound (with its side and value), and each rule at or within
+    BINDING_SHARE of its limit (motor voltage or current, RMS current, tail-tip excursion, speed floor,
+    power balance, tracking error). An empty list: the optimum is interior."""
+    from ucika_sim.design import DESCRIPTIONS
+
+    lines = []
+    design = np.asarray(record.design, dtype=float)
+    for k, name in enumerate(DESIGN_FIELDS):
+        low, high = settings.lower[k], settings.upper[k]
+        if high <= low or (name == "gear_ratio" and settings.model.is_paper):
+            continue
+        unit = _FIELD_UNITS.get(name, "m")
+        label = DESCRIPTIONS[name].split(" [")[0]
+        value = f"{design[k]:g}:1" if unit == ":1" else f"{design[k]:.4g} {unit}"
+        if name == "gear_ratio":
+            at_low, at_high = design[k] <= low, design[k] >= high
+        else:
+            at_low = design[k] - low <= BINDING_SHARE * (abs(low) or high - low)
+            at_high = high - design[k] <= BINDING_SHARE * (abs(high) or high - low)
+        if at_low or at_high:
+            lines.append(f"{label} at its {'lower' if at_low else 'upper'} bound, {value}")
+    if not record.ok:
+        return lines
     metrics = record.metrics
+    near = 1.0 - BINDING_SHARE
     if settings.model.motor:
-        if metrics["voltage_saturation_fraction"] > 0.01:
-            return "voltage"
-        if metrics["current_saturation_fraction"] > 0.01 or metrics["rms_current_ratio"] > 0.98 * settings.max_rms_current_ratio:
-            return "current"
+        if metrics["voltage_saturation_fraction"] > BINDING_SHARE:
+            lines.append(f"motor voltage saturated {100 * metrics['voltage_saturation_fraction']:.0f}% of the time")
+        if metrics["current_saturation_fraction"] > BINDING_SHARE:
+            lines.append(f"motor current saturated {100 * metrics['current_saturation_fraction']:.0f}% of the time")
+        if metrics["rms_current_ratio"] >= near * settings.max_rms_current_ratio:
+            lines.append(f"RMS current at its limit, {100 * metrics['rms_current_ratio']:.1f}% of the motor's continuous rating")
+        if settings.max_tracking_error_ratio > 0 and metrics["tracking_error_ratio"] >= near * settings.max_tracking_error_ratio:
+            lines.append(f"tail tracking error at its limit, {100 * metrics['tracking_error_ratio']:.1f}% of the amplitude")
     limit = settings.max_tail_tip_excursion_body_lengths
-    if limit > 0 and tail_tip_excursion_body_lengths(record.design)[0] > 0.98 * limit:
-        return "amplitude"
-    if settings.min_mean_speed_mps > 0 and metrics["mean_speed"] < 1.02 * settings.min_mean_speed_mps:
-        return "speed floor"
-    return "none"
+    if limit > 0:
+        excursion = tail_tip_excursion_body_lengths(design)[0]
+        if excursion >= near * limit:
+            lines.append(f"tail-tip excursion at its limit, {excursion:.3g} body lengths peak to peak")
+    floor = settings.min_mean_speed_mps
+    if floor > 0 and metrics["mean_speed"] <= floor * (1.0 + BINDING_SHARE):
+        lines.append(f"speed floor, {metrics['mean_speed']:.4g} m/s")
+    if settings.require_steady and not settings.model.is_paper and settings.max_power_balance_error > 0:
+        if abs(metrics["power_balance_error"]) >= near * settings.max_power_balance_error:
+            lines.append(f"power balance at its limit, {100 * metrics['power_balance_error']:+.2f}%")
+    return lines
+
+
+def binding_limit(record: EpisodeRecord, settings: RunSettings) -> str:
+    """:func:`binding_limits` as one line ("none" when the optimum is interior)."""
+    return "; ".join(binding_limits(record, settings)) or "none"
 
 
 @dataclass
@@ -384,6 +483,7 @@ class RunResult:
     failures: int
     records: list = field(repr=False, default_factory=list)
     stopped_early: str = ""  # why the run ended before its budget ('' if it did not)
+    search: dict = field(default_factory=dict)  # what the strategy reports of its search (multistart: its local searches)
 
 
 Evaluator = Callable[[np.ndarray], list]
@@ -449,7 +549,7 @@ def run_optimisation(
     recorded: Optional[dict] = None,
     should_stop: Optional[Callable[[], bool]] = None,
 ) -> RunResult:
-    """Run PSO (or CMA-ES, ``settings.strategy``) to the end (or until ``should_stop()``), evaluating whole swarms.
+    """Run the search of ``settings.strategy`` to its end (or until ``should_stop()``), evaluating whole batches.
 
     Parameters
     ----------
@@ -466,40 +566,45 @@ def run_optimisation(
         those episodes are reused instead of evaluated.
     """
     recorded = recorded or {}
-    free = settings.free
     constraint = ConstraintViolation(settings)
-    if settings.strategy == "cma":
-        from .cmaes import CMAESStrategy
-
-        swarm = CMAESStrategy(np.array(settings.lower)[free], np.array(settings.upper)[free], settings.pso, constraint=constraint)
-    else:
-        swarm = ParticleSwarm(np.array(settings.lower)[free], np.array(settings.upper)[free], settings.pso, constraint=constraint)
+    swarm = make_strategy(settings, constraint)
+    # The multi-start search places the gear ratio itself (relaxed, then at catalogue values).
+    designs_of = settings.full_positions if settings.strategy == "multistart" else settings.designs_from_positions
     generation = GenerationEvaluator(evaluate, recorded, on_episode)
     all_records = []
-    while not swarm.done and not (should_stop and should_stop()):
-        swarm_positions = swarm.ask()
-        records = generation(settings.designs_from_positions(swarm_positions), swarm.iteration)
-        if records is None:
-            break
-        values = np.array([objective_value(record, settings) for record in records])
-        constraint.learn(swarm_positions, records)
-        swarm.tell(values)
-        all_records.extend(records)
-        if on_iteration is not None:
-            on_iteration(
-                IterationReport(
-                    iteration=swarm.iteration,
-                    records=records,
-                    values=values,
-                    snapshot=_full_snapshot(swarm.snapshot(), settings),
-                    best_value=swarm.best_value,
-                    best_design=settings.designs_from_positions(swarm.best_position)[0] if swarm.best_position is not None else None,
-                    episodes_done=swarm.n_evaluations,
-                    reused=generation.reused,
+    try:
+        while not swarm.done and not (should_stop and should_stop()):
+            swarm_positions = swarm.ask()
+            records = generation(designs_of(swarm_positions), swarm.iteration)
+            if records is None:
+                break
+            values = np.array([objective_value(record, settings) for record in records])
+            constraint.learn(swarm_positions, records)
+            if settings.strategy == "multistart":
+                objective = np.array([record.metrics[OBJECTIVES[settings.objective]] if record.ok else math.nan for record in records])
+                margins = np.array([episode_margins(record, settings) for record in records])
+                swarm.tell(values, objective=objective, margins=margins)
+            else:
+                swarm.tell(values)
+            all_records.extend(records)
+            if on_iteration is not None:
+                on_iteration(
+                    IterationReport(
+                        iteration=swarm.iteration,
+                        records=records,
+                        values=values,
+                        snapshot=_full_snapshot(swarm.snapshot(), settings),
+                        best_value=swarm.best_value,
+                        best_design=designs_of(swarm.best_position)[0] if swarm.best_position is not None else None,
+                        episodes_done=swarm.n_evaluations,
+                        reused=generation.reused,
+                    )
                 )
-            )
+    finally:
+        if hasattr(swarm, "close"):
+            swarm.close()
     by_key = {design_key(record.design): record for record in all_records}
-    best = settings.designs_from_positions(swarm.best_position)[0] if swarm.best_position is not None else None
+    best = designs_of(swarm.best_position)[0] if swarm.best_position is not None else None
     return RunResult(
         settings=settings,
         best_design=best,
@@ -511,7 +616,29 @@ def run_optimisation(
         failures=generation.failures,
         records=all_records,
         stopped_early=generation.stopped_early,
+        search=swarm.report() if hasattr(swarm, "report") else {},
     )
+
+
+def make_strategy(settings: RunSettings, constraint: Optional["ConstraintViolation"] = None):
+    """The single-objective strategy of ``settings.strategy`` over the free design fields."""
+    free = settings.free
+    lower, upper = np.array(settings.lower)[free], np.array(settings.upper)[free]
+    if settings.strategy == "cma":
+        from .cmaes import CMAESStrategy
+
+        return CMAESStrategy(lower, upper, settings.pso, constraint=constraint)
+    if settings.strategy == "multistart":
+        from .multistart import MultiStartSQP
+
+        catalogue = {}
+        if free[GEAR]:
+            catalogue[int(np.count_nonzero(free[:GEAR]))] = GEAR_RATIOS
+        return MultiStartSQP(
+            lower, upper, settings.multistart, catalogue=catalogue,
+            known_margins=lambda positions: known_margins(settings.full_positions(positions), settings),
+        )
+    return ParticleSwarm(lower, upper, settings.pso, constraint=constraint)
 
 
 def _full_snapshot(snapshot: dict, settings: RunSettings) -> dict:
