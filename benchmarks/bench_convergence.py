@@ -42,8 +42,9 @@ BEST_KNOWN = {
     "eta_electrical": 0.0342821,
     "speed": 0.766277,
     "cost_of_transport": 0.0407742,
-    # The paper's model: its efficiency passes 1 (MODEL.md: the quasi-steady fin with no losses).
-    "eta_froude": 1.00385,
+    # The paper's model: its efficiency passes 1 (no losses), at A 0.1325 rad, f 0.510 Hz, a 0.020,
+    # b 0.0703, l2 0.030, L 0.400, CC 0.150 m (multi-start, seeds 0-9).
+    "eta_froude": 1.00491,
 }
 
 PROBLEMS = {
