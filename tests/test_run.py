@@ -261,3 +261,33 @@ def test_cma_strategy_checks_its_settings_and_constraint_types_and_the_constrain
     population = strategy.ask()
     with pytest.raises(ValueError, match=rf"constraint must return shape \({len(population)},\)"):
         strategy.tell(np.zeros(len(population)))
+
+
+@pytest.mark.timeout(600)
+def test_the_multistart_run_is_bit_identical_and_a_killed_run_resumes_to_it():
+    """The physical default (eta_electrical by multi-start SQP): two runs ask the same designs in the same
+    order, and a run killed mid-way resumes from its finished episodes to the same answer and history."""
+    from ucika_optimiser.run import GEAR
+    from ucika_sim.model_options import GEAR_RATIOS
+
+    settings = RunSettings.physical(pso=PSOSettings(seed=4))
+    evaluator = in_process_evaluator(settings)
+    first = run_optimisation(settings, evaluator)
+    again = run_optimisation(settings, evaluator)
+    assert [design_key(r.design) for r in first.records] == [design_key(r.design) for r in again.records]
+    assert np.array_equal(first.best_design, again.best_design) and first.history == again.history
+    assert first.best_design[GEAR] in GEAR_RATIOS and first.search["stop_reason"] == "converged"
+    calls = []
+
+    def dying(designs):
+        calls.append(len(designs))
+        if len(calls) == 25:
+            raise EvaluationStopped("killed", evaluator(designs)[:1] + [None] * (len(designs) - 1))
+        return evaluator(designs)
+
+    logged = []
+    stopped = run_optimisation(settings, dying, on_episode=lambda record, iteration, particle: logged.append(record))
+    assert stopped.stopped_early == "killed" and 0 < len(logged) < len(first.records)
+    resumed = run_optimisation(settings, evaluator, recorded={design_key(r.design): r for r in logged})
+    assert resumed.episodes_reused >= len(logged) and resumed.episodes_reused + resumed.episodes_evaluated == len(first.records)
+    assert np.array_equal(resumed.best_design, first.best_design) and resumed.history == first.history
