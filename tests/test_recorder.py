@@ -59,6 +59,24 @@ def test_records_every_topic_including_ones_that_appear_later_with_their_offered
     assert sum(1 for _ in read_bag(bag)) == info["message_count"]
 
 
+@pytest.mark.timeout(120)
+def test_a_second_ctrl_c_while_the_bag_closes_still_leaves_a_whole_bag(probe, ros_processes, tmp_path):
+    # Before: `timeout -s INT 10 ucika-record ...` (which signals the recorder and its process group,
+    # so twice) interrupted the bag's close with a KeyboardInterrupt and left it without its footer.
+    from ucika_sim.bag import bag_info
+
+    bag = tmp_path / "swim"
+    recorder = ros_processes.run("ucika_sim", "ucika-record", "-o", str(bag), "/rosout")
+    wait_for_node(probe.node, "recorder", timeout=30, proc=recorder)
+    assert wait_until(lambda: "subscribed to /rosout" in process_log(recorder), 30), process_log(recorder)
+    for _ in range(3):
+        recorder.send_signal(signal.SIGINT)
+        time.sleep(0.002)
+    assert recorder.wait(30) == 0, process_log(recorder)
+    assert "Traceback" not in process_log(recorder)
+    assert bag_info(bag)["message_count"] >= 0 and (bag / "metadata.yaml").is_file()
+
+
 @pytest.mark.timeout(180)
 def test_kill_9_leaves_a_bag_that_recover_repairs_with_every_flushed_message(probe, ros_processes, tmp_path):
     from ucika_sim.bag import BagTruncatedError, read_bag

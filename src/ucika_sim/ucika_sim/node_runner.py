@@ -10,6 +10,7 @@ the shutdown, and spins with a finite wait so a missed wake-up costs at most
 ``poll_period_s``.
 """
 import gc
+import signal
 import threading
 from typing import Callable, Optional, Sequence
 
@@ -81,15 +82,33 @@ def run_node(make_node: Callable[[], Node], args: Optional[Sequence[str]] = None
             raise
         # Otherwise a signal shut the context down mid-way: a clean stop.
     finally:
-        stop.set()
-        if spinner is not None:
-            spinner.join(timeout=2.0)
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        # A second Ctrl-C (an impatient user, or `timeout -s INT`, which signals the command and its
+        # process group) must not cut the clean-up short: a bag's footer, a file's last flush.
+        held = _hold_signals()
+        try:
+            stop.set()
+            if spinner is not None:
+                spinner.join(timeout=2.0)
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            _restore_signals(held)
     return code
+
+
+def _hold_signals() -> dict:
+    """Ignore SIGINT and SIGTERM (main thread only); returns what to restore."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {signum: signal.signal(signum, signal.SIG_IGN) for signum in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signals(held: dict) -> None:
+    for signum, handler in held.items():
+        signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
 
 
 def quiet_at_shutdown(node: Node, callback: Callable) -> Callable:
