@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Set the workspace up (scripts/setup.sh), then run all tests:
+# Set the workspace up (scripts/setup.sh), then run all tests and build the docs:
 #   scripts/test.sh                    # python -m pytest tests
 #   scripts/test.sh -k interfaces -x   # extra pytest arguments are passed on
 #   scripts/test.sh tests/test_interfaces.py
@@ -25,5 +25,10 @@ set -e
 if [ "$rc" -eq 5 ]; then
     echo "test.sh: pytest collected no tests; treating that as a failure" >&2
     exit 1
+fi
+# The docs site, warnings as errors (a broken page or docstring reference fails the run too).
+if ! python -m sphinx -W -q -b html docs docs/_build/html; then
+    echo "test.sh: the docs do not build without warnings (python -m sphinx -W -b html docs docs/_build/html)" >&2
+    [ "$rc" -ne 0 ] || rc=1
 fi
 exit "$rc"

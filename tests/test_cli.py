@@ -102,7 +102,7 @@ def test_main_job_runs_end_to_end(tmp_path):
 
 
 def test_main_job_on_the_physical_model_gives_a_design_that_swims(tmp_path):
-    """The README's main job as it is: the converged eta_electrical optimum, a design a robot designer
+    """The main job as the README runs it: the converged eta_electrical optimum, a design a robot designer
     can build, with the limits that hold it and how many searches agree on it."""
     from bench_convergence import BEST_KNOWN
 

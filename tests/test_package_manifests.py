@@ -12,7 +12,7 @@ REPO = Path(__file__).resolve().parents[1]
 #: noble (24.04, Jazzy): ``ubuntu: [pkg]`` or ``'*'``. Keys looked up and not
 #: there for noble: python3-numba (bionic and focal only), python3-mcap,
 #: python3-mcap-ros2-support, python3-pyarrow, python3-cma (no key at all);
-#: those come from pip (requirements.txt, README "Building on a full ROS 2 Jazzy install").
+#: those come from pip (requirements.txt, docs/development.md "Building on a full ROS 2 Jazzy install").
 PYTHON_KEYS_ON_NOBLE = {
     "python3-numpy", "python3-scipy", "python3-matplotlib", "python3-tqdm", "python3-pandas",
     "python3-yaml", "python3-pytest", "python3-psutil",

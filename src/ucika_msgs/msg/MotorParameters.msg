@@ -1,5 +1,5 @@
 # The tail's brushed DC gearmotor, its driver and its position servo.
-# Defaults: the stand-in 12 V 37 mm catalogue gearmotor (see the README).
+# Defaults: the stand-in 12 V 37 mm catalogue gearmotor (see docs/physical_model.md).
 # The gear ratio is part of the Design.
 
 # Armature resistance R [ohm].

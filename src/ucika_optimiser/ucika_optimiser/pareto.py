@@ -66,7 +66,7 @@ OBJECTIVE_UNITS = {
 #: iterations the anchors refine their ends (mopso's "End refinement": normal steps of 0.1 of the
 #: range on half the variables around the archive's best in their objective).
 #: benchmarks/bench_pareto_coverage.py, speed against cost of transport, against single-objective
-#: PSO runs of half the budget each: see README ("The Pareto front") for what it covers.
+#: PSO runs of half the budget each: see docs/optimiser.md ("The Pareto front") for what it covers.
 DEFAULT_MOPSO = MOPSOSettings(
     n_particles=20, n_iterations=25, archive_size=100, anchor_share=0.5, init_attempts=100, backtracking=3,
     anchor_refinement=10, refinement_step=0.1, refinement_probability=0.5,
