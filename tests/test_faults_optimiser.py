@@ -279,3 +279,18 @@ def test_ucika_main_on_a_bad_disk_stops_before_starting_workers(disk, fault):
     cause = 'Read-only file system' if fault == 'read_only' else 'No space left on device'
     line = judge(code, output, [str(disk / 'runs'), cause], took=took, within=START_S)
     assert code == 1 and 'started' not in output, line
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize('argument, names', [
+    (('--workers', '10000'), ['--workers 10000', 'per core']),
+    (('--workers', '0'), ['--workers 0']),
+    (('--fix', 'Z=1'), ["'Z'", 'no design field']),
+    (('--fix', 'L=7'), ['outside', 'fin_span_m']),
+    (('--fix', 'L=abc'), ["'abc'", 'not a number']),
+])
+def test_ucika_main_refuses_bad_arguments_in_one_line_before_starting_anything(tmp_path, argument, names):
+    # Before: --workers 10000 started 63 simulators before it was stopped.
+    code, output, took = ucika_main('--runs-root', str(tmp_path / 'runs'), '--no-replay', *argument)
+    assert code == 2 and all(name in output for name in names), output
+    assert 'started' not in output and 'Traceback' not in output and not (tmp_path / 'runs').exists()

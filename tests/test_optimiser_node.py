@@ -363,6 +363,7 @@ def test_a_sigkilled_multistart_run_resumes_to_the_in_process_answer(probe, ros_
     from ucika_msgs.msg import OptimiserProgress
     from ucika_optimiser.pso import PSOSettings
     from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation
+    from ucika_sim.bag import recover_bag
 
     start_worker(ros_processes, probe, "/w1")
     progress = probe.listen(OptimiserProgress, "/optimiser/progress")
@@ -372,6 +373,7 @@ def test_a_sigkilled_multistart_run_resumes_to_the_in_process_answer(probe, ros_
     probe.spin_until(lambda: progress and progress[-1].episodes_done >= 300, 120, "300 episodes")
     optimiser.send_signal(signal.SIGKILL)
     optimiser.wait(10)
+    assert recover_bag(run / "bag").message_count > 0  # the killed writer left no footer
     finished = episodes_in(run / "bag")
     assert len(finished) >= 256
     resumed = ros_processes.run("ucika_optimiser", "optimiser", "--ros-args", "-p", f"resume:={run}", "-p", "progress_bar:=false")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
 import signal
 import sys
@@ -80,8 +81,9 @@ def _main(argv=None) -> int:
     parser.add_argument("--runs-root", default="runs", help="where run folders go (default ./runs)")
     parser.add_argument("--no-replay", action="store_true", help="skip the live replay of the best design")
     args = parser.parse_args(argv)
-    if args.workers < 1:
-        parser.error("--workers must be at least 1")
+    most_workers = max_workers()
+    if not 1 <= args.workers <= most_workers:
+        parser.error(f"--workers {args.workers} is invalid: from 1 to {most_workers} ({WORKERS_PER_CORE} per core of this machine)")
     if args.objectives and not args.pareto:
         parser.error("--objectives needs --pareto (a single-objective run takes --objective)")
     if args.particles is None:
@@ -220,6 +222,15 @@ def _main(argv=None) -> int:
                 + (f"; with any gear ratio the design would want {wanted:.3g}:1" if wanted is not None else "")
             )
     return 0
+
+
+#: Simulator workers per core that ucika-main starts at most: each is a process with its own
+#: numerical kernels, and more of them than the cores can run only share them.
+WORKERS_PER_CORE = 4
+
+
+def max_workers() -> int:
+    return WORKERS_PER_CORE * (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
 def fixed_bounds(fixes, paper: bool = False):
