@@ -57,6 +57,21 @@ def test_a_catalogue_dimension_is_relaxed_then_rounded_to_a_catalogue_value():
     assert {s["phase"] for s in report["searches"]} == {"relaxed", "rounded"}
 
 
+def test_the_rounding_keeps_its_budget_when_the_relaxed_searches_never_agree():
+    # Before: searches that never agreed spent the whole budget relaxed, and the answer was the best
+    # screened point (the only catalogue designs evaluated).
+    def problem(points):
+        x = np.atleast_2d(points)
+        objective = (x[:, 0] - 0.2) ** 2 + (np.log(x[:, 1]) - np.log(3.3)) ** 2
+        return objective, objective, np.empty((len(x), 0))
+
+    settings = SETTINGS.replace(agreement=0.0, max_evaluations=300, search_evaluations=60)
+    search = drive(MultiStartSQP([0, 1], [1, 8], settings, catalogue={1: (1.0, 2.0, 3.0, 4.0, 8.0)}), problem)
+    assert any(s["phase"] == "rounded" for s in search.report()["searches"])
+    assert search.best_position[1] == 3.0 and search.best_position[0] == pytest.approx(0.2, abs=1e-3)
+    assert search.n_evaluations <= 300
+
+
 def test_known_rules_keep_its_asks_inside_and_a_failed_episode_is_stepped_back_from():
     asked = []
 

@@ -7,7 +7,8 @@ most of its budget creeping towards the boundary. A gradient method with the con
 linearised (SLSQP, Kraft 1988, through scipy) walks onto them in a few dozen iterations. Global
 reach comes from many starts (Rinnooy Kan and Timmer's multi-start, 1987): a scrambled Sobol screen
 (scipy.stats.qmc), local searches from its best points that lie apart from each other, in rounds,
-until two searches agree on the best value (within ``agreement``) or ``max_starts`` is spent. The
+until two searches agree on the best value (within ``agreement``) or ``max_starts`` is spent (a
+share of the budget kept for the rounding). The
 number of searches that agree is the answer's reproducibility.
 
 A discrete variable (the catalogue's gear ratio) is searched as a continuous one first (its
@@ -40,6 +41,8 @@ from .strategy import FEASIBLE, INFEASIBLE, BestSoFar, deb_keys, is_int, is_real
 #: Starts closer than this to an earlier start or a search's end (Euclidean, in the unit box, over
 #: the square root of the dimension) lie in a basin already searched.
 START_SEPARATION = 0.1
+#: Local searches' worth of the run's budget kept for the rounding stage.
+ROUNDING_RESERVE = 4
 #: Sobol candidates drawn per screened point, so that enough of them keep the known constraints
 #: (about one in eight keeps the fish's amplitude limit).
 SCREEN_OVERSAMPLING = 16
@@ -253,7 +256,10 @@ class MultiStartSQP(BestSoFar):
             return self._start_round(stage)
         if self._phase == stage:
             started = sum(1 for p, _ in self._searches if p == stage)
-            if len(self._agreeing(stage)) < 2 and started < s.max_starts:
+            agreed = len(self._agreeing(stage)) >= 2
+            # The rounding searches keep a share of the budget: a relaxed optimum is no answer.
+            affordable = self._n_evaluations + (s.starts_per_round + ROUNDING_RESERVE) * s.search_evaluations <= s.max_evaluations
+            if not agreed and started < s.max_starts and (affordable or stage == "local"):
                 if self._start_round(stage, min(s.starts_per_round, s.max_starts - started)):
                     return True
             if stage == "local":
