@@ -56,8 +56,11 @@ def _without_dac_override():
             raise OSError(ctypes.get_errno(), 'prctl(PR_CAPBSET_DROP) failed')
 
 
-def optimiser(*args, workers=(WORKER,), worker_wait_s=20.0, timeout=TIMEOUT_S, preexec_fn=None):
-    """Run the optimiser to its end: (exit code, its output, seconds taken); None for the code if it hung."""
+def optimiser(*args, workers=(WORKER,), worker_wait_s=60.0, timeout=TIMEOUT_S, preexec_fn=None):
+    """Run the optimiser to its end: (exit code, its output, seconds taken); None for the code if it hung.
+
+    The worker wait is long (60 s) because a busy machine can take that long to answer; a run that must
+    stop before waiting says so with ``within``, and one without workers names its own wait."""
     argv = [installed_executable('ucika_optimiser', 'optimiser'), '--ros-args', '-p', 'progress_bar:=false',
             '-p', f"workers:=[{', '.join(repr(w) for w in workers)}]", '-p', f'worker_wait_s:={worker_wait_s}', *args]
     started = time.monotonic()
