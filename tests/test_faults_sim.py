@@ -371,23 +371,34 @@ def test_bad_commands_sent_ahead_are_refused_by_name_and_never_buffered(probe, r
     step_ns = 5_000_000
     for msg in [command(k * step_ns, 0.01) for k in range(5)]:  # t = 0 to 20 ms: taken, 4 of them ahead
         publisher.publish(msg)
+    # Sent back to back: the log is throttled per rule, so no refusal hides another's.
     for msg in (command(25_000_000, math.nan), command(10_000_000), command(900_000_000)):
         publisher.publish(msg)
-        probe.spin_for(1.1)  # the simulator logs a rejection at most once a second
+    expected_log = ("non-finite value in tail sample", "is older than the last one (0.020000 s)", "0.900 s is -0.900 s away from now")
+    expected_counts = {"accepted": "5", "non_finite": "1", "stale": "2"}
+
+    def counted_and_logged():
+        if not diagnostics:
+            return False
+        values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values}
+        return all(values.get(k) == v for k, v in expected_counts.items()) and all(t in process_log(proc) for t in expected_log)
+
+    try:
+        probe.spin_until(counted_and_logged, 60, "the three refusals counted and logged")
+    except AssertionError:
+        pass
+    clear = counted_and_logged()
     _, values = diagnostics_status(probe, diagnostics)
     log = process_log(proc)
-    clear = (
-        values["accepted"] == "5" and values["non_finite"] == "1" and values["stale"] == "2"
-        and "non-finite value in tail sample" in log and "is older than the last one (0.020000 s)" in log
-        and "0.900 s is -0.900 s away from now" in log
-    )
     record(clear)
     assert clear, (values, log)
     # Resumed, the simulator steps through what it buffered (five steps) and then waits for more.
     assert call_case(probe, proc, SetBool, "/pause", SetBool.Request(data=False)).success
-    probe.spin_for(1.5)
+    wanted = {step_ns * k for k in range(1, 6)}
+    probe.spin_until(lambda: wanted <= {msg.clock.nanosec for msg in clocks}, 60, "the five buffered steps")
+    probe.spin_for(0.5)  # and no step beyond them (a step that is not taken can only be waited for)
     stepped = {msg.clock.nanosec for msg in clocks}
-    clear = {step_ns * k for k in range(1, 6)} <= stepped and max(stepped) == 5 * step_ns
+    clear = wanted <= stepped and max(stepped) == 5 * step_ns
     record(clear and proc.poll() is None)
     assert clear, sorted(stepped)
     assert still_serving(probe, proc)

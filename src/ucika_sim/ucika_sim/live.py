@@ -368,6 +368,8 @@ class TailInput:
     holding: bool = False
     held_angle_rad: float = 0.0
     _previous_measurement: tuple | None = None
+    #: the rule that refused the latest rejected sample ("non_finite", "out_of_order", "far_from_now", ...)
+    last_rejected_rule: str | None = None
 
     @property
     def newest_stamp_s(self) -> float | None:
@@ -392,14 +394,17 @@ class TailInput:
             ("acceleration", ddtheta, limits.max_acceleration_rad_s2),
         ):
             if abs(value) > limit:
-                return self._reject("out_of_range", f"tail {name} {value:.6g} beyond +/-{limit:.6g}")
+                return self._reject("out_of_range", f"tail {name} {value:.6g} beyond +/-{limit:.6g}", rule=f"{name}_range")
         if abs(now_s - stamp_s) > limits.max_age_s:
             return self._reject(
-                "stale", f"tail sample stamped {stamp_s:.3f} s is {now_s - stamp_s:+.3f} s away from now ({now_s:.3f} s)"
+                "stale", f"tail sample stamped {stamp_s:.3f} s is {now_s - stamp_s:+.3f} s away from now ({now_s:.3f} s)",
+                rule="far_from_now",
             )
         newest = self.newest_stamp_s
         if newest is not None and stamp_s < newest:
-            return self._reject("stale", f"tail sample stamped {stamp_s:.6f} s is older than the last one ({newest:.6f} s)")
+            return self._reject(
+                "stale", f"tail sample stamped {stamp_s:.6f} s is older than the last one ({newest:.6f} s)", rule="out_of_order"
+            )
         sample = np.array((*values, limits.max_angle_rad), dtype=float)
         if stamp_s <= now_s + DUE_TOLERANCE_S:
             self.sample = sample
@@ -444,8 +449,11 @@ class TailInput:
             return self._reject("bad_frame_id", f"frame_id of {len(frame_id)} characters is longer than {MAX_FRAME_ID_LENGTH}")
         return None
 
-    def _reject(self, kind: str, reason: str) -> str:
+    def _reject(self, kind: str, reason: str, rule: str | None = None) -> str:
+        """Count a rejection under ``kind`` (a diagnostics counter) and remember the rule that refused it
+        (finer than ``kind``), so that a log throttled per rule never hides one rule behind another."""
         self.counts[kind] += 1
+        self.last_rejected_rule = rule or kind
         return reason
 
     def tail(self, now_s: float):

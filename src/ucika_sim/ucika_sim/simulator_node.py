@@ -82,6 +82,8 @@ OPTION_DESCRIPTIONS = {
     "tail_model": f"{' or '.join(TAIL_MODELS)}: the tail follows its command, or is driven by the DC gearmotor's servo",
 }
 
+#: A rejected tail sample is logged at most this often per rule that refused it [s, wall].
+REJECTION_LOG_INTERVAL_S = 1.0
 #: Lock-stepped, the current /clock is published again after this long without a tail sample [s, wall].
 LOCKSTEP_CLOCK_REPEAT_S = 0.05
 #: State topics: reliable, a short queue; subscribers that fall behind want the latest state.
@@ -172,6 +174,7 @@ class SimulatorNode(StrictParameters, Node):
         self.body_faults = 0  # diverged or non-finite live states, since start
         self._faults_reported = 0  # body_faults at the last diagnostics message
         self._last_fault = ""
+        self._rejection_logged_at: dict[str, float] = {}  # rule -> time.monotonic() of its last warning
         self.tail_input = TailInput(timeout_s=self.get_parameter("command_timeout_s").value, limits=self._tail_limits())
         self._warm_up()
         self._episode_pool = concurrent.futures.ThreadPoolExecutor(
@@ -596,8 +599,15 @@ class SimulatorNode(StrictParameters, Node):
             self.sim.time_s = until_s
 
     def _take_sample(self, reason, kind: str):
-        if reason is not None:
-            self.get_logger().warn(f"rejected {kind}: {reason}", throttle_duration_sec=1.0)
+        if reason is None:
+            return
+        # Throttled per rule, not per call site as rclpy's throttle is: a flood of one fault
+        # must not hide the first sample refused by another rule.
+        rule = (kind, self.tail_input.last_rejected_rule)
+        now = time.monotonic()
+        if now - self._rejection_logged_at.get(rule, -math.inf) >= REJECTION_LOG_INTERVAL_S:
+            self._rejection_logged_at[rule] = now
+            self.get_logger().warn(f"rejected {kind}: {reason}")
 
     def _on_tail_command(self, msg: TailCommand):
         reason = self.tail_input.check_frame_id(msg.header.frame_id)
