@@ -57,6 +57,20 @@ def test_a_catalogue_dimension_is_relaxed_then_rounded_to_a_catalogue_value():
     assert {s["phase"] for s in report["searches"]} == {"relaxed", "rounded"}
 
 
+def test_neighbouring_catalogue_values_are_both_searched_however_close_they_lie():
+    # 3.0 and 3.3 lie 0.03 of the unit box apart (log scale over 1-8); the relaxed optimum 3.22 is nearer
+    # 3.3. Before: the rounding took the start at 3.0 and dropped the one at 3.3 as too close to it.
+    def problem(points):
+        x = np.atleast_2d(points)
+        objective = (x[:, 0] - 0.2) ** 2 + (np.log(x[:, 1]) - np.log(3.22)) ** 2
+        return objective, objective, np.empty((len(x), 0))
+
+    search = drive(MultiStartSQP([0, 1], [1, 8], SETTINGS, catalogue={1: (1.0, 2.0, 3.0, 3.3, 8.0)}), problem)
+    rounded = {s["best"][1] for s in search.report()["searches"] if s["phase"] == "rounded"}
+    assert {3.0, 3.3} <= rounded
+    assert search.best_position[1] == 3.3
+
+
 def test_the_rounding_keeps_its_budget_when_the_relaxed_searches_never_agree():
     # Before: searches that never agreed spent the whole budget relaxed, and the answer was the best
     # screened point (the only catalogue designs evaluated).

@@ -286,7 +286,8 @@ class MultiStartSQP(BestSoFar):
         near = sorted((s for s in ended if s.result.best_objective <= best + self._settings.rounding_share * abs(best)),
                       key=lambda s: s.result.best_objective)
         fixed = np.zeros(self._lower.size, dtype=bool)
-        fixed[list(self._catalogue)] = True
+        dims = list(self._catalogue)
+        fixed[dims] = True
         starts = []
         for search in near:
             point = search.result.best_point
@@ -300,7 +301,10 @@ class MultiStartSQP(BestSoFar):
                 start = point.copy()
                 for dim, value in chosen:
                     start[dim] = value
-                if all(np.linalg.norm(start - other) / math.sqrt(start.size) >= START_SEPARATION / 2 for other in starts):
+                # Starts at different catalogue values are different searches however close they lie: neighbouring
+                # gear ratios are a few hundredths of the unit box apart (a COT run lost its 70:1 rounding so).
+                if all(not np.array_equal(start[dims], other[dims])
+                       or np.linalg.norm(start - other) / math.sqrt(start.size) >= START_SEPARATION / 2 for other in starts):
                     starts.append(start)
         for start in starts:
             search = self._search(start, fixed, "rounded")
