@@ -49,7 +49,7 @@ def test_generated_types_import_and_have_the_agreed_fields():
                  'eta_froude', 'eta_froude_no_regen', 'mean_motor_power_w', 'strouhal',
                  'speed_body_lengths_per_s', 'time_to_steady_s', 'y_offset_m',
                  'y_fluctuation_m', 'objective_value', 'mean_electrical_power_w', 'eta_electrical',
-                 'cost_of_transport', 'cost_of_transport_j_per_kg_m', 'tail_amplitude_rad',
+                 'cost_of_transport', 'cost_of_transport_j_per_kg_m', 'energy_per_metre_j_per_m', 'tail_amplitude_rad',
                  'tracking_error_rms_rad', 'tracking_error_ratio', 'voltage_saturation_fraction',
                  'current_saturation_fraction', 'peak_current_a', 'rms_current_a', 'rms_current_ratio',
                  'strouhal_trailing_edge', 'power_balance_error']:
@@ -271,3 +271,23 @@ def test_a_real_tf2_msgs_anywhere_on_the_prefix_path_means_no_stand_in(tmp_path)
     own = INSTALL_DIR / 'tf2_msgs'  # the workspace's own stand-in never counts as the real one
     assert stand_ins_needed(dict(os.environ, AMENT_PREFIX_PATH=f'{own}:{empty}')) == ['tf2_msgs']
     assert stand_ins_needed(dict(os.environ, AMENT_PREFIX_PATH=f'{own}:{empty}:{real}')) == []
+
+
+def test_an_outcome_from_a_bag_older_than_energy_per_metre_gets_it_derived():
+    from types import SimpleNamespace
+
+    from ucika_optimiser import ros_records as rr
+    from ucika_optimiser.run import RunSettings, in_process_evaluator, objective_value
+    from ucika_sim import ros_conversions as conv
+    from ucika_sim.design import TABLE1
+
+    settings = RunSettings.physical()
+    record = in_process_evaluator(settings)(TABLE1.as_array()[None, :])[0]
+    outcome = rr.outcome_from_record(record, settings, objective_value(record, settings))
+    assert rr.record_from_outcome(outcome).metrics['energy_per_metre'] == record.metrics['energy_per_metre']
+    fields = {name: getattr(outcome, name) for name in outcome.get_fields_and_field_types()}
+    old = SimpleNamespace(**{k: v for k, v in fields.items() if k != conv.OUTCOME_FIELDS['energy_per_metre']})
+    derived = rr.record_from_outcome(old).metrics
+    assert derived['energy_per_metre'] == pytest.approx(
+        record.metrics['mean_electrical_power'] / record.metrics['mean_speed'], rel=1e-12)
+    assert derived['energy_per_metre'] > 0

@@ -357,3 +357,23 @@ def test_bad_model_options_are_refused_by_name():
         ModelOptions(tail_model="hydraulic")
     with pytest.raises(ValueError, match="fin_profile_drag_coefficient"):
         ModelOptions(fin_profile_drag_coefficient=-0.1)
+
+
+def test_energy_per_metre_is_the_batterys_energy_per_metre_swum_and_is_minimised():
+    from ucika_sim.metrics import OBJECTIVE_DIRECTIONS, OBJECTIVES
+
+    designs = [TABLE1] + SAMPLE_DESIGNS[1:]
+    metrics = evaluate_batch(designs, options=PHYSICAL)
+    power, speed = metrics["mean_electrical_power"], metrics["mean_speed"]
+    energy = metrics["energy_per_metre"]
+    ok = np.isfinite(energy)
+    assert ok.sum() >= 2
+    assert np.allclose(energy[ok], power[ok] / speed[ok], rtol=1e-12)
+    # Energy per metre is the cost of transport times the weight: the two rank designs of one mass alike only.
+    cot = metrics["cost_of_transport"]
+    weights = energy[ok] / cot[ok] / 9.80665
+    masses = np.array([d.body_mass_kg() for d, k in zip(designs, ok) if k])
+    assert np.all(weights > masses)  # the tail's mass counts too
+    assert OBJECTIVES["energy_per_metre"] == "energy_per_metre" and OBJECTIVE_DIRECTIONS["energy_per_metre"] == "minimise"
+    paper = evaluate_batch([TABLE1]).episode(0)
+    assert math.isnan(paper.energy_per_metre)

@@ -138,3 +138,11 @@ def test_a_front_checks_the_best_of_each_objective():
     tampered = [forged(e, mean_speed=e.record.metrics["mean_speed"] * 1.01) if e is fastest else e for e in episodes]
     with pytest.raises(ResumeRefused, match=f"episode {fastest.index} does not reproduce: mean_speed"):
         check_recorded(tampered, settings, in_process_evaluator(settings.run))
+
+
+def test_a_physical_record_whose_energy_per_metre_lies_is_named():
+    episodes, _ = bag_of(PHYSICAL)
+    ok = next(episode for episode in episodes if episode.record.ok)
+    assert inconsistency(ok, PHYSICAL) == ""
+    lying = forged(ok, energy_per_metre=ok.record.metrics["energy_per_metre"] * 1.1)
+    assert "energy_per_metre" in inconsistency(lying, PHYSICAL) and "mean_electrical_power / mean_speed" in inconsistency(lying, PHYSICAL)

@@ -51,6 +51,8 @@ float64 eta_electrical
 float64 cost_of_transport
 # Cost of transport P_el / (m U) [J/(kg m)].
 float64 cost_of_transport_j_per_kg_m
+# Energy per metre swum P_el / U [J/m].
+float64 energy_per_metre_j_per_m
 # Achieved tail amplitude: sqrt(2) RMS of theta2 about its mean [rad].
 float64 tail_amplitude_rad
 # RMS of commanded minus achieved tail angle [rad].

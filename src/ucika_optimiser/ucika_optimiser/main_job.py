@@ -47,7 +47,7 @@ def _main(argv=None) -> int:
     parser.add_argument(
         "--objective",
         default=None,
-        help="eta_electrical (default), speed, cost_of_transport, eta_froude_no_regen; with --paper: eta_froude (default), eta_paper, speed",
+        help="eta_electrical (default), speed, cost_of_transport, energy_per_metre, eta_froude_no_regen; with --paper: eta_froude (default), eta_paper, speed",
     )
     parser.add_argument("--direction", choices=("maximise", "minimise"), default=None, help="default: the objective's own")
     parser.add_argument(
@@ -206,7 +206,7 @@ def _main(argv=None) -> int:
             f"Strouhal {best['strouhal']:.3f} at point 2 and {best['strouhal_trailing_edge']:.3f} at the trailing edge"
             + (
                 f", {best['mean_electrical_power']:.2f} W electrical, efficiency {100 * best['eta_electrical']:.2f}%, "
-                f"COT {best['cost_of_transport']:.3f}, tracking error {100 * best['tracking_error_ratio']:.1f}%, "
+                f"COT {best['cost_of_transport']:.3f} ({best['energy_per_metre']:.2f} J/m), tracking error {100 * best['tracking_error_ratio']:.1f}%, "
                 f"gear {design['gear_ratio']:g}:1"
                 if best.get("mean_electrical_power") is not None
                 else f", Froude efficiency without regeneration {best['eta_froude_no_regen']:.3f}"

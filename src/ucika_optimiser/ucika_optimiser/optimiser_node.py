@@ -140,7 +140,7 @@ class OptimiserNode(Node):
         physical = self.get_parameter("model").value == "physical"
         preset = RunSettings.physical() if physical else RunSettings()
         p("objective", "", _descriptor(f"{', '.join(OBJECTIVES)}; empty: {preset.objective} for this model"))
-        p("direction", "", _descriptor("maximise or minimise; empty: the objective's own (cost_of_transport is minimised)"))
+        p("direction", "", _descriptor("maximise or minimise; empty: the objective's own (cost_of_transport and energy_per_metre are minimised)"))
         p(
             "strategy",
             "",

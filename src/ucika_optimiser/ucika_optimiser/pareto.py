@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
-from ucika_sim.metrics import OBJECTIVE_DIRECTIONS, OBJECTIVES
+from ucika_sim.metrics import MOTOR_OBJECTIVES, OBJECTIVE_DIRECTIONS, OBJECTIVES
 
 from ucika_sim.model_options import GEAR_RATIOS
 
@@ -45,12 +45,11 @@ from .run import (
 #: two objectives) or the multi-objective swarm (ucika_optimiser.mopso, the only one for three).
 FRONT_STRATEGIES = ("epsilon", "mopso")
 
-#: Objectives that need the motor-driven tail of the physical model.
-MOTOR_OBJECTIVES = ("eta_electrical", "cost_of_transport")
 #: Units of the objectives, for axes and tables.
 OBJECTIVE_UNITS = {
     "speed": "m/s",
     "cost_of_transport": "-",
+    "energy_per_metre": "J/m",
     "eta_electrical": "-",
     "eta_froude": "-",
     "eta_froude_no_regen": "-",

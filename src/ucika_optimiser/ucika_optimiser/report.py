@@ -150,6 +150,7 @@ HEADLINE = (
     ("Froude efficiency, no regeneration", "eta_froude_no_regen", "%", 100.0),
     ("cost of transport", "cost_of_transport", "", 1.0),
     ("cost of transport", "cost_of_transport_j_per_kg_m", "J/(kg m)", 1.0),
+    ("energy per metre", "energy_per_metre", "J/m", 1.0),
     ("tracking error", "tracking_error_ratio", "% of the amplitude", 100.0),
     ("RMS current", "rms_current_ratio", "% of the continuous rating", 100.0),
 )
@@ -233,6 +234,7 @@ def plot_trajectories(path, best, table1) -> None:
 OBJECTIVE_LABELS = {
     "speed": "mean speed [m/s]",
     "cost_of_transport": "cost of transport [-]",
+    "energy_per_metre": "energy per metre [J/m]",
     "eta_electrical": "electrical efficiency [-]",
     "eta_froude": "Froude efficiency [-]",
     "eta_froude_no_regen": "Froude efficiency, no regeneration [-]",

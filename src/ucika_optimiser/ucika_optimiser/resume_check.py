@@ -38,6 +38,7 @@ MOTOR_METRICS = (
     "eta_electrical",
     "cost_of_transport",
     "cost_of_transport_j_per_kg_m",
+    "energy_per_metre",
     "voltage_saturation_fraction",
     "current_saturation_fraction",
     "peak_current",
@@ -146,6 +147,8 @@ def inconsistency(episode: RecordedEpisode, settings) -> str:
             return f"speed_body_lengths = {metrics['speed_body_lengths']:.6g} is not mean_speed / {body_length:g} m"
         if run.model.motor and _differ(metrics["cost_of_transport_j_per_kg_m"], metrics["cost_of_transport"] * GRAVITY_MPS2, rtol=1e-6):
             return f"cost_of_transport_j_per_kg_m = {metrics['cost_of_transport_j_per_kg_m']:.6g} is not cost_of_transport g"
+        if run.model.motor and _differ(metrics["energy_per_metre"] * metrics["mean_speed"], metrics["mean_electrical_power"], rtol=1e-6):
+            return f"energy_per_metre = {metrics['energy_per_metre']:.6g} J/m is not mean_electrical_power / mean_speed"
     recomputed = _values(record, settings)[0]
     if _differ(episode.objective_value, recomputed, rtol=1e-12, atol=0.0):
         return f"objective_value = {episode.objective_value:.6g}, its metrics give {recomputed:.6g}"

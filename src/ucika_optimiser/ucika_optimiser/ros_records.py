@@ -5,6 +5,8 @@ Imports generated message classes, never rclpy.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
@@ -44,8 +46,18 @@ BEST_TRAIL_S = 2.0
 BEST_TRAIL_SAMPLE_PERIOD_S = 0.04
 
 
+#: Metrics that bags written before them lack, each derived from the metrics they have.
+DERIVED_FOR_OLD_BAGS = {
+    "energy_per_metre": lambda metrics: metrics["mean_electrical_power"] / metrics["mean_speed"] if metrics["mean_speed"] else math.nan,
+}
+
+
 def record_from_outcome(outcome: EpisodeOutcome, worker: str = "") -> EpisodeRecord:
-    metrics = {name: float(getattr(outcome, conv.OUTCOME_FIELDS[name])) for name in METRIC_NAMES}
+    """The record of an outcome, live or read from a bag (a bag older than a metric gets it derived)."""
+    metrics = {name: float(getattr(outcome, conv.OUTCOME_FIELDS[name], math.nan)) for name in METRIC_NAMES}
+    for name, derive in DERIVED_FOR_OLD_BAGS.items():
+        if not hasattr(outcome, conv.OUTCOME_FIELDS[name]):
+            metrics[name] = derive(metrics)
     return EpisodeRecord(
         design=conv.design_row(outcome.design), metrics=metrics, status=int(outcome.status), message=outcome.message, worker=worker
     )

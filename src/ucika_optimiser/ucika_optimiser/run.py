@@ -21,7 +21,7 @@ import numpy as np
 from ucika_sim.design import DEFAULT_GEAR_RATIO, DESIGN_BOUNDS, DESIGN_FIELDS, FixedConstants, design_error
 from ucika_sim.episode import EpisodeSettings
 from ucika_sim.fields import checked_number
-from ucika_sim.metrics import METRIC_NAMES, OBJECTIVE_DIRECTIONS, OBJECTIVES, EpisodeStatus
+from ucika_sim.metrics import METRIC_NAMES, MOTOR_OBJECTIVES, OBJECTIVE_DIRECTIONS, OBJECTIVES, EpisodeStatus
 from ucika_sim.model_options import GEAR_RATIOS, PAPER, PHYSICAL, PRESETS, STAND_IN_MOTOR, ModelOptions, MotorParameters, nearest_gear_ratio
 
 from .cmaes import check_settings as check_cma_settings
@@ -45,7 +45,7 @@ class RunSettings:
 
     objective: a key of ucika_sim.metrics.OBJECTIVES.
     direction: "maximise" or "minimise"; empty: the objective's own
-        (cost_of_transport is minimised, the others maximised).
+        (cost_of_transport and energy_per_metre are minimised, the others maximised).
     lower, upper: search bounds per design field (within DESIGN_BOUNDS); a
         field whose bounds are equal is fixed and not searched.
     require_steady: only episodes steady by the window start count (the
@@ -108,7 +108,7 @@ class RunSettings:
             if self.model not in PRESETS:
                 raise ValueError(f"model = {self.model!r} is invalid: choose one of {', '.join(PRESETS)}")
             object.__setattr__(self, "model", PRESETS[self.model])
-        if self.model.is_paper and self.objective in ("eta_electrical", "cost_of_transport"):
+        if self.model.is_paper and self.objective in MOTOR_OBJECTIVES:
             raise ValueError(f"objective = {self.objective!r} needs the motor-driven tail: use the physical model")
         lower = np.asarray(self.lower, dtype=float)
         upper = np.asarray(self.upper, dtype=float)

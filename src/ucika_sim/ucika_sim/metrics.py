@@ -51,6 +51,7 @@ METRIC_NAMES = (
     "eta_electrical",  # thrust power / counted electrical power
     "cost_of_transport",  # P_el / (m g U), dimensionless
     "cost_of_transport_j_per_kg_m",  # P_el / (m U)
+    "energy_per_metre",  # J/m, P_el / U: the battery's energy per metre swum
     "tail_amplitude",  # rad, achieved: sqrt(2) times the RMS of theta2 about its mean
     "tracking_error_rms",  # rad, RMS of theta_cmd - theta2
     "tracking_error_ratio",  # tracking_error_rms / commanded amplitude
@@ -72,8 +73,11 @@ OBJECTIVES = {
     "speed": "mean_speed",
     "eta_electrical": "eta_electrical",
     "cost_of_transport": "cost_of_transport",
+    "energy_per_metre": "energy_per_metre",
 }
-OBJECTIVE_DIRECTIONS = {name: "maximise" for name in OBJECTIVES} | {"cost_of_transport": "minimise"}
+OBJECTIVE_DIRECTIONS = {name: "maximise" for name in OBJECTIVES} | {"cost_of_transport": "minimise", "energy_per_metre": "minimise"}
+#: Objectives that need the motor-driven tail (NaN in the paper's model).
+MOTOR_OBJECTIVES = ("eta_electrical", "cost_of_transport", "energy_per_metre")
 #: Standard gravity [m/s^2], for the dimensionless cost of transport.
 GRAVITY_MPS2 = 9.80665
 
@@ -97,6 +101,7 @@ class EpisodeMetrics:
     eta_electrical: float = math.nan
     cost_of_transport: float = math.nan
     cost_of_transport_j_per_kg_m: float = math.nan
+    energy_per_metre: float = math.nan
     tail_amplitude: float = math.nan
     tracking_error_rms: float = math.nan
     tracking_error_ratio: float = math.nan
@@ -272,7 +277,6 @@ def compute_metrics(
         drag_power = steady[:, ep.THRUST_WORK] - 0.5 * mass * (end[:, ep.VX] ** 2 - start[:, ep.VX] ** 2) / window
         trailing_edge = (l2 + 2.0 * designs[:, 6]) * np.sin(amplitude)
         strouhal_te = np.where(mean_speed > 0, 2.0 * frequency * trailing_edge / mean_speed, np.nan)
-        nan = np.full(n, np.nan)
         values = np.stack(
             [
                 mean_speed,
@@ -286,18 +290,7 @@ def compute_metrics(
                 time_to_steady(cycle_x, frequency),
                 y_offset,
                 y_fluctuation,
-                nan,
-                nan,
-                nan,
-                nan,
-                amplitude,
-                np.zeros(n),
-                np.zeros(n),
-                nan,
-                nan,
-                nan,
-                nan,
-                nan,
+                *_columns_without_motor(amplitude),
                 strouhal_te,
                 (steady[:, ep.THRUST_WORK] - drag_power) / drag_power,
             ],
@@ -305,6 +298,13 @@ def compute_metrics(
         )
 
     return _finish(designs, settings, values, status, messages)
+
+
+def _columns_without_motor(tail_amplitude: np.ndarray) -> list:
+    """The columns from mean_electrical_power to rms_current_ratio of episodes with a kinematic tail:
+    NaN where a metric needs the motor, the tail's amplitude, and no tracking error."""
+    nan, zero = np.full_like(tail_amplitude, np.nan), np.zeros_like(tail_amplitude)
+    return [nan, nan, nan, nan, nan, tail_amplitude, zero, zero, nan, nan, nan, nan, nan]
 
 
 def _finish(designs, settings, values, status, messages) -> BatchMetrics:
@@ -368,7 +368,6 @@ def compute_physical_metrics(
     amplitude, frequency, l2, half_chord = designs[:, 0], designs[:, 1], designs[:, 4], designs[:, 6]
     mass = body_mass_kg(designs, constants) + tail_mass_kg(designs, constants)
     motor_driven = options.motor
-    nan = np.full(n, np.nan)
     with np.errstate(divide="ignore", invalid="ignore"):
         mean_speed = steady[:, ep.P_X]
         mean_thrust = whole[:, ep.P_THRUST_IMPULSE]
@@ -387,6 +386,7 @@ def compute_physical_metrics(
                 thrust_power / electrical,
                 electrical / (mass * GRAVITY_MPS2 * mean_speed),
                 electrical / (mass * mean_speed),
+                electrical / mean_speed,
                 tail_amplitude,
                 tracking,
                 tracking / amplitude,
@@ -397,7 +397,7 @@ def compute_physical_metrics(
                 rms_current / motor.continuous_current_a,
             ]
         else:
-            electrical_columns = [nan, nan, nan, nan, tail_amplitude, np.zeros(n), np.zeros(n), nan, nan, nan, nan, nan]
+            electrical_columns = _columns_without_motor(tail_amplitude)
         values = np.stack(
             [
                 mean_speed,

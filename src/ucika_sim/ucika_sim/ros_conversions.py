@@ -36,6 +36,7 @@ OUTCOME_FIELDS = {
     "eta_electrical": "eta_electrical",
     "cost_of_transport": "cost_of_transport",
     "cost_of_transport_j_per_kg_m": "cost_of_transport_j_per_kg_m",
+    "energy_per_metre": "energy_per_metre_j_per_m",
     "tail_amplitude": "tail_amplitude_rad",
     "tracking_error_rms": "tracking_error_rms_rad",
     "tracking_error_ratio": "tracking_error_ratio",

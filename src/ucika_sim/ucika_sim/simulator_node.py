@@ -50,6 +50,7 @@ from .batch import DEFAULT_STEPS_PER_CYCLE, MAX_STEPS_PER_CYCLE, evaluate_batch,
 from .design import CONSTANT_BOUNDS, DESCRIPTIONS, DESIGN_BOUNDS, DESIGN_FIELDS, TABLE1, Design, DesignError, FixedConstants
 from .episode import EpisodeSettings
 from .fish_geometry import FishGeometry, fin_trailing_edge_xy
+from .metrics import MOTOR_OBJECTIVES
 from .node_runner import NodeStartupError, run_node
 from .parameters import StrictParameters
 from .live import DEFAULT_MAX_BODY_SPEED_MPS, DUE_TOLERANCE_S, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
@@ -808,7 +809,7 @@ class SimulatorNode(StrictParameters, Node):
         )
         options = conv.model_options_from_msg(request.model)
         motor = conv.motor_from_msg(request.motor)
-        if options.is_paper and request.objective in ("eta_electrical", "cost_of_transport"):
+        if options.is_paper and request.objective in MOTOR_OBJECTIVES:
             raise ValueError(f"objective = {request.objective!r} needs model.tail_model = 'motor'")
         return settings, options, motor
 
