@@ -33,6 +33,7 @@ import numpy as np
 
 from ucika_optimiser.pso import PSOSettings
 from ucika_optimiser.run import GEAR, RunSettings, in_process_evaluator, objective_value, run_optimisation
+from ucika_sim.metrics import OBJECTIVE_DIRECTIONS
 from ucika_sim.model_options import GEAR_RATIOS
 
 #: The best value any run has found, per objective (the model and rules of the problem below). From
@@ -42,6 +43,9 @@ BEST_KNOWN = {
     "eta_electrical": 0.0342821,
     "speed": 0.766277,
     "cost_of_transport": 0.0407742,
+    # A 0.31 kg body at the speed floor on the smallest gear: the objective's own defect (it rewards a robot
+    # that barely moves), kept as an option; multi-start seeds 0-2 at 32 starts agree to 6 digits.
+    "energy_per_metre": 0.370137,
     # The paper's model: its efficiency passes 1 (no losses), at A 0.1325 rad, f 0.510 Hz, a 0.020,
     # b 0.0703, l2 0.030, L 0.400, CC 0.150 m (multi-start, seeds 0-9).
     "eta_froude": 1.00491,
@@ -51,6 +55,7 @@ PROBLEMS = {
     "eta_electrical": lambda **changes: RunSettings.physical(objective="eta_electrical", **changes),
     "speed": lambda **changes: RunSettings.physical(objective="speed", **changes),
     "cost_of_transport": lambda **changes: RunSettings.physical(objective="cost_of_transport", **changes),
+    "energy_per_metre": lambda **changes: RunSettings.physical(objective="energy_per_metre", **changes),
     "eta_froude": lambda **changes: RunSettings(objective="eta_froude", **changes),
 }
 METHODS = {
@@ -74,7 +79,7 @@ def gap(value: float, objective: str) -> float:
     best = BEST_KNOWN[objective]
     if value is None or not math.isfinite(value):
         return math.inf
-    sign = -1.0 if objective == "cost_of_transport" else 1.0
+    sign = -1.0 if OBJECTIVE_DIRECTIONS[objective] == "minimise" else 1.0
     return sign * (best - value) / abs(best)
 
 
