@@ -29,10 +29,10 @@ import time
 import numba
 import numpy as np
 
-from ucika_sim.batch import DEFAULT_STEPS_PER_CYCLE, evaluate_batch
-from ucika_sim.design import Design, random_designs
-from ucika_sim.model_options import PHYSICAL
-from ucika_sim.reference import evaluate_physical_reference, evaluate_reference
+from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, evaluate_batch
+from ucika_sim.physics.design import Design, random_designs
+from ucika_sim.physics.model_options import PHYSICAL
+from ucika_sim.physics.reference import evaluate_physical_reference, evaluate_reference
 
 LADDER = (1e-7, 1e-8, 1e-9, 1e-10, 1e-11)
 

@@ -31,10 +31,10 @@ import time
 
 import numpy as np
 
-from ucika_optimiser.pso import PSOSettings
+from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_optimiser.run import GEAR, RunSettings, in_process_evaluator, objective_value, run_optimisation
-from ucika_sim.metrics import OBJECTIVE_DIRECTIONS
-from ucika_sim.model_options import GEAR_RATIOS
+from ucika_sim.physics.metrics import OBJECTIVE_DIRECTIONS
+from ucika_sim.physics.model_options import GEAR_RATIOS
 
 #: The best value any run has found, per objective (the model and rules of the problem below). From
 #: ``--establish`` (multi-start searches of 256 screened designs and up to 32 local searches, seeds

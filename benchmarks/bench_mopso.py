@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""OMOPSO (ucika_optimiser.mopso) against pymoo's NSGA-II at the same evaluation budget.
+"""OMOPSO (ucika_optimiser.strategies.mopso) against pymoo's NSGA-II at the same evaluation budget.
 
 For each problem (ZDT1, ZDT2, ZDT3 with 30 variables; DTLZ2 with 3
 objectives and 12 variables) and seed, both algorithms get the same number
@@ -68,8 +68,8 @@ import time
 
 import numpy as np
 
-from ucika_optimiser.mopso import MOPSOSettings, MultiObjectiveSwarm
-from ucika_optimiser.test_problems import get_problem
+from ucika_optimiser.strategies.mopso import MOPSOSettings, MultiObjectiveSwarm
+from ucika_optimiser.strategies.test_problems import get_problem
 
 PROBLEMS = ('zdt1', 'zdt2', 'zdt3', 'dtlz2')
 REFERENCE = 1.1

@@ -123,9 +123,9 @@ def measure_episode_overhead(node, repeats):
     import rclpy
     from std_srvs.srv import Trigger
     from ucika_msgs.srv import RunEpisode
-    from ucika_sim.batch import evaluate_batch
-    from ucika_sim.design import TABLE1
-    from ucika_sim.ros_conversions import design_to_msg
+    from ucika_sim.physics.batch import evaluate_batch
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.ros.conversions import design_to_msg
 
     simulator = processes.start("ucika_sim", "simulator")
     client = node.create_client(RunEpisode, "/run_episode")
@@ -167,8 +167,8 @@ def measure_rate_under_load(node, clients, designs, seconds, rate_hz=50.0):
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from ucika_msgs.srv import RunEpisodeBatch
-    from ucika_sim import ros_conversions as conv
-    from ucika_sim.design import TABLE1
+    from ucika_sim.ros import conversions as conv
+    from ucika_sim.physics.design import TABLE1
 
     stamps, arrivals = [], []
 

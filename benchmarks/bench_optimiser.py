@@ -79,9 +79,9 @@ def batch_throughput(calls, batch):
     import rclpy
     from rclpy.node import Node
     from ucika_msgs.srv import RunEpisodeBatch
-    from ucika_sim.batch import evaluate_batch
-    from ucika_sim.design import random_designs
-    from ucika_sim.ros_conversions import design_to_msg
+    from ucika_sim.physics.batch import evaluate_batch
+    from ucika_sim.physics.design import random_designs
+    from ucika_sim.ros.conversions import design_to_msg
 
     designs = random_designs(batch, np.random.default_rng(3))
     workers = start_workers(1)

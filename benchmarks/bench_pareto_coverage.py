@@ -118,7 +118,7 @@ from pathlib import Path
 import numpy as np
 
 from ucika_optimiser.pareto import DEFAULT_MOPSO, ParetoSettings, covers, run_pareto
-from ucika_optimiser.pso import PSOSettings
+from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation
 
 OBJECTIVES = ("speed", "cost_of_transport")

@@ -123,7 +123,7 @@ REPLAY_VARIANTS = {"without recording": (False, None), "with recording": (True, 
 
 
 def replay_figures(run: Path, repeats: int) -> dict:
-    from ucika_optimiser.replay import LOOKAHEAD_S, ReplayProcesses, replay
+    from ucika_optimiser.ros.replay import LOOKAHEAD_S, ReplayProcesses, replay
     from ucika_sim.bag import bag_info
 
     factors = {name: [] for name in REPLAY_VARIANTS}

@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from ucika_optimiser.pso import PSOSettings
+from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_optimiser.run import STRATEGIES, RunSettings, in_process_evaluator, run_optimisation
 
 PROBLEMS = {

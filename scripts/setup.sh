@@ -8,7 +8,7 @@
 #      or of the workspace path changed (stamps in install/.ucika-stamps/).
 #      A stand-in of interfaces/* (standard interfaces the wheels lack) is built
 #      the same way, but only where no real package of its name is installed.
-#   4. numba's kernel cache of a rebuilt ucika_sim (python -m ucika_sim.warm_up;
+#   4. numba's kernel cache of a rebuilt ucika_sim (python -m ucika_sim.physics.warm_up;
 #      stamp install/.ucika-kernels-stamp).
 # A second run with nothing changed touches nothing and prints "nothing to do".
 # Environment: PYTHON (default python3, must be 3.11), UCIKA_JOBS (default nproc).
@@ -151,11 +151,11 @@ fi
 # A rebuilt ucika_sim starts with an empty cache (it lives beside the installed
 # sources); compiled here once, the first simulator loads it instead of compiling
 # for longer than the optimiser waits for a worker.
-STEP="warm numba's cache (python -m ucika_sim.warm_up)"
+STEP="warm numba's cache (python -m ucika_sim.physics.warm_up)"
 if [ "$(cat "$ROOT/install/.ucika-kernels-stamp" 2>/dev/null || true)" != "${KEYS[ucika_sim]}" ]; then
     # shellcheck source=env.sh
     source "$ROOT/scripts/env.sh"
-    python -m ucika_sim.warm_up
+    python -m ucika_sim.physics.warm_up
     echo "${KEYS[ucika_sim]}" > "$ROOT/install/.ucika-kernels-stamp"
 fi
 STEP="done"

@@ -2,7 +2,7 @@
 
 import math
 
-from ucika_sim.design import TABLE1
+from ucika_sim.physics.design import TABLE1
 
 #: Table 1 with a 25 deg, 4.5 Hz stroke on a large fin: the 30:1 gearmotor saturates, falls behind
 #: the command and runs its current beyond the continuous rating.

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ucika_optimiser import bag_cli
+from ucika_sim.cli import bag as bag_cli
 from ucika_sim import bag  # noqa: E402  (the installed modules, as users get them)
 
 from builtin_interfaces.msg import Time  # noqa: E402

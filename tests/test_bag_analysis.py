@@ -1,4 +1,4 @@
-"""Swim metrics from bags: the estimators (ucika_sim.analysis) on arrays, and
+"""Swim metrics from bags: the estimators (ucika_sim.physics.analysis) on arrays, and
 ``ucika-bag analyse|export|info`` on bags of simulated, replayed and
 motion-capture-like swims."""
 
@@ -10,13 +10,15 @@ import subprocess
 import numpy as np
 import pandas as pd
 import pytest
-from ucika_sim import analysis
-from ucika_sim.batch import evaluate_batch, simulate_trajectory
-from ucika_sim.design import TABLE1, FixedConstants
-from ucika_sim.episode import EpisodeSettings
-from ucika_sim.model_options import PHYSICAL
+from ucika_sim.physics import analysis
+from ucika_sim.physics.batch import evaluate_batch, simulate_trajectory
+from ucika_sim.physics.design import TABLE1, FixedConstants
+from ucika_sim.physics.episode import EpisodeSettings
+from ucika_sim.physics.model_options import PHYSICAL
 
-from ucika_optimiser import bag_cli, bag_tables
+from ucika_sim.cli import bag as bag_cli
+
+from ucika_sim.bag import tables as bag_tables
 from ucika_sim.bag import BagWriter, read_bag
 
 # ------------------------------------------------------------------ the estimators

@@ -16,8 +16,8 @@ def run(*argv, timeout=300):
 
 
 def test_evaluate_prints_the_metrics_of_table1_as_json():
-    from ucika_sim.batch import evaluate_batch
-    from ucika_sim.design import TABLE1
+    from ucika_sim.physics.batch import evaluate_batch
+    from ucika_sim.physics.design import TABLE1
 
     result = run("ucika-evaluate")
     assert result.returncode == 0, result.stderr
@@ -37,9 +37,9 @@ def test_evaluate_takes_a_design_and_the_reference_integrator_agrees():
 
 
 def test_evaluate_runs_the_physical_model_with_a_gear_ratio():
-    from ucika_sim.batch import evaluate_batch
-    from ucika_sim.design import TABLE1
-    from ucika_sim.model_options import PHYSICAL
+    from ucika_sim.physics.batch import evaluate_batch
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.physics.model_options import PHYSICAL
 
     result = run("ucika-evaluate", "--model", "physical", "--gear-ratio", "100")
     assert result.returncode == 0, result.stderr

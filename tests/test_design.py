@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ucika_sim.design import (
+from ucika_sim.physics.design import (
     CONSTANT_BOUNDS,
     DESIGN_BOUNDS,
     DESIGN_FIELDS,
@@ -17,9 +17,9 @@ from ucika_sim.design import (
     random_designs,
     validate_design_array,
 )
-from ucika_sim.episode import EpisodeSettings
-from ucika_sim.fields import FieldError
-from ucika_sim.model_options import MODEL_OPTION_BOUNDS, MOTOR_BOUNDS, ModelOptions, MotorParameters
+from ucika_sim.physics.episode import EpisodeSettings
+from ucika_sim.physics.fields import FieldError
+from ucika_sim.physics.model_options import MODEL_OPTION_BOUNDS, MOTOR_BOUNDS, ModelOptions, MotorParameters
 
 
 def test_table1_masses_are_the_papers():

@@ -9,7 +9,7 @@ import pytest
 
 from ucika_optimiser.dispatch import NoWorkersError, WorkerPool
 from ucika_optimiser.run import EpisodeRecord, EvaluationStopped
-from ucika_sim.metrics import EpisodeStatus
+from ucika_sim.physics.metrics import EpisodeStatus
 
 
 def fake_record(design):

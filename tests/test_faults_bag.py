@@ -53,7 +53,7 @@ def good_bag(tmp_path_factory):
 
 
 def _run(args):
-    return subprocess.run([sys.executable, '-m', 'ucika_optimiser.bag_cli', *args],
+    return subprocess.run([sys.executable, '-m', 'ucika_sim.cli.bag', *args],
                           capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
 
 

@@ -8,7 +8,7 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
-from ucika_optimiser import bag_cli
+from ucika_sim.cli import bag as bag_cli
 from ucika_sim.bag import BagWriter
 
 

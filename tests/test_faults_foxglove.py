@@ -127,7 +127,7 @@ def test_ctrl_c_with_a_client_subscribed_is_a_clean_stop(ros_processes, ros_exec
 def test_a_topic_of_an_uninstalled_type_is_skipped_with_one_warning(in_process, monkeypatch):
     """In-process: the type's package is made unimportable; the topic is skipped once, the others forwarded."""
     from std_msgs.msg import Int32, String
-    from ucika_sim import foxglove_bridge_node as bridge_module
+    from ucika_sim.ros import foxglove_bridge_node as bridge_module
 
     real_message_class = bridge_module.message_class
 

@@ -234,9 +234,9 @@ def test_a_resume_on_a_read_only_mount_stops_before_waiting_and_keeps_the_run(fi
 @pytest.mark.timeout(600)
 def test_a_full_disk_mid_run_ends_in_one_line_and_the_run_resumes_to_the_true_result(worker, tmp_path):
     from ucika_sim.bag import read_bag
-    from ucika_optimiser.pso import PSOSettings
+    from ucika_optimiser.strategies.pso import PSOSettings
     from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation
-    from ucika_sim.episode import EpisodeSettings
+    from ucika_sim.physics.episode import EpisodeSettings
 
     iterations = 150
     with mounted_tmpfs(tmp_path / 'disk', '160k') as disk:

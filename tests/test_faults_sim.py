@@ -79,8 +79,8 @@ def one_line(text: str) -> bool:
 def test_requests_beyond_the_work_limits_are_refused_and_the_node_keeps_serving(probe, ros_processes):
     from ucika_msgs.msg import EpisodeOutcome
     from ucika_msgs.srv import RunEpisode, RunEpisodeBatch
-    from ucika_sim.design import TABLE1
-    from ucika_sim.ros_conversions import design_to_msg
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.ros.conversions import design_to_msg
 
     proc = start_simulator(ros_processes, probe)
     good = design_to_msg(TABLE1)
@@ -131,9 +131,9 @@ def test_an_unexpected_failure_in_an_episode_service_is_an_outcome(ros_context, 
     """Whatever raises inside the callbacks (here the evaluator itself) becomes STATUS_WORKER_FAILED."""
     from ucika_msgs.msg import EpisodeOutcome
     from ucika_msgs.srv import RunEpisode, RunEpisodeBatch
-    from ucika_sim import simulator_node
-    from ucika_sim.design import TABLE1
-    from ucika_sim.ros_conversions import design_to_msg
+    from ucika_sim.ros import simulator_node
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.ros.conversions import design_to_msg
 
     from rclpy.executors import SingleThreadedExecutor
 

@@ -250,7 +250,7 @@ def in_process(ros_context):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from ucika_sim.foxglove_bridge_node import FoxgloveBridgeNode
+    from ucika_sim.ros.foxglove_bridge_node import FoxgloveBridgeNode
 
     executor = SingleThreadedExecutor(context=ros_context)
     nodes = []
@@ -286,11 +286,11 @@ def test_a_topic_with_only_subscribers_waits_for_its_publisher(in_process):
 
 
 def test_the_bridge_subscribes_with_the_recorders_qos_rule(in_process):
-    """The bridge takes the recorder's QoS (ucika_sim.recording.subscription_qos) with its own queue depth."""
+    """The bridge takes the recorder's QoS (ucika_sim.ros.recording.subscription_qos) with its own queue depth."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
-    from ucika_sim import foxglove_bridge_node as bridge_module
-    from ucika_sim.recording import subscription_qos
+    from ucika_sim.ros import foxglove_bridge_node as bridge_module
+    from ucika_sim.ros.recording import subscription_qos
 
     assert bridge_module.subscription_qos is subscription_qos
 
@@ -396,7 +396,7 @@ def test_layout_panels_are_what_the_sdk_layout_model_builds():
 def test_layout_plots_name_forwarded_topics_and_real_fields():
     import importlib
 
-    from ucika_sim.foxglove_bridge_node import DEFAULT_TOPICS
+    from ucika_sim.ros.foxglove_bridge_node import DEFAULT_TOPICS
 
     types = {"/twist": "geometry_msgs/msg/TwistStamped", "/joint_states": "sensor_msgs/msg/JointState",
              "/fin_wrench": "geometry_msgs/msg/WrenchStamped", "/odom": "nav_msgs/msg/Odometry"}

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from ucika_sim import episode as ep
-from ucika_sim.batch import evaluate_batch, integrate_coefficients, simulate_trajectory
-from ucika_sim.design import TABLE1, Design, random_designs
-from ucika_sim.metrics import EpisodeStatus
-from ucika_sim.model import model_coefficients
-from ucika_sim.reference import evaluate_reference
+from ucika_sim.physics import episode as ep
+from ucika_sim.physics.batch import evaluate_batch, integrate_coefficients, simulate_trajectory
+from ucika_sim.physics.design import TABLE1, Design, random_designs
+from ucika_sim.physics.metrics import EpisodeStatus
+from ucika_sim.physics.model import model_coefficients
+from ucika_sim.physics.reference import evaluate_reference
 
 
 def random_valid_designs(n, seed):

@@ -276,10 +276,10 @@ def test_a_real_tf2_msgs_anywhere_on_the_prefix_path_means_no_stand_in(tmp_path)
 def test_an_outcome_from_a_bag_older_than_energy_per_metre_gets_it_derived():
     from types import SimpleNamespace
 
-    from ucika_optimiser import ros_records as rr
+    from ucika_optimiser.ros import records as rr
     from ucika_optimiser.run import RunSettings, in_process_evaluator, objective_value
-    from ucika_sim import ros_conversions as conv
-    from ucika_sim.design import TABLE1
+    from ucika_sim.ros import conversions as conv
+    from ucika_sim.physics.design import TABLE1
 
     settings = RunSettings.physical()
     record = in_process_evaluator(settings)(TABLE1.as_array()[None, :])[0]

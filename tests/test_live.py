@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from ucika_sim.batch import evaluate_batch
-from ucika_sim.design import TABLE1
-from ucika_sim.live import MAX_EXTRAPOLATION_S, MAX_PENDING_SAMPLES, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
-from ucika_sim.model_options import PHYSICAL
-from ucika_sim.model import harmonic_tail
+from ucika_sim.physics.batch import evaluate_batch
+from ucika_sim.physics.design import TABLE1
+from ucika_sim.physics.live import MAX_EXTRAPOLATION_S, MAX_PENDING_SAMPLES, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
+from ucika_sim.physics.model_options import PHYSICAL
+from ucika_sim.physics.model import harmonic_tail
 
 OMEGA = 2 * math.pi * TABLE1.frequency_hz
 
@@ -258,7 +258,7 @@ def mean_joint_power_of_a_live_swim(command_rate_hz, duration_s=8.0, steady_star
 def test_the_live_motor_driven_tail_draws_the_episodes_joint_power():
     # The mean joint power is a small residual of a large reactive swing (Table 1: 0.012 W mean,
     # 0.080 W standard deviation), so it shows any lag or energy error of the live loop magnified.
-    from ucika_sim.episode import EpisodeSettings
+    from ucika_sim.physics.episode import EpisodeSettings
 
     episode = evaluate_batch([TABLE1], EpisodeSettings(duration_s=8.0, steady_start_s=4.0), options=PHYSICAL).episode(0)
     live = mean_joint_power_of_a_live_swim(command_rate_hz=1000.0)

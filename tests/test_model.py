@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ucika_sim import episode as ep
-from ucika_sim.batch import integrate_coefficients
-from ucika_sim.design import TABLE1
-from ucika_sim.model import (
+from ucika_sim.physics import episode as ep
+from ucika_sim.physics.batch import integrate_coefficients
+from ucika_sim.physics.design import TABLE1
+from ucika_sim.physics.model import (
     body_dynamics,
     fin_velocity,
     harmonic_tail,

@@ -1,4 +1,4 @@
-"""The multi-objective swarm (ucika_optimiser.mopso): archive, Deb's rules, directions,
+"""The multi-objective swarm (ucika_optimiser.strategies.mopso): archive, Deb's rules, directions,
 determinism and replay, and its hypervolume against pymoo's NSGA-II."""
 
 import statistics
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from swarm_helpers import NUMPY_AND_STANDARD_LIBRARY, drive, imported_libraries
-from ucika_optimiser import mopso, test_problems
-from ucika_optimiser.mopso import (MOPSOSettings, MultiObjectiveSwarm, crowding_distance,
+from ucika_optimiser.strategies import mopso, test_problems
+from ucika_optimiser.strategies.mopso import (MOPSOSettings, MultiObjectiveSwarm, crowding_distance,
                                    non_dominated)
-from ucika_optimiser.test_problems import get_problem
+from ucika_optimiser.strategies.test_problems import get_problem
 
 ZDT1 = get_problem('zdt1', n_variables=10)
 
@@ -270,7 +270,7 @@ def test_anchors_follow_and_remember_the_best_in_their_objective():
 
 def test_anchors_fly_without_turbulence():
     """Each anchor is told the best value of its objective, so it is its own leader and personal
-    best: it moves by its inertia alone (0.9 of its random initial velocity, ucika_optimiser.pso's
+    best: it moves by its inertia alone (0.9 of its random initial velocity, ucika_optimiser.strategies.pso's
     first weight), while every particle in a turbulence group moves too."""
     s = MOPSOSettings(n_particles=8, n_iterations=3, archive_size=10, anchor_share=0.25,
                       mutation_probability=1.0)

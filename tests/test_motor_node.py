@@ -16,8 +16,8 @@ def test_motor_driven_tail_live_reports_the_motor_and_agrees_with_its_episode(pr
     from sensor_msgs.msg import JointState
     from ucika_msgs.msg import MotorState, TailCommand
     from ucika_msgs.srv import RunEpisode
-    from ucika_sim import ros_conversions as conv
-    from ucika_sim.model_options import PHYSICAL
+    from ucika_sim.ros import conversions as conv
+    from ucika_sim.physics.model_options import PHYSICAL
 
     start(
         ros_processes, probe, "ucika_sim", "simulator", "simulator",
@@ -65,9 +65,9 @@ def test_motor_driven_tail_live_reports_the_motor_and_agrees_with_its_episode(pr
 def test_an_episode_request_with_a_bad_motor_is_refused_by_name(probe, ros_processes):
     from ucika_msgs.msg import EpisodeOutcome
     from ucika_msgs.srv import RunEpisodeBatch
-    from ucika_sim import ros_conversions as conv
-    from ucika_sim.design import TABLE1
-    from ucika_sim.model_options import PHYSICAL
+    from ucika_sim.ros import conversions as conv
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.physics.model_options import PHYSICAL
 
     start(ros_processes, probe, "ucika_sim", "simulator", "simulator")
     request = RunEpisodeBatch.Request(designs=[conv.design_to_msg(TABLE1)], objective="cost_of_transport")

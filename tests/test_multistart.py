@@ -5,8 +5,8 @@ import threading
 import numpy as np
 import pytest
 
-from ucika_optimiser.epsilon_front import EpsilonConstraintFront, EpsilonFrontSettings, non_dominated
-from ucika_optimiser.multistart import MultiStartSettings, MultiStartSQP
+from ucika_optimiser.strategies.epsilon_front import EpsilonConstraintFront, EpsilonFrontSettings, non_dominated
+from ucika_optimiser.strategies.multistart import MultiStartSettings, MultiStartSQP
 
 SETTINGS = MultiStartSettings(screen_size=32, max_evaluations=5000, seed=1, maximize=False)
 

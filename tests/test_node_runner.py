@@ -3,7 +3,7 @@
 import pytest
 import rclpy
 
-from ucika_sim.node_runner import quiet_at_shutdown
+from ucika_sim.ros.node_runner import quiet_at_shutdown
 
 
 def test_a_callback_error_is_raised_while_running_and_silent_once_the_context_is_shut_down():

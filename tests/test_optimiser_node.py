@@ -36,7 +36,7 @@ def wait_exit(proc, timeout):
 
 
 def in_process_result(**settings):
-    from ucika_optimiser.pso import PSOSettings
+    from ucika_optimiser.strategies.pso import PSOSettings
     from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation
 
     pso = PSOSettings(**settings)
@@ -283,8 +283,8 @@ PARETO_ARGS = ("-p", "model:=physical", "-p", "objectives:=[speed, cost_of_trans
 def test_a_pareto_run_through_ros_publishes_and_records_its_front(probe, ros_processes, tmp_path):
     from ucika_msgs.msg import ParetoFront
     from ucika_sim.bag import read_bag
-    from ucika_optimiser.ros_records import front_from_msg
-    from ucika_sim.visual_topics import LATCHED_QOS
+    from ucika_optimiser.ros.records import front_from_msg
+    from ucika_sim.ros.visual_topics import LATCHED_QOS
 
     start_worker(ros_processes, probe, "/w1")
     # The front is latched: a subscription matched at any time before the optimiser exits gets the
@@ -347,7 +347,7 @@ def test_a_cma_run_through_ros_is_the_in_process_run(probe, ros_processes, tmp_p
     assert wait_exit(optimiser, 100) == 0, process_log(optimiser)
     summary = json.loads((run / "summary.json").read_text())
     assert summary["settings"]["strategy"] == "cma"
-    from ucika_optimiser.pso import PSOSettings
+    from ucika_optimiser.strategies.pso import PSOSettings
     from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation
 
     settings = RunSettings(strategy="cma", pso=PSOSettings(n_particles=8, n_iterations=10))
@@ -361,7 +361,7 @@ def test_a_sigkilled_multistart_run_resumes_to_the_in_process_answer(probe, ros_
     """The physical default through ROS: killed with SIGKILL after some episodes, resumed from its bag,
     it reaches the in-process run's answer and history bit for bit."""
     from ucika_msgs.msg import OptimiserProgress
-    from ucika_optimiser.pso import PSOSettings
+    from ucika_optimiser.strategies.pso import PSOSettings
     from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation
     from ucika_sim.bag import recover_bag
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from ucika_sim.batch import evaluate_batch, simulate_trajectory
-from ucika_sim.design import DESIGN_FIELDS, TABLE1
-from ucika_sim.metrics import EpisodeStatus
+from ucika_sim.physics.batch import evaluate_batch, simulate_trajectory
+from ucika_sim.physics.design import DESIGN_FIELDS, TABLE1
+from ucika_sim.physics.metrics import EpisodeStatus
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from ucika_optimiser.mopso import MOPSOSettings
+from ucika_optimiser.strategies.mopso import MOPSOSettings
 from ucika_optimiser.pareto import (
     DEFAULT_MOPSO,
     ParetoSettings,
@@ -18,11 +18,11 @@ from ucika_optimiser.pareto import (
     representative_indices,
     run_pareto,
 )
-from ucika_optimiser.pso import PSOSettings
+from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_optimiser.run import EpisodeRecord, EvaluationStopped, RunSettings, design_key, in_process_evaluator, objective_value, run_optimisation
-from ucika_sim.design import TABLE1
-from ucika_sim.metrics import EpisodeStatus
-from ucika_sim.model_options import nearest_gear_ratio
+from ucika_sim.physics.design import TABLE1
+from ucika_sim.physics.metrics import EpisodeStatus
+from ucika_sim.physics.model_options import nearest_gear_ratio
 
 # The swarm's front (its budget is fixed); the default, epsilon-constraint front is tested below.
 SMALL = ParetoSettings(objectives=("speed", "cost_of_transport"), strategy="mopso", mopso=DEFAULT_MOPSO.replace(n_particles=10, n_iterations=8, seed=2))

@@ -6,14 +6,15 @@ import numba
 import numpy as np
 import pytest
 from design_helpers import EASY_TAIL, UNDRIVABLE_TAIL
-from ucika_sim import episode as ep
-from ucika_sim import physical_batch as pb
-from ucika_sim.batch import _hermite, evaluate_batch
-from ucika_sim.design import TABLE1, Design, random_designs
-from ucika_sim.episode import EpisodeSettings
-from ucika_sim.metrics import EpisodeStatus, whole_cycle_window_start
-from ucika_sim.model import friction_tanh, lift_slope_per_rad, physical_coefficients
-from ucika_sim.model_options import (
+from ucika_sim.physics import episode as ep
+from ucika_sim.physics import physical_batch as pb
+from ucika_sim.physics.batch import evaluate_batch
+from ucika_sim.physics.hermite import _hermite
+from ucika_sim.physics.design import TABLE1, Design, random_designs
+from ucika_sim.physics.episode import EpisodeSettings
+from ucika_sim.physics.metrics import EpisodeStatus, whole_cycle_window_start
+from ucika_sim.physics.model import friction_tanh, lift_slope_per_rad, physical_coefficients
+from ucika_sim.physics.model_options import (
     IDEAL_MOTOR,
     PAPER,
     PHYSICAL,
@@ -23,7 +24,7 @@ from ucika_sim.model_options import (
     catalogue_gearbox_efficiency,
     nearest_gear_ratio,
 )
-from ucika_sim.reference import evaluate_physical_reference
+from ucika_sim.physics.reference import evaluate_physical_reference
 
 
 def whole_cycle_settings(design: Design, duration_s: float = 30.0) -> EpisodeSettings:
@@ -110,7 +111,7 @@ def test_a_physical_trajectory_is_sampled_across_the_located_switches():
     the batch's end state. A sample in a piece that ends at a switch is interpolated with the
     derivative on the piece's own side of it: with the other side's the rate is off by 3e-3 of
     its peak and the body's speed by 7e-5 of its, against 5e-6 here."""
-    from ucika_sim.batch import simulate_trajectory
+    from ucika_sim.physics.batch import simulate_trajectory
 
     design = UNDRIVABLE_TAIL
     settings = EpisodeSettings(duration_s=6.0, steady_start_s=2.0)
@@ -131,7 +132,7 @@ def test_the_end_state_is_the_episodes_end_when_a_switch_follows_it_within_the_l
     within what was its last step: that step located the switch and ended its last piece there,
     so the end state was the switch's, 4.4e-4 m further (9.8e-5 relative in mean speed against
     the DOP853 reference). The last step now ends with the episode."""
-    from ucika_sim.batch import simulate_trajectory
+    from ucika_sim.physics.batch import simulate_trajectory
 
     design = Design(
         amplitude_rad=0.49910265865612613, frequency_hz=3.1177338978967355,
@@ -360,7 +361,7 @@ def test_bad_model_options_are_refused_by_name():
 
 
 def test_energy_per_metre_is_the_batterys_energy_per_metre_swum_and_is_minimised():
-    from ucika_sim.metrics import OBJECTIVE_DIRECTIONS, OBJECTIVES
+    from ucika_sim.physics.metrics import OBJECTIVE_DIRECTIONS, OBJECTIVES
 
     designs = [TABLE1] + SAMPLE_DESIGNS[1:]
     metrics = evaluate_batch(designs, options=PHYSICAL)

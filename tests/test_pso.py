@@ -1,4 +1,4 @@
-"""The PSO core (ucika_optimiser.pso): settings, ask/tell, equations, walls, determinism."""
+"""The PSO core (ucika_optimiser.strategies.pso): settings, ask/tell, equations, walls, determinism."""
 
 import dataclasses
 import math
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from swarm_helpers import NUMPY_AND_STANDARD_LIBRARY, drive, imported_libraries
-from ucika_optimiser import pso, test_problems
-from ucika_optimiser.pso import (
+from ucika_optimiser.strategies import pso, test_problems
+from ucika_optimiser.strategies.pso import (
     BOUNDARY_MODES,
     INITIAL_VELOCITY_FRACTION,
     TOPOLOGIES,

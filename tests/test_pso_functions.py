@@ -50,7 +50,7 @@ import math
 import numpy as np
 import pytest
 
-from ucika_optimiser.pso import BOUNDARY_MODES, PSOSettings, minimize
+from ucika_optimiser.strategies.pso import BOUNDARY_MODES, PSOSettings, minimize
 
 pytestmark = pytest.mark.timeout(120)
 

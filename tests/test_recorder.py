@@ -118,10 +118,10 @@ def test_commands_sent_ahead_swim_exactly_as_one_command_per_step(tmp_path):
     import dataclasses
     import json
 
-    from ucika_optimiser.replay import LOOKAHEAD_S, ReplayProcesses, replay
+    from ucika_optimiser.ros.replay import LOOKAHEAD_S, ReplayProcesses, replay
     from ucika_sim.bag import read_bag
-    from ucika_sim.design import TABLE1
-    from ucika_sim.model_options import PHYSICAL, STAND_IN_MOTOR
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.physics.model_options import PHYSICAL, STAND_IN_MOTOR
 
     run = tmp_path / "run"
     run.mkdir()
@@ -155,9 +155,9 @@ def test_the_replay_bag_holds_every_step_and_clock_on_simulated_time(tmp_path):
     import dataclasses
     import json
 
-    from ucika_optimiser.replay import replay
+    from ucika_optimiser.ros.replay import replay
     from ucika_sim.bag import bag_info, read_bag
-    from ucika_sim.design import TABLE1
+    from ucika_sim.physics.design import TABLE1
 
     duration_s, steps = 4.0, 800  # 200 Hz
     run = tmp_path / "run"
@@ -191,7 +191,7 @@ def test_the_replay_bag_holds_every_step_and_clock_on_simulated_time(tmp_path):
 def test_the_replay_reads_a_poses_x_and_stamp_from_its_bytes_as_rclpy_decodes_them(frame_id):
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import serialize_message
-    from ucika_optimiser.replay import header_stamp_ns, pose_x
+    from ucika_optimiser.ros.replay import header_stamp_ns, pose_x
 
     pose = PoseStamped()
     pose.header.frame_id = frame_id
@@ -207,7 +207,7 @@ def test_a_request_to_a_replayed_node_is_sent_again_when_its_answer_is_lost(monk
     from types import SimpleNamespace
 
     from rclpy.task import Future
-    from ucika_optimiser import replay
+    from ucika_optimiser.ros import replay
 
     monkeypatch.setattr(replay, "ANSWER_RETRY_S", 0.05)
     sent = []

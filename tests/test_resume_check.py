@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from ucika_optimiser.pareto import DEFAULT_MOPSO, ParetoSettings, objective_values
-from ucika_optimiser.pso import PSOSettings
+from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_optimiser.resume_check import RecordedEpisode, ResumeRefused, check_recorded, inconsistency, recorded_best
 from ucika_optimiser.run import EpisodeRecord, EvaluationStopped, RunSettings, design_key, in_process_evaluator, objective_value, run_optimisation
-from ucika_sim.design import DESIGN_FIELDS
-from ucika_sim.episode import EpisodeSettings
-from ucika_sim.metrics import EpisodeStatus
+from ucika_sim.physics.design import DESIGN_FIELDS
+from ucika_sim.physics.episode import EpisodeSettings
+from ucika_sim.physics.metrics import EpisodeStatus
 
 SHORT = EpisodeSettings(duration_s=10.0, steady_start_s=5.0)
 PAPER = RunSettings(pso=PSOSettings(n_particles=5, n_iterations=6), episode=SHORT)

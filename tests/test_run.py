@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from design_helpers import EASY_TAIL, UNDRIVABLE_TAIL
-from ucika_optimiser.pso import PSOSettings
+from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_optimiser.run import (
     EpisodeRecord,
     EvaluationStopped,
@@ -19,9 +19,9 @@ from ucika_optimiser.run import (
     run_optimisation,
     span_chord_violation,
 )
-from ucika_sim.batch import evaluate_batch
-from ucika_sim.design import DESIGN_FIELDS, TABLE1
-from ucika_sim.metrics import EpisodeStatus
+from ucika_sim.physics.batch import evaluate_batch
+from ucika_sim.physics.design import DESIGN_FIELDS, TABLE1
+from ucika_sim.physics.metrics import EpisodeStatus
 
 PAPER = RunSettings()  # 5 particles x 40 iterations, eta_froude
 
@@ -181,7 +181,7 @@ def test_cma_strategy_is_deterministic_resumes_and_beats_table1():
 
 
 def test_cma_strategies_alive_at_once_draw_as_alone_and_leave_numpy_global_generator_alone():
-    from ucika_optimiser.cmaes import CMAESStrategy
+    from ucika_optimiser.strategies.cmaes import CMAESStrategy
 
     settings = PSOSettings(n_particles=6, n_iterations=5, seed=3)
     lower, upper = np.zeros(3), np.ones(3)
@@ -207,7 +207,7 @@ def test_cma_strategies_alive_at_once_draw_as_alone_and_leave_numpy_global_gener
 
 
 def test_cma_strategy_ranks_infeasible_designs_below_feasible_ones():
-    from ucika_optimiser.cmaes import CMAESStrategy
+    from ucika_optimiser.strategies.cmaes import CMAESStrategy
 
     lower, upper = np.zeros(2), np.ones(2)
     # feasible only for x0 < 0.5; maximise x0 + x1
@@ -226,8 +226,8 @@ def test_cma_strategy_ranks_infeasible_designs_below_feasible_ones():
     (["a", 0.0], [1.0, 1.0], "numeric"),
 ])
 def test_cma_strategy_checks_its_box_as_the_swarm_does(lower, upper, message):
-    from ucika_optimiser.cmaes import CMAESStrategy
-    from ucika_optimiser.pso import ParticleSwarm
+    from ucika_optimiser.strategies.cmaes import CMAESStrategy
+    from ucika_optimiser.strategies.pso import ParticleSwarm
 
     for strategy in (CMAESStrategy, ParticleSwarm):
         with pytest.raises(ValueError, match=message):
@@ -240,7 +240,7 @@ def test_cma_strategy_checks_its_box_as_the_swarm_does(lower, upper, message):
     (dict(stagnation_iterations=5), "stagnation_iterations"),
 ])
 def test_cma_strategy_refuses_settings_it_would_ignore_naming_the_field(changes, field):
-    from ucika_optimiser.cmaes import CMAESStrategy
+    from ucika_optimiser.strategies.cmaes import CMAESStrategy
 
     pso = PSOSettings(**changes)
     for build in (lambda: CMAESStrategy(np.zeros(2), np.ones(2), pso), lambda: RunSettings(strategy="cma", pso=pso)):
@@ -251,7 +251,7 @@ def test_cma_strategy_refuses_settings_it_would_ignore_naming_the_field(changes,
 
 
 def test_cma_strategy_checks_its_settings_and_constraint_types_and_the_constraint_shape():
-    from ucika_optimiser.cmaes import CMAESStrategy
+    from ucika_optimiser.strategies.cmaes import CMAESStrategy
 
     with pytest.raises(TypeError, match="PSOSettings"):
         CMAESStrategy(np.zeros(2), np.ones(2), {"n_particles": 5})
@@ -268,7 +268,7 @@ def test_the_multistart_run_is_bit_identical_and_a_killed_run_resumes_to_it():
     """The physical default (eta_electrical by multi-start SQP): two runs ask the same designs in the same
     order, and a run killed mid-way resumes from its finished episodes to the same answer and history."""
     from ucika_optimiser.run import GEAR
-    from ucika_sim.model_options import GEAR_RATIOS
+    from ucika_sim.physics.model_options import GEAR_RATIOS
 
     settings = RunSettings.physical(pso=PSOSettings(seed=4))
     evaluator = in_process_evaluator(settings)

@@ -47,8 +47,8 @@ def test_second_setup_run_changes_nothing():
 CACHE_PROBE = """
 import numba
 from numba.core.registry import CPUDispatcher
-from ucika_sim import batch, live, physical_batch
-from ucika_sim.warm_up import warm_kernels
+from ucika_sim.physics import batch, live, physical_batch
+from ucika_sim.physics.warm_up import warm_kernels
 warm_kernels()
 compiled = [
     f"{module.__name__}.{name}"

@@ -17,8 +17,8 @@ TABLE1_SPEED = None  # filled lazily from the in-process evaluator
 def table1_speed():
     global TABLE1_SPEED
     if TABLE1_SPEED is None:
-        from ucika_sim.batch import evaluate_batch
-        from ucika_sim.design import TABLE1
+        from ucika_sim.physics.batch import evaluate_batch
+        from ucika_sim.physics.design import TABLE1
 
         TABLE1_SPEED = float(evaluate_batch([TABLE1])["mean_speed"][0])
     return TABLE1_SPEED
@@ -369,8 +369,8 @@ def test_bad_parameters_are_refused_with_the_reason(probe, ros_processes):
 def test_bad_episode_requests_fail_clearly_and_the_node_keeps_serving(probe, ros_processes):
     from ucika_msgs.msg import Design, EpisodeOutcome
     from ucika_msgs.srv import RunEpisode, RunEpisodeBatch
-    from ucika_sim.design import TABLE1
-    from ucika_sim.ros_conversions import design_to_msg
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.ros.conversions import design_to_msg
 
     start(ros_processes, probe, "ucika_sim", "simulator", "simulator")
     good = design_to_msg(TABLE1)
@@ -433,11 +433,11 @@ def test_a_long_batch_does_not_stop_live_publishing(probe, ros_processes):
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from ucika_msgs.srv import RunEpisodeBatch
-    from ucika_sim import ros_conversions as conv
-    from ucika_sim.batch import evaluate_batch
-    from ucika_sim.design import TABLE1
-    from ucika_sim.episode import EpisodeSettings
-    from ucika_sim.model_options import PHYSICAL
+    from ucika_sim.ros import conversions as conv
+    from ucika_sim.physics.batch import evaluate_batch
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.physics.episode import EpisodeSettings
+    from ucika_sim.physics.model_options import PHYSICAL
 
     start(ros_processes, probe, "ucika_sim", "simulator", "simulator")
     arrivals = []
@@ -503,7 +503,7 @@ def test_the_fish_is_drawn_live_from_the_state_it_publishes(probe, ros_processes
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
     from tf2_msgs.msg import TFMessage
-    from ucika_sim.fish_geometry import yaw_of_quaternion
+    from ucika_sim.visual.fish_geometry import yaw_of_quaternion
     from visualization_msgs.msg import Marker, MarkerArray
 
     start(ros_processes, probe, "ucika_sim", "simulator", "simulator", "--ros-args", "-p", "publish_rate_hz:=100.0")

@@ -2,7 +2,7 @@
 
 import pytest
 
-from ucika_sim.stamp_grid import StampGrid
+from ucika_sim.ros.stamp_grid import StampGrid
 
 
 def test_on_time_ticks_get_one_stamp_each():

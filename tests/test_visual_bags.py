@@ -9,7 +9,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from ucika_sim.design import TABLE1
+from ucika_sim.physics.design import TABLE1
 
 #: tf2_msgs/msg/TFMessage's type hash in ROS 2 Jazzy.
 OFFICIAL_TF_MESSAGE_HASH = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
@@ -133,12 +133,12 @@ def test_a_replay_bag_of_a_live_swim_draws_the_fish(tmp_path):
 
 
 def test_a_run_bag_draws_the_best_trajectory(tmp_path):
-    from ucika_optimiser import ros_records as rr
+    from ucika_optimiser.ros import records as rr
     from ucika_sim.bag import BagWriter
-    from ucika_sim.batch import simulate_trajectory
-    from ucika_sim.episode import EpisodeSettings
-    from ucika_sim.ros_conversions import trajectory_msg
-    from ucika_optimiser.optimiser_node import declare_visual_topics
+    from ucika_sim.physics.batch import simulate_trajectory
+    from ucika_sim.physics.episode import EpisodeSettings
+    from ucika_sim.ros.conversions import trajectory_msg
+    from ucika_optimiser.ros.optimiser_node import declare_visual_topics
 
     period = 0.02
     trajectory = trajectory_msg(simulate_trajectory(TABLE1, EpisodeSettings(duration_s=30.0, steady_start_s=15.0), period), period)

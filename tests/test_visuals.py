@@ -7,10 +7,10 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from ucika_sim.design import TABLE1, Design, FixedConstants
-from ucika_sim.fish_geometry import FishGeometry, fin_trailing_edge_xy, tail_point_xy, yaw_of_quaternion, yaw_quaternion
-from ucika_sim.sphere_mesh import read_stl_triangles, unit_sphere_stl, unit_sphere_triangles
-from ucika_sim.urdf import LinkNames, robot_urdf
+from ucika_sim.physics.design import TABLE1, Design, FixedConstants
+from ucika_sim.visual.fish_geometry import FishGeometry, fin_trailing_edge_xy, tail_point_xy, yaw_of_quaternion, yaw_quaternion
+from ucika_sim.visual.sphere_mesh import read_stl_triangles, unit_sphere_stl, unit_sphere_triangles
+from ucika_sim.visual.urdf import LinkNames, robot_urdf
 
 from ros_helpers import INSTALL_DIR, REPO_ROOT
 
@@ -120,8 +120,8 @@ def test_quaternions_of_tail_angles_round_trip():
 
 
 def test_tf_and_markers_follow_the_geometry():
-    from ucika_sim.ros_conversions import seconds_to_time
-    from ucika_sim.ros_visuals import BODY_ID, FIN_ID, FORCE_ID, TRAIL_ID, MovingTransforms, fish_markers, static_transforms
+    from ucika_sim.ros.conversions import seconds_to_time
+    from ucika_sim.visual.markers import BODY_ID, FIN_ID, FORCE_ID, TRAIL_ID, MovingTransforms, fish_markers, static_transforms
     from visualization_msgs.msg import Marker
 
     geometry = FishGeometry.from_design(OTHER)
@@ -167,7 +167,7 @@ def test_ucika_urdf_writes_the_design_it_is_given(tmp_path):
 
 def test_the_urdf_needs_no_ros():
     code = (
-        "import sys, ucika_sim.urdf, ucika_sim.fish_geometry, ucika_sim.sphere_mesh, ucika_sim.urdf_cli; "
+        "import sys, ucika_sim.visual.urdf, ucika_sim.visual.fish_geometry, ucika_sim.visual.sphere_mesh, ucika_sim.cli.urdf; "
         "assert not any(name.split('.')[0] in ('rclpy', 'tf2_msgs', 'visualization_msgs') for name in sys.modules), 'ROS imported'"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
@@ -175,8 +175,8 @@ def test_the_urdf_needs_no_ros():
 
 
 def test_markers_updated_in_place_follow_each_instant():
-    from ucika_sim.ros_conversions import seconds_to_time
-    from ucika_sim.ros_visuals import FORCE_ID, TRAIL_ID, FishMarkers, trail_point
+    from ucika_sim.ros.conversions import seconds_to_time
+    from ucika_sim.visual.markers import FORCE_ID, TRAIL_ID, FishMarkers, trail_point
 
     geometry = FishGeometry.from_design(TABLE1)
     markers = FishMarkers(geometry, LinkNames(), force_at_mid_chord=True)

@@ -1,4 +1,5 @@
 """The colcon install space looks like ROS 2 expects, and its nodes start and stop."""
+import ast
 import os
 import signal
 import subprocess
@@ -65,6 +66,85 @@ def test_core_package_does_not_import_ros():
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 0, result.stderr
+
+
+#: The layers that must stay free of ROS: a plain-Python user imports them without rclpy or messages.
+ROS_FREE_LAYERS = ['ucika_sim.physics', 'ucika_optimiser.strategies']
+
+
+@pytest.mark.parametrize('layer', ROS_FREE_LAYERS)
+def test_the_physics_and_the_strategies_import_no_ros(layer):
+    code = (
+        'import importlib, pkgutil, sys\n'
+        f'layer = importlib.import_module({layer!r})\n'
+        'names = [info.name for info in pkgutil.walk_packages(layer.__path__, layer.__name__ + ".")]\n'
+        'for name in names: importlib.import_module(name)\n'
+        'ros = sorted(m for m in sys.modules if m.split(".")[0] == "rclpy" or m.split(".")[0].endswith("_msgs"))\n'
+        'assert len(names) >= 5, names\n'
+        'assert not ros, ros\n'
+    )
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+
+
+def _import_graph():
+    """{module: modules of the two packages it imports (anywhere in its body)} from the sources."""
+    modules = {}
+    for package in ('ucika_sim', 'ucika_optimiser'):
+        root = REPO_ROOT / 'src' / package / package
+        for path in root.rglob('*.py'):
+            parts = path.relative_to(root.parent).with_suffix('').parts
+            modules['.'.join(parts[:-1] if parts[-1] == '__init__' else parts)] = path
+    graph = {}
+    for name, path in modules.items():
+        base = name if path.name == '__init__.py' else name.rpartition('.')[0]
+        imported = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    parent = '.'.join(base.split('.')[: len(base.split('.')) - node.level + 1])
+                    module = f'{parent}.{node.module}' if node.module else parent
+                else:
+                    module = node.module
+                imported.add(module)
+                imported.update(f'{module}.{alias.name}' for alias in node.names)
+        graph[name] = {other for other in imported if other in modules and other != name}
+    return graph, modules
+
+
+def test_no_import_circles():
+    graph, _ = _import_graph()
+    state, path, circles = {}, [], []
+
+    def visit(name):
+        state[name] = 'open'
+        path.append(name)
+        for other in sorted(graph[name]):
+            if state.get(other) == 'open':
+                circles.append(' -> '.join(path[path.index(other):] + [other]))
+            elif other not in state:
+                visit(other)
+        path.pop()
+        state[name] = 'done'
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name)
+    assert len(graph) > 40 and not circles, circles
+
+
+#: Modules allowed past MAX_MODULE_LINES, each for the reason the README's layout section gives.
+LONG_MODULES = {}
+MAX_MODULE_LINES = 700
+
+
+def test_no_module_is_longer_than_700_lines():
+    _, modules = _import_graph()
+    long = {name: len(path.read_text().splitlines()) for name, path in modules.items()}
+    long = {name: lines for name, lines in long.items() if lines > MAX_MODULE_LINES and name not in LONG_MODULES}
+    assert not long, long
 
 
 @pytest.mark.timeout(90)  # start-up 20 s, stop 15 s and leaving the graph 30 s at worst

@@ -18,9 +18,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'optimiser = ucika_optimiser.optimiser_node:main',
-            'ucika-bag = ucika_optimiser.bag_cli:main',
-            'ucika-replay = ucika_optimiser.replay:main',
+            'optimiser = ucika_optimiser.ros.optimiser_node:main',
+            'ucika-bag = ucika_sim.cli.bag:main',
+            'ucika-replay = ucika_optimiser.ros.replay:main',
             'ucika-main = ucika_optimiser.main_job:main',
         ],
     },

@@ -23,14 +23,14 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'simulator = ucika_sim.simulator_node:main',
-            'tail_driver = ucika_sim.tail_driver_node:main',
-            'recorder = ucika_sim.recorder_node:main',
-            'ucika-record = ucika_sim.recorder_node:record_main',
-            'foxglove_bridge = ucika_sim.foxglove_bridge_node:main',
-            'ucika-evaluate = ucika_sim.evaluate_cli:main',
-            'ucika-figures = ucika_sim.figures_cli:main',
-            'ucika-urdf = ucika_sim.urdf_cli:main',
+            'simulator = ucika_sim.ros.simulator_node:main',
+            'tail_driver = ucika_sim.ros.tail_driver_node:main',
+            'recorder = ucika_sim.ros.recorder_node:main',
+            'ucika-record = ucika_sim.ros.recorder_node:record_main',
+            'foxglove_bridge = ucika_sim.ros.foxglove_bridge_node:main',
+            'ucika-evaluate = ucika_sim.cli.evaluate:main',
+            'ucika-figures = ucika_sim.cli.figures:main',
+            'ucika-urdf = ucika_sim.cli.urdf:main',
         ],
     },
 )

@@ -9,7 +9,7 @@ import math
 import sys
 
 from rclpy.node import Node
-from ucika_sim.node_runner import run_node
+from ucika_sim.ros.node_runner import run_node
 from sensor_msgs.msg import JointState
 
 

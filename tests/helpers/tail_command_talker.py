@@ -6,7 +6,7 @@ Runs until SIGINT/SIGTERM, then exits 0.
 import sys
 
 from rclpy.node import Node
-from ucika_sim.node_runner import run_node
+from ucika_sim.ros.node_runner import run_node
 from ucika_msgs.msg import TailCommand
 
 

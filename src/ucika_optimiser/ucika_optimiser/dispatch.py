@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
-from ucika_sim.metrics import EpisodeStatus
+from ucika_sim.physics.metrics import EpisodeStatus
 
 from .run import EpisodeRecord, EvaluationStopped
 

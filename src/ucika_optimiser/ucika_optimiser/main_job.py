@@ -28,7 +28,7 @@ import time
 
 from . import processes
 from .disk import check_writable, describe
-from .replay import ReplayProcesses, replay
+from ucika_optimiser.ros.replay import ReplayProcesses, replay
 
 
 def main(argv=None) -> int:
@@ -237,7 +237,7 @@ def fixed_bounds(fixes, paper: bool = False):
     """The search bounds (lower, upper) as ROS parameter lists, with each ``NAME=VALUE`` of ``fixes`` held:
     equal bounds. NAME is a field name or the paper's symbol; ``body=table1`` holds a and b at Table 1's.
     ValueError names a bad entry."""
-    from ucika_sim.design import DESIGN_BOUNDS, DESIGN_FIELDS, PAPER_SYMBOLS, TABLE1
+    from ucika_sim.physics.design import DESIGN_BOUNDS, DESIGN_FIELDS, PAPER_SYMBOLS, TABLE1
 
     from .run import PAPER_LOWER, PAPER_UPPER
 

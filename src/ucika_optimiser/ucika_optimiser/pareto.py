@@ -1,7 +1,7 @@
 """A multi-objective design-optimisation run, free of ROS: speed against energy, its Pareto front.
 
 The loop is the single-objective one (:func:`ucika_optimiser.run.run_optimisation`)
-with the multi-objective swarm (:class:`ucika_optimiser.mopso.MultiObjectiveSwarm`)
+with the multi-objective swarm (:class:`ucika_optimiser.strategies.mopso.MultiObjectiveSwarm`)
 in place of PSO: the same evaluator interface, the same eligibility rules
 (an ineligible episode tells NaN for every objective) and constraint handling
 (:class:`ucika_optimiser.run.ConstraintViolation`, so that Deb's rules lead a
@@ -21,12 +21,12 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
-from ucika_sim.metrics import MOTOR_OBJECTIVES, OBJECTIVE_DIRECTIONS, OBJECTIVES
+from ucika_sim.physics.metrics import MOTOR_OBJECTIVES, OBJECTIVE_DIRECTIONS, OBJECTIVES
 
-from ucika_sim.model_options import GEAR_RATIOS
+from ucika_sim.physics.model_options import GEAR_RATIOS
 
-from .epsilon_front import EpsilonConstraintFront, EpsilonFrontSettings
-from .mopso import MOPSOSettings, MultiObjectiveSwarm
+from ucika_optimiser.strategies.epsilon_front import EpsilonConstraintFront, EpsilonFrontSettings
+from ucika_optimiser.strategies.mopso import MOPSOSettings, MultiObjectiveSwarm
 from .run import (
     DIRECTIONS,
     GEAR,
@@ -41,8 +41,8 @@ from .run import (
     known_margins,
 )
 
-#: Searches of a front: the epsilon-constraint method (ucika_optimiser.epsilon_front, the default for
-#: two objectives) or the multi-objective swarm (ucika_optimiser.mopso, the only one for three).
+#: Searches of a front: the epsilon-constraint method (ucika_optimiser.strategies.epsilon_front, the default for
+#: two objectives) or the multi-objective swarm (ucika_optimiser.strategies.mopso, the only one for three).
 FRONT_STRATEGIES = ("epsilon", "mopso")
 
 #: Units of the objectives, for axes and tables.
@@ -79,9 +79,9 @@ class ParetoSettings:
     run: the single-objective settings whose model, motor, episode, bounds and
         eligibility rules the run shares (its objective, direction and PSO
         settings are not used; the objective is set to the first one here).
-    objectives: two or three keys of ucika_sim.metrics.OBJECTIVES, distinct.
+    objectives: two or three keys of ucika_sim.physics.metrics.OBJECTIVES, distinct.
     directions: "maximise" or "minimise" per objective; empty: each objective's
-        own (ucika_sim.metrics.OBJECTIVE_DIRECTIONS: cost of transport
+        own (ucika_sim.physics.metrics.OBJECTIVE_DIRECTIONS: cost of transport
         minimised, the others maximised).
     mopso: the swarm's settings (size, iterations, seed, archive size, ...);
         its directions are set from ``directions``; its seed is the run's.

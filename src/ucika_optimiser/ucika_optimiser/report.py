@@ -13,8 +13,8 @@ import pathlib
 from typing import Optional
 
 import numpy as np
-from ucika_sim.design import DESIGN_FIELDS, PAPER_SYMBOLS
-from ucika_sim.metrics import METRIC_NAMES, OBJECTIVES
+from ucika_sim.physics.design import DESIGN_FIELDS, PAPER_SYMBOLS
+from ucika_sim.physics.metrics import METRIC_NAMES, OBJECTIVES
 
 from .run import GEAR, EpisodeRecord, RunResult, binding_limit, binding_limits
 

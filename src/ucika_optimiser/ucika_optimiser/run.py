@@ -18,20 +18,20 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
-from ucika_sim.design import DEFAULT_GEAR_RATIO, DESIGN_BOUNDS, DESIGN_FIELDS, FixedConstants, design_error
-from ucika_sim.episode import EpisodeSettings
-from ucika_sim.fields import checked_number
-from ucika_sim.metrics import METRIC_NAMES, MOTOR_OBJECTIVES, OBJECTIVE_DIRECTIONS, OBJECTIVES, EpisodeStatus
-from ucika_sim.model_options import GEAR_RATIOS, PAPER, PHYSICAL, PRESETS, STAND_IN_MOTOR, ModelOptions, MotorParameters, nearest_gear_ratio
+from ucika_sim.physics.design import DEFAULT_GEAR_RATIO, DESIGN_BOUNDS, DESIGN_FIELDS, FixedConstants, design_error
+from ucika_sim.physics.episode import EpisodeSettings
+from ucika_sim.physics.fields import checked_number
+from ucika_sim.physics.metrics import METRIC_NAMES, MOTOR_OBJECTIVES, OBJECTIVE_DIRECTIONS, OBJECTIVES, EpisodeStatus
+from ucika_sim.physics.model_options import GEAR_RATIOS, PAPER, PHYSICAL, PRESETS, STAND_IN_MOTOR, ModelOptions, MotorParameters, nearest_gear_ratio
 
-from .cmaes import check_settings as check_cma_settings
-from .multistart import MultiStartSettings
-from .pso import ParticleSwarm, PSOSettings
+from ucika_optimiser.strategies.cmaes import check_settings as check_cma_settings
+from ucika_optimiser.strategies.multistart import MultiStartSettings
+from ucika_optimiser.strategies.pso import ParticleSwarm, PSOSettings
 
 
 DIRECTIONS = ("maximise", "minimise")
 #: Search strategies of a single-objective run: the paper's PSO, CMA-ES (the ``cma`` package), or
-#: multi-start SQP (ucika_optimiser.multistart, the physical model's default).
+#: multi-start SQP (ucika_optimiser.strategies.multistart, the physical model's default).
 STRATEGIES = ("pso", "cma", "multistart")
 GEAR = DESIGN_FIELDS.index("gear_ratio")
 #: Search bounds of the paper's setup: the seven parameters, the gear ratio fixed (the paper has no motor).
@@ -43,7 +43,7 @@ PAPER_UPPER = tuple(DESIGN_BOUNDS[name][1] for name in DESIGN_FIELDS[:GEAR]) + (
 class RunSettings:
     """Everything that defines a run (and is stored in its bag and summary).
 
-    objective: a key of ucika_sim.metrics.OBJECTIVES.
+    objective: a key of ucika_sim.physics.metrics.OBJECTIVES.
     direction: "maximise" or "minimise"; empty: the objective's own
         (cost_of_transport and energy_per_metre are minimised, the others maximised).
     lower, upper: search bounds per design field (within DESIGN_BOUNDS); a
@@ -54,7 +54,7 @@ class RunSettings:
         within ``max_power_balance_error`` of mean drag power.
     min_mean_speed_mps: only episodes at least this fast count; the default
         0.05 m/s is the launch speed, so a design must swim, not glide.
-    model, motor: the model (ucika_sim.model_options) and the tail's motor.
+    model, motor: the model (ucika_sim.physics.model_options) and the tail's motor.
     max_rms_current_ratio: motor-driven tail: RMS current within this share of
         the continuous rating.
     max_tracking_error_ratio: motor-driven tail: RMS tracking error within this
@@ -62,9 +62,9 @@ class RunSettings:
     max_tail_tip_excursion_body_lengths: the fish-like amplitude limit, the
         tail tip's peak-to-peak excursion 2 (l2 + 2 CC) sin A in body lengths
         (about 0.2 in swimming fish); 0 = none. A constraint of the search.
-    strategy: "pso" (the paper's), "cma" (CMA-ES, ucika_optimiser.cmaes:
+    strategy: "pso" (the paper's), "cma" (CMA-ES, ucika_optimiser.strategies.cmaes:
         population n_particles, generations n_iterations, the seed of pso) or
-        "multistart" (ucika_optimiser.multistart, settings ``multistart``, the
+        "multistart" (ucika_optimiser.strategies.multistart, settings ``multistart``, the
         seed of pso; the physical model's default).
     multistart: the multi-start search's settings (its seed and direction are
         taken from ``pso``).
@@ -407,7 +407,7 @@ def binding_limits(record: EpisodeRecord, settings: RunSettings) -> list:
     BINDING_SHARE of a search bound (with its side and value), and each rule at or within
     BINDING_SHARE of its limit (motor voltage or current, RMS current, tail-tip excursion, speed floor,
     power balance, tracking error). An empty list: the optimum is interior."""
-    from ucika_sim.design import DESCRIPTIONS
+    from ucika_sim.physics.design import DESCRIPTIONS
 
     lines = []
     design = np.asarray(record.design, dtype=float)
@@ -625,11 +625,11 @@ def make_strategy(settings: RunSettings, constraint: Optional["ConstraintViolati
     free = settings.free
     lower, upper = np.array(settings.lower)[free], np.array(settings.upper)[free]
     if settings.strategy == "cma":
-        from .cmaes import CMAESStrategy
+        from ucika_optimiser.strategies.cmaes import CMAESStrategy
 
         return CMAESStrategy(lower, upper, settings.pso, constraint=constraint)
     if settings.strategy == "multistart":
-        from .multistart import MultiStartSQP
+        from ucika_optimiser.strategies.multistart import MultiStartSQP
 
         catalogue = {}
         if free[GEAR]:
@@ -653,7 +653,7 @@ def _full_snapshot(snapshot: dict, settings: RunSettings) -> dict:
 
 def in_process_evaluator(settings: RunSettings, steps_per_cycle: Optional[int] = None) -> Evaluator:
     """Evaluate designs with the batch evaluator in this process (no ROS)."""
-    from ucika_sim.batch import DEFAULT_STEPS_PER_CYCLE, evaluate_batch
+    from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, evaluate_batch
 
     steps = steps_per_cycle or DEFAULT_STEPS_PER_CYCLE
 

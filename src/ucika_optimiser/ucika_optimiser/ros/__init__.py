@@ -1,0 +1,1 @@
+"""The optimiser's ROS shell: its node, the message records of a run, and the live replay."""

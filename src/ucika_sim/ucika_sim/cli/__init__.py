@@ -1,0 +1,1 @@
+"""The command-line tools: ucika-evaluate, ucika-figures, ucika-urdf and ucika-bag."""

@@ -1,0 +1,356 @@
+"""Fast batch evaluation: a whole swarm of designs per call.
+
+Each design is integrated with the classical 4th-order Runge-Kutta method at
+a fixed number of steps per tail cycle, compiled by numba and run in parallel
+over the designs (each design's result is independent of the thread count, so
+results are deterministic). The derivative at the end of a step is the first
+stage of the next, so a cubic Hermite interpolant between steps is free: it
+places the steady-window start, the episode end and trajectory samples at
+their exact times. Whole tail cycles fall on step boundaries, which gives x1
+at every cycle for the time-to-steady criterion.
+
+With the default 128 steps per cycle the mean speed agrees with the DOP853
+reference to better than 1e-7 relative over the design bounds (see the tests
+and ``benchmarks/bench_batch.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from . import episode as ep
+from .design import Design, DesignError, FixedConstants, as_design_array, validate_design_array
+from .hermite import _hermite
+from .metrics import BatchMetrics, EpisodeStatus, compute_metrics, cycle_x_length
+from .model import Forces, harmonic_tail, instant_forces, model_coefficients
+from .model_options import PAPER, STAND_IN_MOTOR, ModelOptions, MotorParameters
+
+#: Default RK4 steps per tail cycle. 64 already gives ~1e-8 for Table 1, but
+#: designs near the 30 deg amplitude bound need 128 to stay below 1e-7.
+DEFAULT_STEPS_PER_CYCLE = 128
+#: Most RK4 steps per tail cycle: 32 times the default, far past the point
+#: where round-off stops the error falling; beyond, an episode's work (and a
+#: hang, or an integer overflow in the kernel) is all it would buy.
+MAX_STEPS_PER_CYCLE = 4096
+#: A body speed above this [m/s] means the episode diverged.
+DEFAULT_SPEED_LIMIT_MPS = 100.0
+
+_OK = int(EpisodeStatus.OK)
+_DIVERGED = int(EpisodeStatus.DIVERGED)
+_NON_FINITE = int(EpisodeStatus.NON_FINITE)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _integrate_one(
+    c,
+    duration,
+    steady_start,
+    initial_speed,
+    steps_per_cycle,
+    speed_limit,
+    sample_times,
+    samples,
+    cycle_x,
+    state_at_steady_start,
+    state_at_end,
+):
+    """Integrate one episode; returns a status code. Outputs are written in place.
+
+    c: coefficients (9,); sample_times (m,) sorted, samples (m, STATE_SIZE);
+    cycle_x (K,) receives x1 at whole cycles (entries past the end untouched).
+    """
+    n_state = ep.STATE_SIZE
+    frequency = c[1] / (2.0 * math.pi)
+    dt = 1.0 / (frequency * steps_per_cycle)
+    n_steps = int(math.ceil(duration / dt * (1.0 - 1e-14)))
+    s0 = np.zeros(n_state)
+    s0[ep.VX] = initial_speed
+    s1 = np.empty(n_state)
+    stage = np.empty(n_state)
+    k1 = np.empty(n_state)
+    k2 = np.empty(n_state)
+    k3 = np.empty(n_state)
+    k4 = np.empty(n_state)
+    ep.episode_derivative(0.0, s0, c, k1)
+    cycle_x[0] = s0[ep.X]
+    if steady_start == 0.0:
+        state_at_steady_start[:] = s0
+    next_sample = 0
+    n_samples = sample_times.shape[0]
+    while next_sample < n_samples and sample_times[next_sample] <= 0.0:
+        samples[next_sample, :] = s0
+        next_sample += 1
+    steady_done = steady_start == 0.0
+    for i in range(n_steps):
+        t0 = i * dt
+        t1 = (i + 1) * dt
+        half = 0.5 * dt
+        for q in range(n_state):
+            stage[q] = s0[q] + half * k1[q]
+        ep.episode_derivative(t0 + half, stage, c, k2)
+        for q in range(n_state):
+            stage[q] = s0[q] + half * k2[q]
+        ep.episode_derivative(t0 + half, stage, c, k3)
+        for q in range(n_state):
+            stage[q] = s0[q] + dt * k3[q]
+        ep.episode_derivative(t1, stage, c, k4)
+        for q in range(n_state):
+            s1[q] = s0[q] + dt / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q])
+        for q in range(n_state):
+            if not math.isfinite(s1[q]):
+                return _NON_FINITE
+        if abs(s1[ep.VX]) > speed_limit or abs(s1[ep.VY]) > speed_limit:
+            return _DIVERGED
+        # k4 becomes the next step's first stage: the derivative at t1.
+        ep.episode_derivative(t1, s1, c, k4)
+        last = i == n_steps - 1
+        if not steady_done and (t1 >= steady_start or last):
+            _hermite(min((steady_start - t0) / dt, 1.0), dt, s0, k1, s1, k4, state_at_steady_start)
+            steady_done = True
+        if last:
+            _hermite(min((duration - t0) / dt, 1.0), dt, s0, k1, s1, k4, state_at_end)
+        while next_sample < n_samples and (sample_times[next_sample] <= t1 or last):
+            theta = min(max((sample_times[next_sample] - t0) / dt, 0.0), 1.0)
+            _hermite(theta, dt, s0, k1, s1, k4, stage)
+            samples[next_sample, :] = stage
+            next_sample += 1
+        if (i + 1) % steps_per_cycle == 0 and not (last and t1 > duration * (1.0 + 1e-12)):
+            cycle = (i + 1) // steps_per_cycle
+            if cycle < cycle_x.shape[0]:
+                cycle_x[cycle] = s1[ep.X]
+        for q in range(n_state):
+            s0[q] = s1[q]
+            k1[q] = k4[q]
+    return _OK
+
+
+@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+def _integrate_batch(
+    coefficients,
+    duration,
+    steady_start,
+    initial_speed,
+    steps_per_cycle,
+    speed_limit,
+    cycle_x,
+    state_at_steady_start,
+    state_at_end,
+    status,
+):
+    no_times = np.empty(0)
+    no_samples = np.empty((0, ep.STATE_SIZE))
+    for row in numba.prange(coefficients.shape[0]):
+        status[row] = _integrate_one(
+            coefficients[row],
+            duration,
+            steady_start,
+            initial_speed,
+            steps_per_cycle,
+            speed_limit,
+            no_times,
+            no_samples,
+            cycle_x[row],
+            state_at_steady_start[row],
+            state_at_end[row],
+        )
+
+
+def integrate_coefficients(
+    coefficients,
+    settings: ep.EpisodeSettings = ep.EpisodeSettings(),
+    steps_per_cycle: int = DEFAULT_STEPS_PER_CYCLE,
+    speed_limit_mps: float = DEFAULT_SPEED_LIMIT_MPS,
+):
+    """Integrate episodes given model coefficients, without any validation.
+
+    The low-level entry point (tests use it for cases outside the design
+    bounds, such as a still tail). Prefer :func:`evaluate_batch`.
+
+    Parameters
+    ----------
+    coefficients : ndarray, shape (n, 9)
+        Rows of :func:`ucika_sim.physics.model.model_coefficients`; frequency must be > 0.
+
+    Returns
+    -------
+    state_at_steady_start, state_at_end : ndarray, shape (n, STATE_SIZE)
+    cycle_x : ndarray, shape (n, K), x1 at whole tail cycles (NaN past the end)
+    status : ndarray of int64, shape (n,)
+    """
+    coefficients = np.ascontiguousarray(np.atleast_2d(coefficients), dtype=float)
+    if not 4 <= steps_per_cycle <= MAX_STEPS_PER_CYCLE:
+        raise ValueError(f"steps_per_cycle = {steps_per_cycle} is invalid: must be in [4, {MAX_STEPS_PER_CYCLE}]")
+    n = len(coefficients)
+    frequency = coefficients[:, 1] / (2.0 * np.pi)
+    if not np.all(frequency > 0):
+        raise ValueError("every episode needs a tail frequency > 0")
+    state_at_steady_start = np.full((n, ep.STATE_SIZE), np.nan)
+    state_at_end = np.full((n, ep.STATE_SIZE), np.nan)
+    cycle_x = np.full((n, cycle_x_length(frequency, settings.duration_s)), np.nan)
+    status = np.empty(n, dtype=np.int64)
+    if n:
+        _integrate_batch(
+            coefficients,
+            settings.duration_s,
+            settings.steady_start_s,
+            settings.initial_speed_mps,
+            int(steps_per_cycle),
+            float(speed_limit_mps),
+            cycle_x,
+            state_at_steady_start,
+            state_at_end,
+            status,
+        )
+    return state_at_steady_start, state_at_end, cycle_x, status
+
+
+def evaluate_batch(
+    designs,
+    settings: ep.EpisodeSettings = ep.EpisodeSettings(),
+    constants: FixedConstants = FixedConstants(),
+    steps_per_cycle: int = DEFAULT_STEPS_PER_CYCLE,
+    speed_limit_mps: float = DEFAULT_SPEED_LIMIT_MPS,
+    options: ModelOptions = PAPER,
+    motor: MotorParameters = STAND_IN_MOTOR,
+) -> BatchMetrics:
+    """Run one episode per design and return their metrics.
+
+    Parameters
+    ----------
+    designs : array_like, shape (n, 8), or sequence of Design
+        Invalid rows are not integrated: they get status INVALID_DESIGN and
+        the reason as message. No exception escapes for a bad design.
+    settings : EpisodeSettings
+    constants : FixedConstants
+    steps_per_cycle : int
+        RK4 steps per tail cycle (accuracy knob).
+    speed_limit_mps : float
+        Body speed beyond which an episode counts as diverged.
+    options : ModelOptions
+        The model: :data:`ucika_sim.physics.model_options.PAPER` (default) runs the
+        paper's equations; anything else the physical model
+        (:mod:`ucika_sim.physics.physical_batch`), averaged over whole tail cycles.
+    motor : MotorParameters
+        The tail's motor (used when ``options.tail_model == "motor"``).
+
+    Returns
+    -------
+    BatchMetrics with n rows, in the order of ``designs``.
+    """
+    if not options.is_paper:
+        from .physical_batch import evaluate_physical_batch
+
+        return evaluate_physical_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor)
+    designs = as_design_array(designs)
+    errors = validate_design_array(designs)
+    rows = np.array([index for index, error in enumerate(errors) if error is None], dtype=int)
+    n = len(designs)
+    state_at_steady_start = np.full((n, ep.STATE_SIZE), np.nan)
+    state_at_end = np.full((n, ep.STATE_SIZE), np.nan)
+    cycle_x = np.full((n, cycle_x_length(designs[rows, 1], settings.duration_s)), np.nan)
+    status = np.full(n, int(EpisodeStatus.INVALID_DESIGN), dtype=np.int64)
+    if len(rows):
+        start, end, cycles, valid_status = integrate_coefficients(
+            model_coefficients(designs[rows], constants), settings, steps_per_cycle, speed_limit_mps
+        )
+        state_at_steady_start[rows], state_at_end[rows], status[rows] = start, end, valid_status
+        cycle_x[rows, : cycles.shape[1]] = cycles
+    messages = [str(error) if error is not None else "" for error in errors]
+    return compute_metrics(designs, settings, state_at_steady_start, state_at_end, cycle_x, status, messages, constants)
+
+
+@dataclass
+class Trajectory:
+    """A sampled episode: times (m,) [s], states (m, STATE_SIZE), forces at the samples."""
+
+    time_s: np.ndarray
+    states: np.ndarray
+    forces: Forces
+    tail: tuple  # (theta2, dtheta2, ddtheta2), each (m,)
+    status: EpisodeStatus
+
+    x_m = property(lambda self: self.states[:, ep.X], doc="x1 [m], shape (m,)")
+    y_m = property(lambda self: self.states[:, ep.Y], doc="y1 [m], shape (m,)")
+    vx_mps = property(lambda self: self.states[:, ep.VX], doc="dx1 [m/s], shape (m,)")
+    vy_mps = property(lambda self: self.states[:, ep.VY], doc="dy1 [m/s], shape (m,)")
+
+
+def simulate_trajectory(
+    design: Design,
+    settings: ep.EpisodeSettings = ep.EpisodeSettings(),
+    sample_period_s: float = 0.02,
+    constants: FixedConstants = FixedConstants(),
+    steps_per_cycle: int = DEFAULT_STEPS_PER_CYCLE,
+    options: ModelOptions = PAPER,
+    motor: MotorParameters = STAND_IN_MOTOR,
+) -> Trajectory:
+    """Sample one episode every ``sample_period_s`` from 0 to the duration, with telemetry.
+
+    With the physical model the states have :data:`ucika_sim.physics.episode.PHYSICAL_STATE_NAMES`
+    columns (the first four are the body's, as in the paper's), ``tail`` is
+    the achieved motion of a motor-driven tail and ``forces.fin_force_*`` the
+    whole tail's force on the body.
+    """
+    if not isinstance(design, Design):
+        raise DesignError("design", design, "must be a ucika_sim.physics.design.Design")
+    if not (math.isfinite(sample_period_s) and sample_period_s > 0):
+        raise ValueError(f"sample_period_s = {sample_period_s!r} is invalid: must be finite and > 0")
+    n_samples = int(math.floor(settings.duration_s / sample_period_s * (1 + 1e-12))) + 1
+    if n_samples > 2_000_000:
+        raise ValueError(f"sample_period_s = {sample_period_s!r} is invalid: {n_samples} samples is too many")
+    times = np.arange(n_samples) * sample_period_s
+    if not options.is_paper:
+        return _simulate_physical_trajectory(design, settings, times, constants, steps_per_cycle, options, motor)
+    samples = np.full((n_samples, ep.STATE_SIZE), np.nan)
+    coefficients = model_coefficients(design.as_array(), constants)
+    status = _integrate_one(
+        coefficients,
+        settings.duration_s,
+        settings.steady_start_s,
+        settings.initial_speed_mps,
+        int(steps_per_cycle),
+        DEFAULT_SPEED_LIMIT_MPS,
+        times,
+        samples,
+        np.full(cycle_x_length(design.frequency_hz, settings.duration_s), np.nan),
+        np.empty(ep.STATE_SIZE),
+        np.empty(ep.STATE_SIZE),
+    )
+    tail = harmonic_tail(times, coefficients[0], coefficients[1])
+    forces = instant_forces(times, samples[:, ep.VX], samples[:, ep.VY], coefficients, tail)
+    return Trajectory(times, samples, forces, tail, EpisodeStatus(status))
+
+
+def _simulate_physical_trajectory(design, settings, times, constants, steps_per_cycle, options, motor) -> Trajectory:
+    from .metrics import whole_cycle_window_start
+    from .model import physical_coefficients, physical_instant_forces
+    from .physical_batch import N_EXTRAS, integrate_physical_one, physical_steps_per_cycle
+
+    coefficients = physical_coefficients(design.as_array(), options, motor, constants)
+    samples = np.full((len(times), ep.PHYSICAL_STATE_SIZE), np.nan)
+    status = integrate_physical_one(
+        coefficients,
+        settings.duration_s,
+        float(whole_cycle_window_start(np.array([design.frequency_hz]), settings)[0]),
+        settings.initial_speed_mps,
+        int(physical_steps_per_cycle(coefficients[None, :], motor, steps_per_cycle)[0]),
+        DEFAULT_SPEED_LIMIT_MPS,
+        times,
+        samples,
+        np.full(cycle_x_length(design.frequency_hz, settings.duration_s), np.nan),
+        np.empty(ep.PHYSICAL_STATE_SIZE),
+        np.empty(ep.PHYSICAL_STATE_SIZE),
+        np.empty(N_EXTRAS),
+    )
+    if options.motor:
+        theta, dtheta = samples[:, ep.P_THETA], samples[:, ep.P_DTHETA]
+        ddtheta = np.gradient(dtheta, times) if len(times) > 1 else np.zeros_like(dtheta)
+        tail = (theta, dtheta, ddtheta)
+    else:
+        tail = harmonic_tail(times, coefficients[0], coefficients[1])
+    forces = physical_instant_forces(times, samples[:, ep.P_VX], samples[:, ep.P_VY], tail[0], tail[1], coefficients)
+    return Trajectory(times, samples, forces, tail, EpisodeStatus(status))

@@ -1,0 +1,232 @@
+"""Options of the model beyond the paper: fin and peduncle losses, and a tail
+driven by a brushed DC gearmotor (shared ``MODEL.md``, "The physical model").
+
+:class:`ModelOptions` names each option (every one is off in :data:`PAPER`,
+which is the paper's model bit for bit); :class:`MotorParameters` holds the
+motor, its driver and its servo. :data:`PHYSICAL` turns every option on.
+The equations that use them are in :mod:`ucika_sim.physics.model`.
+
+Sources of the coefficients (MODEL.md):
+
+- fin profile drag C_D0 = 0.03: two-sided laminar skin friction 0.011-0.022
+  at chord Reynolds numbers 1.4-6e4 (Blasius, 1.328/sqrt(Re) per side), plus edges;
+- fin and peduncle cross-flow drag C_Dn = C_Dp = 1.2: a flat plate or a bar
+  broadside to the flow (Hoerner, "Fluid-Dynamic Drag", 1965, ch. 3);
+- Helmbold's low-aspect-ratio lift slope 2 pi AR / (2 + sqrt(AR^2 + 4))
+  (Helmbold 1942, as in Anderson, "Fundamentals of Aerodynamics", sec. 5.3);
+- peduncle height h_p = 25 mm: assumed, the robot's drawings give none;
+- fin forces at mid-chord r_f = l2 + CC: the quarter-to-half-chord centre of
+  pressure of a pitching plate, instead of the paper's point 2;
+- the stand-in motor: a 12 V 37 mm catalogue gearmotor (no-load 10,000 rpm at
+  0.2 A, stall 5.5 A), so R = 12 V / 5.5 A = 2.18 ohm and
+  k_t = k_e = (12 V - 0.2 A R) / 1047 rad/s = 0.0110 N m/A; rotor inertia
+  4e-6 kg m^2 (assumed); driver peak 2.75 A, continuous 1.4 A.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fields import check_fields
+
+TAIL_MODELS = ("kinematic", "motor")
+
+#: Gear ratios on offer (a 37 mm gearmotor range) and their gearbox
+#: efficiencies. The catalogue states 0.80 for the single stage (6.25:1) and
+#: 0.55 for the longest train (150:1); between them the efficiency is taken
+#: log-linear in the ratio, i.e. a constant loss per factor of reduction.
+GEAR_RATIOS = (6.25, 10.0, 18.75, 30.0, 50.0, 70.0, 100.0, 150.0)
+GEAR_EFFICIENCY_RANGE = (0.80, 0.55)
+
+
+def catalogue_gearbox_efficiency(gear_ratio):
+    """Gearbox efficiency [-] of ratios in [6.25, 150] (log-linear between the catalogue's ends)."""
+    ratio = np.asarray(gear_ratio, dtype=float)
+    low, high = GEAR_RATIOS[0], GEAR_RATIOS[-1]
+    share = np.log(np.clip(ratio, low, high) / low) / math.log(high / low)
+    return GEAR_EFFICIENCY_RANGE[0] + share * (GEAR_EFFICIENCY_RANGE[1] - GEAR_EFFICIENCY_RANGE[0])
+
+
+def nearest_gear_ratio(gear_ratio):
+    """The catalogue ratio nearest (in log ratio) to each value, same shape."""
+    ratio = np.asarray(gear_ratio, dtype=float)
+    catalogue = np.log(np.array(GEAR_RATIOS))
+    index = np.argmin(np.abs(np.log(np.clip(ratio, 1e-9, None))[..., None] - catalogue), axis=-1)
+    return np.array(GEAR_RATIOS)[index]
+
+
+#: Bounds of the numeric model options (inclusive).
+MODEL_OPTION_BOUNDS = {name: (low, high) for name, low, high in (
+    ("fin_profile_drag_coefficient", 0.0, 1.0),
+    ("fin_crossflow_drag_coefficient", 0.0, 5.0),
+    ("peduncle_drag_coefficient", 0.0, 5.0),
+    ("peduncle_height_m", 0.001, 0.2),
+    ("body_drag_factor", 0.1, 10.0),
+)}
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """Which physics beyond the paper an episode includes (defaults: the paper's model).
+
+    A coefficient of 0 switches its term off.
+    """
+
+    #: C_D0, chordwise profile drag of the fin, D = 1/2 rho S C_D0 U v_t.
+    fin_profile_drag_coefficient: float = 0.0
+    #: C_Dn, cross-flow drag of the fin, 1/2 rho S C_Dn |v_n| v_n added to its normal force.
+    fin_crossflow_drag_coefficient: float = 0.0
+    #: C_Dp, cross-flow drag of the peduncle bar, per length 1/2 rho C_Dp h_p |u_n| u_n.
+    peduncle_drag_coefficient: float = 0.0
+    #: h_p, the peduncle's height facing the cross-flow [m].
+    peduncle_height_m: float = 0.025
+    #: Lift slope: Helmbold's low-aspect-ratio value instead of the paper's 2 pi.
+    helmbold_lift_slope: bool = False
+    #: Fin forces at mid-chord r_f = l2 + CC instead of the paper's point 2 (r_f = l2).
+    fin_force_at_mid_chord: bool = False
+    #: k_B, factor on the body's X drag.
+    body_drag_factor: float = 1.0
+    #: "kinematic": theta2(t) imposed (the paper); "motor": driven by the DC gearmotor.
+    tail_model: str = "kinematic"
+
+    def __post_init__(self):
+        check_fields(self, MODEL_OPTION_BOUNDS)
+        for name in ("helmbold_lift_slope", "fin_force_at_mid_chord"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} = {getattr(self, name)!r} is invalid: must be true or false")
+            object.__setattr__(self, name, bool(getattr(self, name)))
+        if self.tail_model not in TAIL_MODELS:
+            raise ValueError(f"tail_model = {self.tail_model!r} is invalid: choose one of {', '.join(TAIL_MODELS)}")
+
+    @property
+    def is_paper(self) -> bool:
+        """True when every option is off: the paper's model, integrated by the paper's code."""
+        return self == PAPER
+
+    @property
+    def motor(self) -> bool:
+        return self.tail_model == "motor"
+
+    def replace(self, **changes) -> "ModelOptions":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+#: The paper's model: every option off.
+PAPER = ModelOptions()
+#: The physical model: every loss on, Helmbold's lift slope, forces at mid-chord, the motor-driven tail.
+PHYSICAL = ModelOptions(
+    fin_profile_drag_coefficient=0.03,
+    fin_crossflow_drag_coefficient=1.2,
+    peduncle_drag_coefficient=1.2,
+    peduncle_height_m=0.025,
+    helmbold_lift_slope=True,
+    fin_force_at_mid_chord=True,
+    body_drag_factor=1.0,
+    tail_model="motor",
+)
+PRESETS = {"paper": PAPER, "physical": PHYSICAL}
+
+
+#: Bounds of the motor parameters (inclusive); +inf allowed where marked, for an ideal motor.
+MOTOR_BOUNDS = {
+    "resistance_ohm": (0.0, 100.0, False),
+    "torque_constant_nm_per_a": (1e-4, 1.0, False),
+    "back_emf_constant_v_s_per_rad": (0.0, 1.0, False),
+    "no_load_current_a": (0.0, 10.0, False),
+    "friction_speed_rad_s": (0.01, 1000.0, False),
+    "rotor_inertia_kg_m2": (0.0, 1e-2, False),
+    "gearbox_efficiency": (0.0, 1.0, False),
+    "supply_voltage_v": (0.1, 1000.0, True),
+    "peak_current_a": (0.01, 1000.0, True),
+    "continuous_current_a": (0.01, 1000.0, True),
+    "regeneration_efficiency": (0.0, 1.0, False),
+    "hotel_power_w": (0.0, 1000.0, False),
+    "servo_bandwidth_ratio": (0.5, 1000.0, False),
+    "servo_min_bandwidth_hz": (0.1, 1000.0, False),
+    "servo_damping_ratio": (0.1, 10.0, False),
+}
+
+#: Meaning and unit of each motor parameter (ROS parameter descriptors, errors).
+MOTOR_DESCRIPTIONS = {
+    "resistance_ohm": "motor armature resistance R [ohm]",
+    "torque_constant_nm_per_a": "motor torque constant k_t [N m/A]",
+    "back_emf_constant_v_s_per_rad": "motor back-EMF constant k_e [V s/rad] (equals k_t in SI for a real motor)",
+    "no_load_current_a": "no-load current i0 [A]: friction torque k_t i0 tanh(omega_m / friction_speed_rad_s)",
+    "friction_speed_rad_s": "rotor speed scale of the friction torque's tanh [rad/s]",
+    "rotor_inertia_kg_m2": "rotor inertia J_m [kg m^2], reflected to the joint as N_g^2 J_m",
+    "gearbox_efficiency": "gearbox efficiency eta_g [-]; 0 = the catalogue value of the gear ratio",
+    "supply_voltage_v": "supply voltage V_s [V]: the servo's voltage saturates at +/-V_s",
+    "peak_current_a": "driver current limit i_max [A]",
+    "continuous_current_a": "continuous current rating [A]: an eligible design keeps its RMS current within it",
+    "regeneration_efficiency": "share of negative electrical power returned to the supply [-]; 0 = none counted",
+    "hotel_power_w": "electronics hotel load added to the electrical power [W]",
+    "servo_bandwidth_ratio": "servo natural frequency as a multiple of the tail frequency [-]",
+    "servo_min_bandwidth_hz": "lowest servo natural frequency [Hz]",
+    "servo_damping_ratio": "servo damping ratio zeta [-]",
+}
+
+
+@dataclass(frozen=True)
+class MotorParameters:
+    """The tail's brushed DC gearmotor, its driver and its position servo (the stand-in motor by default).
+
+    The gear ratio is part of the design (``Design.gear_ratio``), not of the motor.
+    """
+
+    resistance_ohm: float = 2.18
+    torque_constant_nm_per_a: float = 0.0110
+    back_emf_constant_v_s_per_rad: float = 0.0110
+    no_load_current_a: float = 0.2
+    friction_speed_rad_s: float = 5.0
+    rotor_inertia_kg_m2: float = 4e-6
+    gearbox_efficiency: float = 0.0
+    supply_voltage_v: float = 12.0
+    peak_current_a: float = 2.75
+    continuous_current_a: float = 1.4
+    regeneration_efficiency: float = 0.0
+    hotel_power_w: float = 0.0
+    servo_bandwidth_ratio: float = 5.0
+    servo_min_bandwidth_hz: float = 5.0
+    servo_damping_ratio: float = 0.8
+
+    def __post_init__(self):
+        check_fields(self, MOTOR_BOUNDS)
+        if self.resistance_ohm == 0.0 and (self.back_emf_constant_v_s_per_rad != 0.0 or math.isfinite(self.supply_voltage_v)):
+            raise ValueError(
+                "resistance_ohm = 0 is invalid unless back_emf_constant_v_s_per_rad = 0 and supply_voltage_v = inf "
+                "(an ideal current-driven motor)"
+            )
+        if self.continuous_current_a > self.peak_current_a:
+            raise ValueError(
+                f"continuous_current_a = {self.continuous_current_a!r} is invalid: must not exceed peak_current_a = {self.peak_current_a!r}"
+            )
+
+    def replace(self, **changes) -> "MotorParameters":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+STAND_IN_MOTOR = MotorParameters()
+
+#: An ideal drive: no resistance, back-EMF or friction, no limits, a very stiff servo.
+IDEAL_MOTOR = MotorParameters(
+    resistance_ohm=0.0,
+    back_emf_constant_v_s_per_rad=0.0,
+    no_load_current_a=0.0,
+    rotor_inertia_kg_m2=0.0,
+    gearbox_efficiency=1.0,
+    supply_voltage_v=math.inf,
+    peak_current_a=math.inf,
+    continuous_current_a=math.inf,
+    servo_bandwidth_ratio=60.0,
+    servo_min_bandwidth_hz=5.0,
+)
