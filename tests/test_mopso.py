@@ -8,8 +8,8 @@ import pytest
 
 from swarm_helpers import NUMPY_AND_STANDARD_LIBRARY, drive, imported_libraries
 from ucika_optimiser.strategies import mopso, test_problems
-from ucika_optimiser.strategies.mopso import (MOPSOSettings, MultiObjectiveSwarm, crowding_distance,
-                                   non_dominated)
+from ucika_optimiser.strategies.front import crowding_distance, non_dominated
+from ucika_optimiser.strategies.mopso import MOPSOSettings, MultiObjectiveSwarm
 from ucika_optimiser.strategies.test_problems import get_problem
 
 ZDT1 = get_problem('zdt1', n_variables=10)

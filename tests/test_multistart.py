@@ -5,7 +5,8 @@ import threading
 import numpy as np
 import pytest
 
-from ucika_optimiser.strategies.epsilon_front import EpsilonConstraintFront, EpsilonFrontSettings, non_dominated
+from ucika_optimiser.strategies.epsilon_front import EpsilonConstraintFront, EpsilonFrontSettings
+from ucika_optimiser.strategies.front import non_dominated
 from ucika_optimiser.strategies.multistart import MultiStartSettings, MultiStartSQP
 
 SETTINGS = MultiStartSettings(screen_size=32, max_evaluations=5000, seed=1, maximize=False)
@@ -134,7 +135,7 @@ def test_bad_settings_are_refused_naming_the_field(field, bad):
 
 def test_non_dominated_keeps_the_front_once():
     gains = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5], [0.4, 0.4], [0.5, 0.5]])
-    assert non_dominated(gains).tolist() == [True, True, True, False, False]
+    assert non_dominated(-gains).tolist() == [True, True, True, False, False]
 
 
 def test_the_epsilon_front_of_two_bowls_lies_on_the_analytic_front_between_their_optima():

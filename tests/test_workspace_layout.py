@@ -136,15 +136,19 @@ def test_no_import_circles():
 
 
 #: Modules allowed past MAX_MODULE_LINES, each for the reason the README's layout section gives.
-LONG_MODULES = {}
+LONG_MODULES = {'ucika_sim.physics.physical_batch', 'ucika_optimiser.strategies.pso', 'ucika_optimiser.strategies.mopso'}
 MAX_MODULE_LINES = 700
+README = REPO_ROOT / 'README.md'
 
 
 def test_no_module_is_longer_than_700_lines():
     _, modules = _import_graph()
     long = {name: len(path.read_text().splitlines()) for name, path in modules.items()}
+    named = README.read_text()
     long = {name: lines for name, lines in long.items() if lines > MAX_MODULE_LINES and name not in LONG_MODULES}
     assert not long, long
+    for name in LONG_MODULES:  # each exception is named, with its reason, in the README
+        assert name in modules and f"`{name.replace('.', '/')}.py`" in named, name
 
 
 @pytest.mark.timeout(90)  # start-up 20 s, stop 15 s and leaving the graph 30 s at worst

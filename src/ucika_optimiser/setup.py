@@ -19,6 +19,8 @@ setup(
     entry_points={
         'console_scripts': [
             'optimiser = ucika_optimiser.ros.optimiser_node:main',
+            # The bag tool lives in ucika_sim (beside the bag code); it stays registered here so that
+            # `ros2 run ucika_optimiser ucika-bag` and its install path do not change.
             'ucika-bag = ucika_sim.cli.bag:main',
             'ucika-replay = ucika_optimiser.ros.replay:main',
             'ucika-main = ucika_optimiser.main_job:main',

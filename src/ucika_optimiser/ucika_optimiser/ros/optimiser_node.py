@@ -1,4 +1,4 @@
-"""ROS 2 node ``optimiser``: PSO over the seven design parameters through simulator workers.
+"""ROS 2 node ``optimiser``: a search over the design parameters through simulator workers.
 
 Every simulator node offering ``run_episode_batch`` (ucika_msgs/RunEpisodeBatch),
 in any namespace of the ROS domain, is a worker (or only those named in
@@ -24,10 +24,8 @@ import time
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from ucika_msgs.msg import OptimiserProgress, ParetoFront, SwarmState
@@ -37,21 +35,22 @@ from visualization_msgs.msg import MarkerArray
 from ucika_sim.ros import conversions as conv
 from ucika_sim.ros import visual_topics as vt
 from ucika_sim.ros.node_runner import run_node
-from ucika_sim.physics.design import DESIGN_BOUNDS, DESIGN_FIELDS, TABLE1
+from ucika_sim.physics.design import DESIGN_FIELDS, TABLE1
 from ucika_sim.physics.episode import EpisodeSettings
-from ucika_sim.physics.metrics import OBJECTIVES, EpisodeStatus
-from ucika_sim.physics.model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, MotorParameters
+from ucika_sim.physics.metrics import EpisodeStatus
+from ucika_sim.physics.model_options import MotorParameters
 
 from ucika_optimiser import report
 from . import records as rr
+from .optimiser_parameters import declare_optimiser_parameters
 from ucika_optimiser.disk import check_writable, describe
 from ucika_optimiser.dispatch import WorkerPool
-from ucika_optimiser.strategies.pso import BOUNDARY_MODES, PSOSettings
+from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_optimiser.strategies.epsilon_front import EpsilonFrontSettings
-from ucika_optimiser.pareto import DEFAULT_MOPSO, FRONT_STRATEGIES, ParetoSettings, is_pareto_settings, knee_index, objective_values, run_pareto
+from ucika_optimiser.pareto import DEFAULT_MOPSO, ParetoSettings, is_pareto_settings, knee_index, objective_values, run_pareto
 from ucika_optimiser.resume_check import RecordedEpisode, ResumeRefused, check_recorded
 from ucika_optimiser.strategies.multistart import MultiStartSettings
-from ucika_optimiser.run import PAPER_LOWER, PAPER_UPPER, STRATEGIES, EpisodeRecord, EvaluationStopped, RunSettings, objective_value, run_optimisation
+from ucika_optimiser.run import EpisodeRecord, EvaluationStopped, RunSettings, objective_value, run_optimisation
 
 BATCH_SERVICE_TYPE = "ucika_msgs/srv/RunEpisodeBatch"
 
@@ -62,15 +61,6 @@ def declare_visual_topics(bag):
     bag.add_topic(rr.TF_STATIC_TOPIC, TFMessage, qos=vt.LATCHED_QOS)
     bag.add_topic(rr.BEST_DESCRIPTION_TOPIC, String, qos=vt.LATCHED_QOS)
     bag.add_topic(rr.BEST_MARKERS_TOPIC, MarkerArray, qos=vt.MARKER_QOS)
-
-
-def _descriptor(description, low=None, high=None, integer=False, **kwargs):
-    descriptor = ParameterDescriptor(description=description, **kwargs)
-    if low is not None and integer:
-        descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
-    elif low is not None:
-        descriptor.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
-    return descriptor
 
 
 class _RecordsFuture:
@@ -99,7 +89,7 @@ class OptimiserNode(Node):
 
     def __init__(self):
         super().__init__("optimiser")
-        self._declare_parameters()
+        declare_optimiser_parameters(self)
         self.progress_pub = self.create_publisher(OptimiserProgress, "~/progress", 10)
         self.swarm_pub = self.create_publisher(SwarmState, "~/swarm", 10)
         # The current front is state, like a map: latched, so a viewer (or a recorder) that joins
@@ -133,87 +123,6 @@ class OptimiserNode(Node):
             signal.signal(signum, on_signal)
 
     # -- parameters --------------------------------------------------------
-    def _declare_parameters(self):
-        pso = PSOSettings()
-        p = self.declare_parameter
-        p("model", "paper", _descriptor(f"{' or '.join(PRESETS)}: the paper's model, or the physical one (losses, motor-driven tail)", read_only=True))
-        physical = self.get_parameter("model").value == "physical"
-        preset = RunSettings.physical() if physical else RunSettings()
-        p("objective", "", _descriptor(f"{', '.join(OBJECTIVES)}; empty: {preset.objective} for this model"))
-        p("direction", "", _descriptor("maximise or minimise; empty: the objective's own (cost_of_transport and energy_per_metre are minimised)"))
-        p(
-            "strategy",
-            "",
-            _descriptor(
-                f"single-objective search: {', '.join(STRATEGIES)} (cma: population n_particles, generations n_iterations; "
-                f"multistart: multi-start SQP, sized by the multistart_* parameters); empty: {preset.strategy} for this model"
-            ),
-        )
-        p("n_particles", pso.n_particles, _descriptor("pso/cma: swarm size (paper: 5)", 1, 100000, integer=True))
-        p("n_iterations", pso.n_iterations, _descriptor("pso/cma: iterations (paper: 40)", 1, 1000000, integer=True))
-        multistart = MultiStartSettings()
-        p("multistart_screen_size", multistart.screen_size, _descriptor("multistart: quasi-random designs screened first", 1, 100000, integer=True))
-        p("multistart_max_starts", multistart.max_starts, _descriptor("multistart: most local searches before rounding (fewer once two agree)", 1, 1000, integer=True))
-        p("multistart_max_evaluations", multistart.max_evaluations, _descriptor("multistart: the run's episode cap", 1, 10000000, integer=True))
-        p("seed", pso.seed, _descriptor("random seed; the same seed gives the same run", 0, 2**31 - 1, integer=True))
-        p("topology", pso.topology, _descriptor("gbest (the paper's) or lbest (ring)"))
-        p("ring_radius", pso.ring_radius, _descriptor("lbest: neighbours on each side", 1, 1000, integer=True))
-        p("inertia_start", pso.inertia_start, _descriptor("inertia weight at the first iteration", 0.0, 2.0))
-        p("inertia_end", pso.inertia_end, _descriptor("inertia weight at the last iteration (= start: constant)", 0.0, 2.0))
-        p("cognitive", pso.cognitive, _descriptor("c1 (paper: 1.49)", 0.0, 4.0))
-        p("social", pso.social, _descriptor("c2 (paper: 1.49)", 0.0, 4.0))
-        p("velocity_clamp", pso.velocity_clamp, _descriptor("largest step per iteration as a fraction of each range (0: none)", 0.0, 1.0))
-        p("boundary", pso.boundary, _descriptor(f"handling of the bounds: {', '.join(BOUNDARY_MODES)}"))
-        bounds_note = "SI units; equal bounds fix a field; the paper's seven alone fix the gear ratio"
-        p("lower_bounds", list(preset.lower), _descriptor(f"search lower bounds ({', '.join(DESIGN_FIELDS)}), {bounds_note}"))
-        p("upper_bounds", list(preset.upper), _descriptor(f"search upper bounds ({', '.join(DESIGN_FIELDS)}), {bounds_note}"))
-        p("duration_s", 30.0, _descriptor("episode length [s]", 0.1, 3600.0))
-        p("steady_start_s", 15.0, _descriptor("start of the steady window [s]", 0.0, 3600.0))
-        p("require_steady", True, _descriptor("only episodes steady by steady_start_s count"))
-        p("min_mean_speed_mps", preset.min_mean_speed_mps, _descriptor("only episodes at least this fast count [m/s]", -10.0, 100.0))
-        p("max_power_balance_error", preset.max_power_balance_error, _descriptor("physical model: steady means thrust and drag power within this share", 0.0, 10.0))
-        p("max_rms_current_ratio", preset.max_rms_current_ratio, _descriptor("motor: RMS current within this share of the continuous rating", 0.0, 100.0))
-        p("max_tracking_error_ratio", preset.max_tracking_error_ratio, _descriptor("motor: RMS tracking error within this share of the amplitude", 0.0, 100.0))
-        p(
-            "max_tail_tip_excursion_body_lengths",
-            preset.max_tail_tip_excursion_body_lengths,
-            _descriptor("fish-like amplitude limit: tail-tip peak-to-peak excursion [body lengths]; 0 = none", 0.0, 10.0),
-        )
-        for name in MotorParameters.__dataclass_fields__:
-            low, high, _ = MOTOR_BOUNDS[name]
-            p(name, getattr(STAND_IN_MOTOR, name), _descriptor(f"the run's motor: {MOTOR_DESCRIPTIONS[name]}", low, high))
-        p(
-            "objectives",
-            Parameter.Type.STRING_ARRAY,
-            _descriptor(
-                f"two or three of {', '.join(OBJECTIVES)}: a multi-objective run and its Pareto front "
-                "(n_particles, n_iterations and seed size it; unset or empty: the single-objective run of objective)"
-            ),
-        )
-        p("directions", Parameter.Type.STRING_ARRAY, _descriptor("maximise or minimise per objective of objectives; unset: each one's own"))
-        p(
-            "front_strategy",
-            "",
-            _descriptor(f"multi-objective search: {', '.join(FRONT_STRATEGIES)}; empty: epsilon for two objectives, mopso for three"),
-        )
-        p("front_interior_points", EpsilonFrontSettings().interior_points, _descriptor("epsilon front: designs searched between its ends", 0, 1000, integer=True))
-        p("archive_size", DEFAULT_MOPSO.archive_size, _descriptor("multi-objective run: the most front designs kept", 1, 100000, integer=True))
-        p("workers", Parameter.Type.STRING_ARRAY, _descriptor("namespaces of simulator workers; unset: every RunEpisodeBatch service of the domain"))
-        p("min_workers", 1, _descriptor("start once this many workers are found (within worker_wait_s)", 1, 10000, integer=True))
-        p("call_timeout_s", 30.0, _descriptor("a worker call taking longer has failed [s]", 0.01, 3600.0))
-        p("worker_wait_s", 10.0, _descriptor("longest wait for any worker [s]", 0.0, 3600.0))
-        p("quarantine_s", 30.0, _descriptor("a failed worker gets no work for this long, then only once it answers a probe [s]", 0.0, 3600.0))
-        p("probe_timeout_s", 5.0, _descriptor("a quarantined worker's probe (an empty batch) must be answered within this [s]", 0.01, 3600.0))
-        p("chunk_size", 0, _descriptor("designs per call (0: the swarm split evenly over the workers)", 0, 100000, integer=True))
-        p("max_attempts", 3, _descriptor("workers a chunk may fail on before its episodes count as failed", 1, 100, integer=True))
-        p("runs_root", "runs", _descriptor("folder under which a new run folder is made"))
-        p("run_folder", "", _descriptor("run folder (empty: runs_root/<time>-<objective>-seed<seed>)"))
-        p("resume", "", _descriptor("run folder of a killed run to continue (its settings are used)"))
-        p("flush_period_s", 1.0, _descriptor("the bag is flushed to disk this often [s]", 0.01, 3600.0))
-        p("progress_bar", True, _descriptor("show a progress bar on the terminal"))
-        p("record_best_trajectory", True, _descriptor("simulate and log the best design's trajectory at the end"))
-        p("trajectory_sample_period_s", 0.02, _descriptor("sample period of the logged trajectory [s]", 0.001, 10.0))
-
     def value(self, name):
         return self.get_parameter(name).value
 

@@ -21,7 +21,6 @@ once. Everything follows from the settings and the told values: a replay is bit-
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -30,6 +29,7 @@ import numpy as np
 from .multistart import MultiStartSettings, MultiStartSQP
 from .recast import LocalSearch, Outcome, SearchPool
 from .base import is_int
+from .front import non_dominated
 
 
 @dataclass(frozen=True)
@@ -73,21 +73,6 @@ class _Told:
     values: np.ndarray  # (n, 2), NaN where the episode does not count
     objectives: np.ndarray  # (n, 2), NaN where it failed
     margins: np.ndarray  # (n, m)
-
-
-def non_dominated(gains: np.ndarray) -> np.ndarray:
-    """(n,) True where no other row of ``gains`` (n, M), larger better, is at least as good in each column
-    and better in one; of rows equal in every column only the first counts."""
-    n = len(gains)
-    keep = np.ones(n, dtype=bool)
-    for i in range(n):
-        if not keep[i]:
-            continue
-        dominated = np.all(gains >= gains[i], axis=1) & np.any(gains > gains[i], axis=1)
-        equal_before = np.all(gains == gains[i], axis=1) & (np.arange(n) < i)
-        if np.any(dominated) or np.any(equal_before):
-            keep[i] = False
-    return keep
 
 
 class EpsilonConstraintFront:
@@ -258,7 +243,7 @@ class EpsilonConstraintFront:
         if np.any(counts):
             designs = np.vstack([self._front, points[counts]])
             front_values = np.vstack([self._front_values, values[counts]])
-            keep = non_dominated(front_values * self._signs)
+            keep = non_dominated(-front_values * self._signs)
             self._front, self._front_values = designs[keep], front_values[keep]
         asked = self._asked
         self._missing = None

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.stats import qmc
 
 from .recast import LocalSearch, Outcome, SearchPool
-from .base import FEASIBLE, INFEASIBLE, BestSoFar, deb_keys, is_int, is_real, validated_bounds
+from .base import BestSoFar, deb_keys, is_int, is_real, validated_bounds
 
 #: Starts closer than this to an earlier start or a search's end (Euclidean, in the unit box, over
 #: the square root of the dimension) lie in a basin already searched.

@@ -15,7 +15,7 @@ Part of the ROS shell; no model code.
 
 from __future__ import annotations
 
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, ParameterException, ParameterNotDeclaredException
 from rclpy.parameter import Parameter
 
@@ -30,6 +30,24 @@ class UnknownParameterError(ParameterNotDeclaredException):
             self,
             "; ".join("a parameter name must not be empty" if not name else f"no parameter named {name!r}" for name in names),
         )
+
+
+def descriptor(description: str, low=None, high=None, integer: bool = False, read_only: bool = False) -> ParameterDescriptor:
+    """A parameter's descriptor: its meaning, and its range [low, high] when given (integer or floating point)."""
+    result = ParameterDescriptor(description=description, read_only=read_only)
+    if low is not None and integer:
+        result.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+    elif low is not None:
+        result.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    return result
+
+
+def float_descriptor(description: str, low: float, high: float, read_only: bool = False) -> ParameterDescriptor:
+    return descriptor(description, low, high, read_only=read_only)
+
+
+def int_descriptor(description: str, low: int, high: int, read_only: bool = False) -> ParameterDescriptor:
+    return descriptor(description, low, high, integer=True, read_only=read_only)
 
 
 def range_text(descriptor) -> str:

@@ -17,7 +17,6 @@ import argparse
 import sys
 import time
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
@@ -26,9 +25,8 @@ from rclpy.parameter import Parameter
 
 from ucika_sim.bag import BagError, BagWriter
 from .node_runner import NodeStartupError, events_executor, quiet_at_shutdown, run_node
-from .parameters import StrictParameters
+from .parameters import StrictParameters, float_descriptor, int_descriptor
 from .recording import DEFAULT_QUEUE_DEPTH, TopicRecorder
-from .simulator_node import float_descriptor, int_descriptor
 
 
 def default_bag_name() -> str:

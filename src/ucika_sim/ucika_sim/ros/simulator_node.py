@@ -19,69 +19,42 @@ validated as a whole (bounds, span > chord) before it is taken.
 from __future__ import annotations
 
 import collections
-import concurrent.futures
 import math
-import os
-import threading
 import time
 
-import numba
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 from tf2_msgs.msg import TFMessage
-from ucika_msgs.msg import EpisodeOutcome, MotorState, TailCommand
+from ucika_msgs.msg import MotorState, TailCommand
 from ucika_msgs.srv import RunEpisode, RunEpisodeBatch
 from visualization_msgs.msg import MarkerArray
 
-from . import conversions as conv
-from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, MAX_STEPS_PER_CYCLE, evaluate_batch, simulate_trajectory
-from ucika_sim.physics.design import CONSTANT_BOUNDS, DESCRIPTIONS, DESIGN_BOUNDS, DESIGN_FIELDS, TABLE1, Design, DesignError, FixedConstants
-from ucika_sim.physics.episode import EpisodeSettings
+from ucika_sim.physics.design import DESIGN_FIELDS, Design, FixedConstants
+from ucika_sim.physics.live import DUE_TOLERANCE_S, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
+from ucika_sim.physics.model_options import ModelOptions, MotorParameters
+from ucika_sim.physics.warm_up import warm_kernels
 from ucika_sim.visual.fish_geometry import FishGeometry, fin_trailing_edge_xy
-from ucika_sim.physics.metrics import MOTOR_OBJECTIVES
-from .node_runner import NodeStartupError, run_node
-from .parameters import StrictParameters
-from ucika_sim.physics.live import DEFAULT_MAX_BODY_SPEED_MPS, DUE_TOLERANCE_S, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
 from ucika_sim.visual.markers import FishMarkers, MovingTransforms, static_transforms, trail_point
 from ucika_sim.visual.urdf import LinkNames, robot_urdf
-from ucika_sim.physics.warm_up import warm_kernels
-from . import visual_topics as vt
-from ucika_sim.physics.model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, TAIL_MODELS, ModelOptions, MotorParameters
-from .stamp_grid import StampGrid
 
-CONSTANT_FIELDS = tuple(CONSTANT_BOUNDS)
-OPTION_FIELDS = tuple(ModelOptions.__dataclass_fields__)
-MOTOR_FIELDS = tuple(MotorParameters.__dataclass_fields__)
-#: Bounds of the model options as ROS parameters (booleans and the tail model have none).
-OPTION_BOUNDS = {
-    "fin_profile_drag_coefficient": (0.0, 1.0),
-    "fin_crossflow_drag_coefficient": (0.0, 5.0),
-    "peduncle_drag_coefficient": (0.0, 5.0),
-    "peduncle_height_m": (0.001, 0.2),
-    "body_drag_factor": (0.1, 10.0),
-}
-OPTION_DESCRIPTIONS = {
-    "fin_profile_drag_coefficient": "fin profile drag coefficient C_D0 [-]; 0 = off",
-    "fin_crossflow_drag_coefficient": "fin cross-flow drag coefficient C_Dn [-]; 0 = off",
-    "peduncle_drag_coefficient": "peduncle cross-flow drag coefficient C_Dp [-]; 0 = off",
-    "peduncle_height_m": "peduncle height facing the cross-flow h_p [m]",
-    "helmbold_lift_slope": "Helmbold's low-aspect-ratio lift slope instead of 2 pi",
-    "fin_force_at_mid_chord": "fin forces at mid-chord l2 + CC instead of at l2",
-    "body_drag_factor": "factor k_B on the body's X drag [-]",
-    "tail_model": f"{' or '.join(TAIL_MODELS)}: the tail follows its command, or is driven by the DC gearmotor's servo",
-}
+from . import conversions as conv
+from . import visual_topics as vt
+from .node_runner import NodeStartupError, run_node
+from .parameters import StrictParameters
+from .episode_services import EpisodeServices
+from .simulator_parameters import CONSTANT_FIELDS, MOTOR_FIELDS, OPTION_FIELDS, declare_simulator_parameters
+from .stamp_grid import StampGrid
 
 #: A rejected tail sample is logged at most this often per rule that refused it [s, wall].
 REJECTION_LOG_INTERVAL_S = 1.0
@@ -98,56 +71,12 @@ COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: /clock as rclpy's time source subscribes to it (best effort, depth 1) accepts a reliable publisher.
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 
-#: Default limits on the work one episode request may ask for. A trajectory
-#: sample costs about 800 bytes on its way out (eleven float lists, Python
-#: floats, the serialised reply): 200000 samples (a 30 s episode every 0.15 ms)
-#: is about 160 MB. 1024 designs is 16 times the optimiser's chunk, and 1e5
-#: episode-seconds (3300 of the paper's 30 s episodes) a few seconds of the
-#: batch kernel at the default steps per cycle: an episode worker is never
-#: taken for long, and a shutdown waits only for the requests already running.
-DEFAULT_MAX_TRAJECTORY_SAMPLES = 200_000
-DEFAULT_MAX_BATCH_DESIGNS = 1024
-DEFAULT_MAX_BATCH_EPISODE_SECONDS = 1e5
-#: Episode requests integrated at once. The batch kernel already runs its
-#: designs on every core, so more workers would only queue on the CPU; two
-#: let a short request overtake a long one instead of waiting behind it.
-EPISODE_WORKERS = 2
-#: Niceness of the episode workers. A batch keeps every core busy (the kernel
-#: runs its designs in parallel); at the live loop's own priority the 50 Hz
-#: timer then waits for a time slice and /pose shows gaps of 100-600 ms on a
-#: 2-core machine. Lowered, the workers yield the CPU whenever the loop wakes.
-EPISODE_WORKER_NICENESS = 10
-
-
-def int_descriptor(description: str, low: int, high: int, read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(
-        description=description, integer_range=[IntegerRange(from_value=int(low), to_value=int(high), step=1)], read_only=read_only
-    )
-
-
-def float_descriptor(description: str, low: float, high: float, read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(
-        description=description,
-        floating_point_range=[FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)],
-        read_only=read_only,
-    )
-
-
-def _lower_thread_priority():
-    """Lower this thread's priority by EPISODE_WORKER_NICENESS (Linux: niceness is per thread,
-    and the threads numba starts for a parallel kernel inherit it)."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), EPISODE_WORKER_NICENESS)
-    except (AttributeError, OSError):  # not Linux, or not allowed: the workers run at the loop's priority
-        pass
-
-
-class SimulatorNode(StrictParameters, Node):
+class SimulatorNode(EpisodeServices, StrictParameters, Node):
     """The simulated UC-Ika 1: live state topics, tail input, episode services."""
 
     def __init__(self, **kwargs):
         super().__init__("simulator", **kwargs)
-        self._declare_parameters()
+        declare_simulator_parameters(self)
         self.tail_source = self.get_parameter("tail_source").value
         try:
             self.design, self.constants, self.options, self.motor = self._candidate([])
@@ -178,9 +107,7 @@ class SimulatorNode(StrictParameters, Node):
         self._rejection_logged_at: dict[str, float] = {}  # rule -> time.monotonic() of its last warning
         self.tail_input = TailInput(timeout_s=self.get_parameter("command_timeout_s").value, limits=self._tail_limits())
         self._warm_up()
-        self._episode_pool = concurrent.futures.ThreadPoolExecutor(
-            max_workers=self._episode_worker_count(), thread_name_prefix="episodes", initializer=_lower_thread_priority
-        )
+        self._start_episode_pool()
 
         # A deeper history lets a reliable subscriber that falls behind (a recorder) catch up losslessly.
         depth = self.get_parameter("publisher_depth").value
@@ -249,162 +176,13 @@ class SimulatorNode(StrictParameters, Node):
         """Compile (or load from numba's cache) every kernel now, not inside the first call."""
         self.get_logger().info(f"numerical kernels ready in {warm_kernels(self.design, self.constants):.1f} s")
 
-    @staticmethod
-    def _episode_worker_count() -> int:
-        """EPISODE_WORKERS, or 1 where numba's threading layer is workqueue: it
-        aborts the process when two threads launch parallel kernels at once."""
-        try:
-            layer = numba.threading_layer()
-        except ValueError:  # no parallel kernel has run: the layer is not chosen yet
-            return 1
-        return 1 if layer == "workqueue" else EPISODE_WORKERS
-
     def destroy_node(self):
         # Queued requests are dropped; a running one finishes (it is bounded
         # by max_batch_episode_seconds), so no worker outlives the node.
         self._episode_pool.shutdown(wait=True, cancel_futures=True)
         return super().destroy_node()
 
-    def _in_worker(self, work) -> Future:
-        """Run ``work()`` on the episode pool; an rclpy Future a callback can await.
-
-        rclpy's executor resumes a suspended callback only when something wakes
-        it, so the worker wakes it once the result is set; otherwise the reply
-        would wait for the next timer or message.
-        """
-        executor = self.executor
-        future = Future(executor=executor)
-
-        def done(thread_future: concurrent.futures.Future):
-            try:
-                future.set_result(thread_future.result())
-            except BaseException as error:  # noqa: BLE001 - handed to the awaiting callback, which reports it
-                future.set_exception(error)
-            if executor is not None:
-                executor.wake()
-
-        self._episode_pool.submit(work).add_done_callback(done)
-        return future
-
     # -- parameters -----------------------------------------------------
-    def _declare_parameters(self):
-        for name in DESIGN_FIELDS:
-            low, high = DESIGN_BOUNDS[name]
-            self.declare(
-                name,
-                getattr(TABLE1, name),
-                float_descriptor(f"{DESCRIPTIONS[name]}; live mode takes the tail motion from its input, episodes use it", low, high),
-            )
-        defaults = FixedConstants()
-        for name in CONSTANT_FIELDS:
-            low, high = CONSTANT_BOUNDS[name]
-            self.declare(name, getattr(defaults, name), float_descriptor(f"fixed model constant {name} (SI units)", low, high))
-        self.declare(
-            "model",
-            "paper",
-            ParameterDescriptor(
-                description=f"preset of the model options below ({', '.join(PRESETS)}); each option given on its own wins",
-                read_only=True,
-            ),
-        )
-        preset = PRESETS.get(self.get_parameter("model").value, PRESETS["paper"])
-        for name in OPTION_FIELDS:
-            default = getattr(preset, name)
-            if name in OPTION_BOUNDS:
-                low, high = OPTION_BOUNDS[name]
-                self.declare(name, default, float_descriptor(OPTION_DESCRIPTIONS[name], low, high))
-            else:
-                self.declare(name, default, ParameterDescriptor(description=OPTION_DESCRIPTIONS[name]))
-        for name in MOTOR_FIELDS:
-            low, high, _ = MOTOR_BOUNDS[name]
-            self.declare(name, getattr(STAND_IN_MOTOR, name), float_descriptor(MOTOR_DESCRIPTIONS[name], low, high))
-        self.declare("publish_rate_hz", 50.0, float_descriptor("rate of the state topics [Hz] (of simulated time in simulated mode)", 1.0, 1000.0))
-        self.declare("physics_rate_hz", 1000.0, float_descriptor("largest RK4 step is 1/physics_rate_hz [Hz]", 10.0, 100000.0))
-        self.declare(
-            "clock_mode",
-            "real_time",
-            ParameterDescriptor(description="real_time: follow the ROS clock; simulated: own time from 0, published on /clock", read_only=True),
-        )
-        self.declare(
-            "real_time_factor", 1.0, float_descriptor("simulated mode: simulated seconds per wall second; 0 = as fast as possible", 0.0, 10000.0)
-        )
-        self.declare(
-            "lockstep",
-            False,
-            ParameterDescriptor(description="simulated mode: advance only once a tail sample stamped at the current time has arrived"),
-        )
-        self.declare(
-            "start_paused",
-            False,
-            ParameterDescriptor(
-                description="start paused: nothing is simulated until the pause service resumes (set the design, let a recorder get ready first); lock-stepped, the first step then waits for its tail sample",
-                read_only=True,
-            ),
-        )
-        self.declare("lockstep_timeout_s", 1.0, float_descriptor("lockstep: longest wait for a tail sample [s, wall time]", 0.001, 60.0))
-        self.declare(
-            "publisher_depth",
-            10,
-            int_descriptor("history depth of the state and /clock publishers (a slow reliable subscriber loses nothing until this far behind)", 1, 100000, read_only=True),
-        )
-        self.declare(
-            "tail_source",
-            "command",
-            ParameterDescriptor(
-                description="command: ucika_msgs/TailCommand on tail_command; joint_state: sensor_msgs/JointState on measured_joint_states (a real motor)",
-                read_only=True,
-            ),
-        )
-        self.declare("tail_joint_name", "tail_joint", ParameterDescriptor(description="name of the tail joint in JointState messages"))
-        self.declare("command_timeout_s", 0.2, float_descriptor("no tail sample for this long [s]: hold the tail still", 0.001, 60.0))
-        limits = TailLimits()
-        self.declare("max_command_age_s", limits.max_age_s, float_descriptor("tail samples stamped further from now are stale [s]", 0.001, 60.0))
-        self.declare("max_tail_angle_rad", limits.max_angle_rad, float_descriptor("largest accepted tail angle [rad]", 0.01, math.pi))
-        self.declare("max_tail_velocity_rad_s", limits.max_velocity_rad_s, float_descriptor("largest accepted tail rate [rad/s]", 0.01, 1000.0))
-        self.declare(
-            "max_tail_acceleration_rad_s2", limits.max_acceleration_rad_s2, float_descriptor("largest accepted tail acceleration [rad/s^2]", 0.01, 1e6)
-        )
-        self.declare("initial_speed_mps", 0.05, float_descriptor("dx1 at start and after reset [m/s]", -10.0, 10.0))
-        self.declare("odom_frame", "odom", ParameterDescriptor(description="world-fixed frame (REP 105)"))
-        self.declare(
-            "publish_tf",
-            True,
-            ParameterDescriptor(
-                description="publish the fish's TF tree: odom -> base_link -> tail_link on /tf at the publish rate, "
-                "tail_link -> fin_link on /tf_static"
-            ),
-        )
-        self.declare(
-            "marker_rate_hz",
-            10.0,
-            float_descriptor("rate of the fish's visualization markers on markers [Hz] (of simulated time in simulated mode); 0 = off", 0.0, 100.0),
-        )
-        self.declare("trail_duration_s", 5.0, float_descriptor("length of the fin tip's trail drawn in the markers [s]; 0 = none", 0.0, 60.0))
-        self.declare("base_frame", "base_link", ParameterDescriptor(description="body frame (REP 105)"))
-        self.declare(
-            "episode_steps_per_cycle",
-            DEFAULT_STEPS_PER_CYCLE,
-            int_descriptor("episode services: RK4 steps per tail cycle (the work of an episode grows with it)", 8, MAX_STEPS_PER_CYCLE),
-        )
-        self.declare(
-            "max_trajectory_samples",
-            DEFAULT_MAX_TRAJECTORY_SAMPLES,
-            int_descriptor("run_episode: most trajectory samples one request may ask for (duration / sample period + 1)", 1, 2_000_000),
-        )
-        self.declare(
-            "max_batch_designs", DEFAULT_MAX_BATCH_DESIGNS, int_descriptor("run_episode_batch: most designs per request", 1, 100_000)
-        )
-        self.declare(
-            "max_batch_episode_seconds",
-            DEFAULT_MAX_BATCH_EPISODE_SECONDS,
-            float_descriptor("episode services: most simulated seconds per request (designs x duration_s) [s]", 1.0, 1e7),
-        )
-        self.declare(
-            "max_body_speed_mps",
-            DEFAULT_MAX_BODY_SPEED_MPS,
-            float_descriptor("live: a body speed beyond this is a diverged state, reported and reset [m/s]", 0.01, 100.0),
-        )
-
     def _candidate(self, parameters):
         """Design, constants, model options and motor with ``parameters`` applied; ValueError names what is wrong."""
         names = DESIGN_FIELDS + CONSTANT_FIELDS + OPTION_FIELDS + MOTOR_FIELDS
@@ -798,118 +576,6 @@ class SimulatorNode(StrictParameters, Node):
         response.message = f"body state reset at t = {self.sim.time_s:.3f} s"
         self.get_logger().info(response.message)
         return response
-
-    def _episode_request(self, request):
-        """Settings, model options and motor of a request; ValueError names what is wrong."""
-        conv.check_objective(request.objective)
-        settings = EpisodeSettings(
-            duration_s=request.duration_s,
-            steady_start_s=request.steady_start_s,
-            initial_speed_mps=self.get_parameter("initial_speed_mps").value,
-        )
-        options = conv.model_options_from_msg(request.model)
-        motor = conv.motor_from_msg(request.motor)
-        if options.is_paper and request.objective in MOTOR_OBJECTIVES:
-            raise ValueError(f"objective = {request.objective!r} needs model.tail_model = 'motor'")
-        return settings, options, motor
-
-    def _check_work(self, n_designs: int, settings: EpisodeSettings) -> None:
-        """Refuse a request that asks for more work than the node's limits (ValueError names the limit)."""
-        limit = self.get_parameter("max_batch_designs").value
-        if n_designs > limit:
-            raise ValueError(f"{n_designs} designs is more than max_batch_designs = {limit}")
-        total = n_designs * settings.duration_s
-        limit = self.get_parameter("max_batch_episode_seconds").value
-        if total > limit:
-            raise ValueError(
-                f"{n_designs} designs x duration_s = {settings.duration_s:g} s is {total:g} s of episodes, "
-                f"more than max_batch_episode_seconds = {limit:g}"
-            )
-
-    def _check_trajectory(self, request, settings: EpisodeSettings) -> None:
-        period = request.trajectory_sample_period_s
-        if not (math.isfinite(period) and period > 0):
-            raise ValueError(f"trajectory_sample_period_s = {period!r} is invalid: must be > 0")
-        # As simulate_trajectory counts them; capped first, since a denormal period gives inf, which floor refuses.
-        samples = math.floor(min(settings.duration_s / period * (1 + 1e-12), 1e300)) + 1
-        limit = self.get_parameter("max_trajectory_samples").value
-        if samples > limit:
-            raise ValueError(
-                f"trajectory_sample_period_s = {period!r} over duration_s = {settings.duration_s:g} s is {samples:.6g} samples, "
-                f"more than max_trajectory_samples = {limit}"
-            )
-
-    async def _on_run_episode(self, request, response):
-        """run_episode: a batch of one design, with its trajectory when asked for."""
-        design_msg = conv.design_to_msg(self.design) if request.use_current_parameters else request.design
-        outcomes, trajectory = await self._serve_episodes("run_episode", request, [design_msg], request.return_trajectory)
-        response.outcome = outcomes[0]
-        if trajectory is not None:
-            response.trajectory = trajectory
-        return response
-
-    async def _on_run_episode_batch(self, request, response):
-        """run_episode_batch: one outcome per design, in the request's order."""
-        response.outcomes, _ = await self._serve_episodes("run_episode_batch", request, list(request.designs), False)
-        return response
-
-    async def _serve_episodes(self, service: str, request, design_msgs, want_trajectory: bool):
-        """Outcomes (one per design) and the first design's trajectory (or None).
-
-        Whatever goes wrong becomes an outcome with a status, the node keeps serving.
-        """
-        try:
-            return await self._run_episodes(service, request, design_msgs, want_trajectory)
-        except Exception as error:  # noqa: BLE001 - a fault here must not take the node down
-            self.get_logger().error(f"{service} failed: {type(error).__name__}: {error}")
-            return [self._failed_outcome(error, design, request.duration_s, request.steady_start_s) for design in design_msgs], None
-
-    @staticmethod
-    def _failed_outcome(error, design_msg, duration_s, steady_start_s) -> EpisodeOutcome:
-        return conv.invalid_request_outcome(
-            f"the simulator failed on this request ({type(error).__name__}: {error})",
-            design_msg,
-            duration_s,
-            steady_start_s,
-            status=EpisodeOutcome.STATUS_WORKER_FAILED,
-        )
-
-    async def _run_episodes(self, service: str, request, design_msgs, want_trajectory: bool):
-        """Checked and snapshotted here, in the executor's thread; integrated on a worker."""
-        try:
-            settings, options, motor = self._episode_request(request)
-            self._check_work(len(design_msgs), settings)
-            if want_trajectory:
-                self._check_trajectory(request, settings)
-        except ValueError as error:
-            self.get_logger().warn(f"{service} refused: {error}")
-            return [conv.invalid_request_outcome(str(error), design, request.duration_s, request.steady_start_s) for design in design_msgs], None
-        if not design_msgs:
-            return [], None
-        # The worker sees only these values, taken now: a parameter change
-        # meanwhile replaces self.constants and friends, never mutates them.
-        steps = self.get_parameter("episode_steps_per_cycle").value
-        constants = self.constants
-        rows = [conv.design_row(design) for design in design_msgs]
-        objective = request.objective
-        period = request.trajectory_sample_period_s if want_trajectory else None
-
-        def work():
-            batch = evaluate_batch(rows, settings, constants, steps, options=options, motor=motor)
-            outcomes = [conv.outcome_msg(batch, index, objective, settings.duration_s, settings.steady_start_s) for index in range(len(rows))]
-            trajectory = None
-            if want_trajectory and not batch.messages[0]:
-                samples = simulate_trajectory(
-                    Design.from_array(batch.designs[0]), settings, period, constants, steps, options=options, motor=motor
-                )
-                trajectory = conv.trajectory_msg(samples, period)
-            return outcomes, batch.messages, trajectory
-
-        outcomes, messages, trajectory = await self._in_worker(work)
-        if len(rows) == 1 and messages[0]:
-            # One episode's failure also goes to the log; a larger batch's would flood it, they stay in the outcomes.
-            self.get_logger().warn(f"{service}: {messages[0]}")
-        return outcomes, trajectory
 
 
 def main(args=None):

@@ -30,7 +30,7 @@ from ucika_msgs.msg import TailCommand
 from ucika_sim.physics.design import DESCRIPTIONS, DESIGN_BOUNDS, TABLE1
 from ucika_sim.physics.model import harmonic_tail
 from .node_runner import NodeStartupError, events_executor, quiet_at_shutdown, run_node
-from .parameters import StrictParameters
+from .parameters import StrictParameters, float_descriptor
 from .stamp_grid import StampGrid
 from .conversions import seconds_to_time
 
@@ -40,12 +40,6 @@ COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: Longest lookahead: under the simulator's default max_command_age_s (0.5 s), past which a
 #: command counts as stale, with room for the delivery.
 MAX_LOOKAHEAD_S = 0.25
-
-
-def float_descriptor(description, low, high):
-    return ParameterDescriptor(
-        description=description, floating_point_range=[FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-    )
 
 
 class TailDriverNode(StrictParameters, Node):

@@ -1,0 +1,169 @@
+"""The simulator node's parameters: each declared once, with its default, range and meaning
+(:mod:`ucika_sim.ros.simulator_node` reads them)."""
+
+from __future__ import annotations
+
+import math
+
+from rcl_interfaces.msg import ParameterDescriptor
+
+from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, MAX_STEPS_PER_CYCLE
+from ucika_sim.physics.design import CONSTANT_BOUNDS, DESCRIPTIONS, DESIGN_BOUNDS, DESIGN_FIELDS, TABLE1, FixedConstants
+from ucika_sim.physics.live import DEFAULT_MAX_BODY_SPEED_MPS, TailLimits
+from ucika_sim.physics.model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, TAIL_MODELS, ModelOptions, MotorParameters
+
+from .parameters import float_descriptor, int_descriptor
+
+CONSTANT_FIELDS = tuple(CONSTANT_BOUNDS)
+OPTION_FIELDS = tuple(ModelOptions.__dataclass_fields__)
+MOTOR_FIELDS = tuple(MotorParameters.__dataclass_fields__)
+#: Bounds of the model options as ROS parameters (booleans and the tail model have none).
+OPTION_BOUNDS = {
+    "fin_profile_drag_coefficient": (0.0, 1.0),
+    "fin_crossflow_drag_coefficient": (0.0, 5.0),
+    "peduncle_drag_coefficient": (0.0, 5.0),
+    "peduncle_height_m": (0.001, 0.2),
+    "body_drag_factor": (0.1, 10.0),
+}
+OPTION_DESCRIPTIONS = {
+    "fin_profile_drag_coefficient": "fin profile drag coefficient C_D0 [-]; 0 = off",
+    "fin_crossflow_drag_coefficient": "fin cross-flow drag coefficient C_Dn [-]; 0 = off",
+    "peduncle_drag_coefficient": "peduncle cross-flow drag coefficient C_Dp [-]; 0 = off",
+    "peduncle_height_m": "peduncle height facing the cross-flow h_p [m]",
+    "helmbold_lift_slope": "Helmbold's low-aspect-ratio lift slope instead of 2 pi",
+    "fin_force_at_mid_chord": "fin forces at mid-chord l2 + CC instead of at l2",
+    "body_drag_factor": "factor k_B on the body's X drag [-]",
+    "tail_model": f"{' or '.join(TAIL_MODELS)}: the tail follows its command, or is driven by the DC gearmotor's servo",
+}
+
+#: Default limits on the work one episode request may ask for. A trajectory
+#: sample costs about 800 bytes on its way out (eleven float lists, Python
+#: floats, the serialised reply): 200000 samples (a 30 s episode every 0.15 ms)
+#: is about 160 MB. 1024 designs is 16 times the optimiser's chunk, and 1e5
+#: episode-seconds (3300 of the paper's 30 s episodes) a few seconds of the
+#: batch kernel at the default steps per cycle: an episode worker is never
+#: taken for long, and a shutdown waits only for the requests already running.
+DEFAULT_MAX_TRAJECTORY_SAMPLES = 200_000
+DEFAULT_MAX_BATCH_DESIGNS = 1024
+DEFAULT_MAX_BATCH_EPISODE_SECONDS = 1e5
+
+
+def declare_simulator_parameters(node) -> None:
+    """Declares every parameter of the simulator node on ``node`` (a StrictParameters node), each with its descriptor."""
+    for name in DESIGN_FIELDS:
+        low, high = DESIGN_BOUNDS[name]
+        node.declare(
+            name,
+            getattr(TABLE1, name),
+            float_descriptor(f"{DESCRIPTIONS[name]}; live mode takes the tail motion from its input, episodes use it", low, high),
+        )
+    defaults = FixedConstants()
+    for name in CONSTANT_FIELDS:
+        low, high = CONSTANT_BOUNDS[name]
+        node.declare(name, getattr(defaults, name), float_descriptor(f"fixed model constant {name} (SI units)", low, high))
+    node.declare(
+        "model",
+        "paper",
+        ParameterDescriptor(
+            description=f"preset of the model options below ({', '.join(PRESETS)}); each option given on its own wins",
+            read_only=True,
+        ),
+    )
+    preset = PRESETS.get(node.get_parameter("model").value, PRESETS["paper"])
+    for name in OPTION_FIELDS:
+        default = getattr(preset, name)
+        if name in OPTION_BOUNDS:
+            low, high = OPTION_BOUNDS[name]
+            node.declare(name, default, float_descriptor(OPTION_DESCRIPTIONS[name], low, high))
+        else:
+            node.declare(name, default, ParameterDescriptor(description=OPTION_DESCRIPTIONS[name]))
+    for name in MOTOR_FIELDS:
+        low, high, _ = MOTOR_BOUNDS[name]
+        node.declare(name, getattr(STAND_IN_MOTOR, name), float_descriptor(MOTOR_DESCRIPTIONS[name], low, high))
+    node.declare("publish_rate_hz", 50.0, float_descriptor("rate of the state topics [Hz] (of simulated time in simulated mode)", 1.0, 1000.0))
+    node.declare("physics_rate_hz", 1000.0, float_descriptor("largest RK4 step is 1/physics_rate_hz [Hz]", 10.0, 100000.0))
+    node.declare(
+        "clock_mode",
+        "real_time",
+        ParameterDescriptor(description="real_time: follow the ROS clock; simulated: own time from 0, published on /clock", read_only=True),
+    )
+    node.declare(
+        "real_time_factor", 1.0, float_descriptor("simulated mode: simulated seconds per wall second; 0 = as fast as possible", 0.0, 10000.0)
+    )
+    node.declare(
+        "lockstep",
+        False,
+        ParameterDescriptor(description="simulated mode: advance only once a tail sample stamped at the current time has arrived"),
+    )
+    node.declare(
+        "start_paused",
+        False,
+        ParameterDescriptor(
+            description="start paused: nothing is simulated until the pause service resumes (set the design, let a recorder get ready first); lock-stepped, the first step then waits for its tail sample",
+            read_only=True,
+        ),
+    )
+    node.declare("lockstep_timeout_s", 1.0, float_descriptor("lockstep: longest wait for a tail sample [s, wall time]", 0.001, 60.0))
+    node.declare(
+        "publisher_depth",
+        10,
+        int_descriptor("history depth of the state and /clock publishers (a slow reliable subscriber loses nothing until this far behind)", 1, 100000, read_only=True),
+    )
+    node.declare(
+        "tail_source",
+        "command",
+        ParameterDescriptor(
+            description="command: ucika_msgs/TailCommand on tail_command; joint_state: sensor_msgs/JointState on measured_joint_states (a real motor)",
+            read_only=True,
+        ),
+    )
+    node.declare("tail_joint_name", "tail_joint", ParameterDescriptor(description="name of the tail joint in JointState messages"))
+    node.declare("command_timeout_s", 0.2, float_descriptor("no tail sample for this long [s]: hold the tail still", 0.001, 60.0))
+    limits = TailLimits()
+    node.declare("max_command_age_s", limits.max_age_s, float_descriptor("tail samples stamped further from now are stale [s]", 0.001, 60.0))
+    node.declare("max_tail_angle_rad", limits.max_angle_rad, float_descriptor("largest accepted tail angle [rad]", 0.01, math.pi))
+    node.declare("max_tail_velocity_rad_s", limits.max_velocity_rad_s, float_descriptor("largest accepted tail rate [rad/s]", 0.01, 1000.0))
+    node.declare(
+        "max_tail_acceleration_rad_s2", limits.max_acceleration_rad_s2, float_descriptor("largest accepted tail acceleration [rad/s^2]", 0.01, 1e6)
+    )
+    node.declare("initial_speed_mps", 0.05, float_descriptor("dx1 at start and after reset [m/s]", -10.0, 10.0))
+    node.declare("odom_frame", "odom", ParameterDescriptor(description="world-fixed frame (REP 105)"))
+    node.declare(
+        "publish_tf",
+        True,
+        ParameterDescriptor(
+            description="publish the fish's TF tree: odom -> base_link -> tail_link on /tf at the publish rate, "
+            "tail_link -> fin_link on /tf_static"
+        ),
+    )
+    node.declare(
+        "marker_rate_hz",
+        10.0,
+        float_descriptor("rate of the fish's visualization markers on markers [Hz] (of simulated time in simulated mode); 0 = off", 0.0, 100.0),
+    )
+    node.declare("trail_duration_s", 5.0, float_descriptor("length of the fin tip's trail drawn in the markers [s]; 0 = none", 0.0, 60.0))
+    node.declare("base_frame", "base_link", ParameterDescriptor(description="body frame (REP 105)"))
+    node.declare(
+        "episode_steps_per_cycle",
+        DEFAULT_STEPS_PER_CYCLE,
+        int_descriptor("episode services: RK4 steps per tail cycle (the work of an episode grows with it)", 8, MAX_STEPS_PER_CYCLE),
+    )
+    node.declare(
+        "max_trajectory_samples",
+        DEFAULT_MAX_TRAJECTORY_SAMPLES,
+        int_descriptor("run_episode: most trajectory samples one request may ask for (duration / sample period + 1)", 1, 2_000_000),
+    )
+    node.declare(
+        "max_batch_designs", DEFAULT_MAX_BATCH_DESIGNS, int_descriptor("run_episode_batch: most designs per request", 1, 100_000)
+    )
+    node.declare(
+        "max_batch_episode_seconds",
+        DEFAULT_MAX_BATCH_EPISODE_SECONDS,
+        float_descriptor("episode services: most simulated seconds per request (designs x duration_s) [s]", 1.0, 1e7),
+    )
+    node.declare(
+        "max_body_speed_mps",
+        DEFAULT_MAX_BODY_SPEED_MPS,
+        float_descriptor("live: a body speed beyond this is a diverged state, reported and reset [m/s]", 0.01, 100.0),
+    )
+
