@@ -23,13 +23,10 @@ from typing import Callable, Optional
 import numpy as np
 from ucika_sim.physics.metrics import MOTOR_OBJECTIVES, OBJECTIVE_DIRECTIONS, OBJECTIVES
 
-from ucika_sim.physics.model_options import GEAR_RATIOS
-
 from ucika_optimiser.strategies.epsilon_front import EpsilonConstraintFront, EpsilonFrontSettings
 from ucika_optimiser.strategies.mopso import MOPSOSettings, MultiObjectiveSwarm
 from .run import (
     DIRECTIONS,
-    GEAR,
     ConstraintViolation,
     EpisodeRecord,
     Evaluator,
@@ -38,7 +35,6 @@ from .run import (
     design_key,
     episode_margins,
     ineligibility,
-    known_margins,
 )
 
 #: Searches of a front: the epsilon-constraint method (ucika_optimiser.strategies.epsilon_front, the default for
@@ -235,7 +231,6 @@ def run_pareto(
     """
     recorded = recorded or {}
     run = settings.run
-    free = run.free
     constraint = ConstraintViolation(run)
     swarm = make_front_strategy(settings, constraint)
     epsilon = settings.strategy == "epsilon"
@@ -305,15 +300,9 @@ def run_pareto(
 
 def make_front_strategy(settings: ParetoSettings, constraint: Optional[ConstraintViolation] = None):
     """The front's search of ``settings.strategy`` over the free design fields."""
-    run = settings.run
-    free = run.free
-    lower, upper = np.array(run.lower)[free], np.array(run.upper)[free]
+    lower, upper, catalogue, known = settings.run.search_space()
     if settings.strategy == "epsilon":
-        catalogue = {int(np.count_nonzero(free[:GEAR])): GEAR_RATIOS} if free[GEAR] else {}
-        return EpsilonConstraintFront(
-            lower, upper, settings.front, settings.signs, catalogue=catalogue,
-            known_margins=lambda positions: known_margins(run.full_positions(positions), run),
-        )
+        return EpsilonConstraintFront(lower, upper, settings.front, settings.signs, catalogue=catalogue, known_margins=known)
     return MultiObjectiveSwarm(lower, upper, settings.mopso, constraint=constraint)
 
 

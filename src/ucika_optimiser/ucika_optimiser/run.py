@@ -172,6 +172,15 @@ class RunSettings:
         designs[:, self.free] = positions
         return designs
 
+    def search_space(self):
+        """What a search moves in: the free fields' bounds (lower, upper), each (f,); the catalogue of a
+        free gear ratio ({its index among the free fields: the ratios}, else {}); and the rules known
+        before simulating, positions (n, f) -> margins (n, k), >= 0 where kept."""
+        free = self.free
+        lower, upper = np.array(self.lower)[free], np.array(self.upper)[free]
+        catalogue = {int(np.count_nonzero(free[:GEAR])): GEAR_RATIOS} if free[GEAR] else {}
+        return lower, upper, catalogue, lambda positions: known_margins(self.full_positions(positions), self)
+
     @property
     def iterations_total(self) -> int:
         """Planned iterations; 0 for the multi-start search (it stops on convergence)."""
@@ -622,8 +631,7 @@ def run_optimisation(
 
 def make_strategy(settings: RunSettings, constraint: Optional["ConstraintViolation"] = None):
     """The single-objective strategy of ``settings.strategy`` over the free design fields."""
-    free = settings.free
-    lower, upper = np.array(settings.lower)[free], np.array(settings.upper)[free]
+    lower, upper, catalogue, known = settings.search_space()
     if settings.strategy == "cma":
         from ucika_optimiser.strategies.cmaes import CMAESStrategy
 
@@ -631,13 +639,7 @@ def make_strategy(settings: RunSettings, constraint: Optional["ConstraintViolati
     if settings.strategy == "multistart":
         from ucika_optimiser.strategies.multistart import MultiStartSQP
 
-        catalogue = {}
-        if free[GEAR]:
-            catalogue[int(np.count_nonzero(free[:GEAR]))] = GEAR_RATIOS
-        return MultiStartSQP(
-            lower, upper, settings.multistart, catalogue=catalogue,
-            known_margins=lambda positions: known_margins(settings.full_positions(positions), settings),
-        )
+        return MultiStartSQP(lower, upper, settings.multistart, catalogue=catalogue, known_margins=known)
     return ParticleSwarm(lower, upper, settings.pso, constraint=constraint)
 
 

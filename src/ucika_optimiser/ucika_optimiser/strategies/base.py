@@ -174,6 +174,24 @@ class BestSoFar:
                 self._best_x = positions[i].copy()
                 self._best_value = float(values[i])
 
+    def _population_snapshot(self) -> dict:
+        """The keys of ParticleSwarm.snapshot() the run loop and its messages use, for a strategy with no
+        personal bests: its last told batch (``self._last``: positions, values, violations) stands for the
+        population and its own personal bests, the best so far for the global best."""
+        if getattr(self, "_last", None) is None:
+            raise RuntimeError("snapshot() describes the strategy after a tell(); none yet")
+        return {
+            "iteration": self._iteration,
+            "positions": self._last["positions"].copy(),
+            "values": self._last["values"].copy(),
+            "violations": self._last["violations"].copy(),
+            "personal_best_positions": self._last["positions"].copy(),
+            "personal_best_values": self._last["values"].copy(),
+            "global_best_position": self.best_position,
+            "global_best_value": self._best_value,
+            "n_evaluations": self._n_evaluations,
+        }
+
     def _count_tell(self, evaluations: int) -> None:
         self._iteration += 1
         self._n_evaluations += evaluations

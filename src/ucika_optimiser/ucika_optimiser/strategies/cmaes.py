@@ -122,19 +122,5 @@ class CMAESStrategy(BestSoFar):
         self._last = {"positions": positions, "values": values.copy(), "violations": violation}
 
     def snapshot(self) -> dict:
-        """The keys of ParticleSwarm.snapshot() the run loop and its messages use; CMA-ES has no personal
-        bests, so those are the population itself, and the global best is the best so far."""
-        if self._last is None:
-            raise RuntimeError("snapshot() describes the strategy after a tell(); none yet")
-        return {
-            "iteration": self._iteration,
-            "positions": self._last["positions"].copy(),
-            "values": self._last["values"].copy(),
-            "violations": self._last["violations"].copy(),
-            "personal_best_positions": self._last["positions"].copy(),
-            "personal_best_values": self._last["values"].copy(),
-            "global_best_position": self.best_position,
-            "global_best_value": self._best_value,
-            "n_evaluations": self._n_evaluations,
-            "sigma": float(self._es.sigma),
-        }
+        """:meth:`BestSoFar._population_snapshot` (CMA-ES has no personal bests) and the step size sigma."""
+        return {**self._population_snapshot(), "sigma": float(self._es.sigma)}

@@ -419,18 +419,5 @@ class MultiStartSQP(BestSoFar):
         }
 
     def snapshot(self) -> dict:
-        """The keys of ParticleSwarm.snapshot() the run loop and its messages use; the last batch stands for
-        the population (its personal bests are itself) and the best so far for the global best."""
-        if self._last is None:
-            raise RuntimeError("snapshot() describes the strategy after a tell(); none yet")
-        return {
-            "iteration": self._iteration,
-            "positions": self._last["positions"].copy(),
-            "values": self._last["values"].copy(),
-            "violations": self._last["violations"].copy(),
-            "personal_best_positions": self._last["positions"].copy(),
-            "personal_best_values": self._last["values"].copy(),
-            "global_best_position": self.best_position,
-            "global_best_value": self._best_value,
-            "n_evaluations": self._n_evaluations,
-        }
+        """:meth:`BestSoFar._population_snapshot`: the last batch stands for the population."""
+        return self._population_snapshot()
