@@ -14,7 +14,7 @@ project = "UC-Ika sim"
 author = "UC-Ika sim"
 extensions = ["myst_parser", "sphinx.ext.autodoc"]
 source_suffix = {".md": "markdown"}
-exclude_patterns = ["_build"]
+exclude_patterns = ["_build", "_generated"]
 myst_heading_anchors = 3
 autodoc_member_order = "bysource"
 autodoc_default_options = {"members": True, "undoc-members": False}
@@ -28,5 +28,13 @@ def _as_written(app, what, name, obj, options, lines):
         lines[:] = ["::", ""] + ["    " + line for line in lines] + [""]
 
 
+def _write_parameter_tables(app):
+    sys.path.insert(0, str(ROOT / "docs"))
+    from parameter_tables import write_tables
+
+    write_tables(ROOT / "docs" / "_generated")
+
+
 def setup(app):
+    app.connect("builder-inited", _write_parameter_tables)
     app.connect("autodoc-process-docstring", _as_written)
