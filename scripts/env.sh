@@ -57,14 +57,13 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST
 if [ -f "$UCIKA_ROOT/install/local_setup.bash" ]; then
     # shellcheck disable=SC1091
     source "$UCIKA_ROOT/install/local_setup.bash"
-    # The ucika-* commands (and the node executables) by name.
-    for _ucika_pkg in ucika_sim ucika_optimiser; do
-        case ":$PATH:" in
-            *":$UCIKA_ROOT/install/$_ucika_pkg/lib/$_ucika_pkg:"*) ;;
-            *) export PATH="$PATH:$UCIKA_ROOT/install/$_ucika_pkg/lib/$_ucika_pkg" ;;
-        esac
-    done
-    unset _ucika_pkg
+    # The ucika-* commands by name (setup.sh links them into install/bin). The node executables
+    # stay off PATH: bare names like `simulator` or `foxglove_bridge` would shadow other packages';
+    # they run as `ros2 run` runs them, from install/<package>/lib/<package>/.
+    case ":$PATH:" in
+        *":$UCIKA_ROOT/install/bin:"*) ;;
+        *) export PATH="$PATH:$UCIKA_ROOT/install/bin" ;;
+    esac
 fi
 
 unset _ucika_dir

@@ -146,6 +146,19 @@ else
     for pkg in "${CHANGED[@]}"; do echo "${KEYS[$pkg]}" > "$STAMPS/$pkg"; done
     log "build done"
 fi
+# The ucika-* tools (not the node executables) in one folder for PATH (scripts/env.sh).
+STEP="link the ucika-* tools into install/bin"
+if [ -d install/ucika_sim ] || [ -d install/ucika_optimiser ]; then
+    mkdir -p install/bin
+    for tool in install/ucika_sim/lib/ucika_sim/ucika-* install/ucika_optimiser/lib/ucika_optimiser/ucika-*; do
+        if [ -e "$tool" ] && [ "$(readlink "install/bin/$(basename "$tool")" || true)" != "../${tool#install/}" ]; then
+            ln -sfn "../${tool#install/}" "install/bin/$(basename "$tool")"
+        fi
+    done
+    for link in install/bin/*; do  # a tool that is gone leaves no dangling name
+        if [ -L "$link" ] && [ ! -e "$link" ]; then rm -f "$link"; fi
+    done
+fi
 
 # -- 4. numba's kernel cache ----------------------------------------------------
 # A rebuilt ucika_sim starts with an empty cache (it lives beside the installed

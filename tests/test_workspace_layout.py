@@ -193,3 +193,18 @@ def test_docker_entrypoint_runs_a_node_by_name(ros_node, ros_processes):
     proc = ros_processes.run_argv(REPO_ROOT / 'docker' / 'entrypoint.sh', 'optimiser')
     wait_for_node(ros_node, 'optimiser', timeout=20, proc=proc)
     ros_processes.assert_clean_stop(proc, signal.SIGINT, timeout=15)
+
+
+def test_env_sh_puts_the_ucika_tools_on_path_but_not_bare_node_names():
+    """Before: install/<package>/lib/<package> went on PATH, so `simulator` and `foxglove_bridge`
+    (the official bridge's name) shadowed other packages' executables."""
+    script = (
+        f'source {REPO_ROOT}/scripts/env.sh >/dev/null 2>&1; '
+        'for name in ucika-main ucika-bag ucika-evaluate ucika-record simulator tail_driver foxglove_bridge optimiser recorder; do '
+        'printf "%s=%s\\n" "$name" "$(command -v "$name" || true)"; done'
+    )
+    result = subprocess.run(['bash', '-c', script], capture_output=True, text=True, timeout=60,
+                            env={'PATH': '/usr/local/bin:/usr/bin:/bin', 'HOME': os.environ.get('HOME', '/tmp')})
+    found = dict(line.split('=', 1) for line in result.stdout.splitlines())
+    assert all(found[name] for name in ('ucika-main', 'ucika-bag', 'ucika-evaluate', 'ucika-record')), found
+    assert not any(found[name] for name in ('simulator', 'tail_driver', 'foxglove_bridge', 'optimiser', 'recorder')), found
