@@ -210,6 +210,44 @@ def test_ctrl_c_stops_the_whole_main_job_and_says_how_to_resume(tmp_path):
     assert info.returncode == 0, info.stdout + info.stderr
 
 
+@pytest.mark.timeout(240)
+def test_ctrl_c_during_the_replay_ends_the_main_job_with_130_and_one_line(tmp_path):
+    """Before: SIGINT during the replay landed in a callback of the replay's executor (a FATAL traceback)
+    and the job swam on; the run was complete, yet the line said to resume it."""
+    import signal
+    import time
+
+    import ros_helpers
+    from ros_helpers import children_of
+
+    stderr = tmp_path / "stderr.log"
+    argv = [shutil.which("ucika-main"), "--runs-root", str(tmp_path)]
+    with open(stderr, "wb") as err:
+        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, preexec_fn=ros_helpers._die_with_parent)
+    try:
+        deadline = time.monotonic() + 180
+        while not list(tmp_path.glob("*/replay/*.mcap")):  # the replay's bag is open: the swim is on
+            assert proc.poll() is None, f"ucika-main exited with {proc.returncode} before its replay"
+            assert time.monotonic() < deadline, "no replay bag in time"
+            time.sleep(0.05)
+        children = children_of(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(60) == 130
+    finally:
+        proc.kill()
+    assert wait_gone(children, 10) == []
+    folder = next(tmp_path.glob("*/summary.json")).parent
+    text = stderr.read_text()
+    lines = [line for line in text.splitlines() if line.startswith("ucika-main:")]
+    assert lines == [
+        f"ucika-main: interrupted during the replay; the run is complete in {folder} (its replay bag is closed with "
+        f"what was swum; swim it again with `ucika-replay {folder}`)"
+    ], text
+    assert "Traceback" not in text and "FATAL" not in text and "Error occurred" not in text, text
+    info = run("ucika-bag", "info", str(folder / "replay"), timeout=60)
+    assert info.returncode == 0, info.stdout + info.stderr
+
+
 @pytest.mark.timeout(150)
 def test_sigkill_to_the_main_job_takes_its_children_with_it(tmp_path):
     import signal

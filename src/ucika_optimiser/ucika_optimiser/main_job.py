@@ -115,6 +115,7 @@ def _main(argv=None) -> int:
     workers = []
     optimiser = None
     replay_processes = None
+    replaying = False
     # SIGTERM (a test run or a supervisor stopping us) stops the job like Ctrl-C does.
     signal.signal(signal.SIGTERM, _interrupt)
     try:
@@ -166,6 +167,7 @@ def _main(argv=None) -> int:
             # to stop now and waited for afterwards.
             for worker in workers:
                 worker.send_signal(signal.SIGINT)
+            replaying = True
             result, replay_processes = replay(run_folder, started=replay_processes), None
             print(
                 f"ucika-main: replayed the best design live into {result['bag']}: "
@@ -176,7 +178,13 @@ def _main(argv=None) -> int:
         # gets SIGINT and is waited for, so it closes its bag before its workers go.
         if optimiser is not None:
             processes.stop(optimiser, timeout_s=20.0)
-        if (run_folder / "settings.json").exists():
+        if replaying:
+            print(
+                f"ucika-main: interrupted during the replay; the run is complete in {run_folder} "
+                f"(its replay bag is closed with what was swum; swim it again with `ucika-replay {run_folder}`)",
+                file=sys.stderr,
+            )
+        elif (run_folder / "settings.json").exists():
             print(
                 f"ucika-main: interrupted; the run is in {run_folder}; with simulator workers running, resume it with "
                 f"`ros2 run ucika_optimiser optimiser --ros-args -p resume:={run_folder}`",

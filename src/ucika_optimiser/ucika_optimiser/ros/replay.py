@@ -23,8 +23,10 @@ import argparse
 import json
 import math
 import pathlib
+import signal
 import struct
 import sys
+import threading
 import time
 
 import rclpy
@@ -332,6 +334,11 @@ def replay(
             break
         bag_folder = run_folder / f"replay_{count}"
     bag = None
+    # Ctrl-C during the swim: Python's KeyboardInterrupt would land inside a callback of the executor's
+    # C++ loop (a FATAL traceback, the swim going on); a flag ends the loop instead, between callbacks.
+    interrupted = threading.Event()
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous_handler = signal.signal(signal.SIGINT, lambda *_: interrupted.set()) if in_main_thread else None
     try:
         began = time.monotonic()
         deadline = began + timeout_s
@@ -359,14 +366,18 @@ def replay(
         recorder.call(executor, recorder.start_client, Trigger.Request(), deadline, running)
         recorder.call(executor, recorder.pause_client, SetBool.Request(data=False), deadline, running)
         # The swim's messages are taken in the executor's C++ loop; it hands back only to check on the processes.
-        while not recorder.finished.done() and time.monotonic() < deadline and started.context.ok():
+        while not recorder.finished.done() and time.monotonic() < deadline and started.context.ok() and not interrupted.is_set():
             executor.spin_until_future_complete(recorder.finished, timeout_sec=0.1)
-            if any(process.poll() is not None for process in running):
+            if any(process.poll() is not None for process in running) and not interrupted.is_set():
                 raise RuntimeError(f"a replay process exited early; see the replay_*.log files in {started.log_folder}")
+        if interrupted.is_set():
+            raise KeyboardInterrupt
         swum = time.monotonic() - (recorder.first_pose_wall_s or began)
         executor.shutdown()
         measured = recorder.simulated_s, recorder.mean_speed(steady_start, duration)
     finally:
+        if in_main_thread:
+            signal.signal(signal.SIGINT, previous_handler)
         if started is not None:
             started.stop()
         if bag is not None:
