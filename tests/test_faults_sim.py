@@ -516,3 +516,28 @@ def test_ucika_urdf_refuses_bad_input_in_one_line(args, code, words, tmp_path):
     record(clear and not (tmp_path / "fish.urdf").exists(), crashed=crashed)
     assert not crashed and clear, result.stderr
     assert not (tmp_path / "fish.urdf").exists()  # nothing half-written
+
+
+@pytest.mark.timeout(120)
+def test_a_simulator_waiting_for_its_first_tail_sample_says_so_without_a_warning(probe, ros_processes):
+    """Before: every start logged WARN "no valid tail sample for more than 0.2 s", a driver running or not."""
+    from ucika_msgs.msg import TailCommand
+
+    proc = start_simulator(ros_processes, probe)
+    probe.spin_until(lambda: "waiting for the first tail sample on /tail_command" in process_log(proc), 30, "the waiting line")
+    publisher = probe.node.create_publisher(TailCommand, "/tail_command", 10)
+    probe.spin_until(lambda: publisher.get_subscription_count() > 0, 10, "the simulator's subscription matched")
+
+    def sent_and_followed():
+        msg = TailCommand(angle_rad=0.01)
+        msg.header.stamp = probe.node.get_clock().now().to_msg()
+        msg.header.frame_id = "tail_joint"
+        publisher.publish(msg)
+        return "following the tail samples on /tail_command" in process_log(proc)
+
+    probe.spin_until(sent_and_followed, 30, "the simulator following the samples")
+    log = process_log(proc)
+    clear = "no valid tail sample" not in log and "[WARN]" not in log
+    record(clear)
+    assert clear, log
+    assert still_serving(probe, proc)

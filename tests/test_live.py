@@ -56,7 +56,7 @@ def test_a_first_sample_sent_ahead_leaves_the_tail_held_until_its_stamp():
     tail = TailInput(limits=TailLimits(max_age_s=0.5))
     assert tail.offer(1.1, 0.2, 0.0, 0.0, now_s=1.0) is None and tail.sample is None
     held, event = tail.tail(1.0)
-    assert held.shape == (5,) and held[1] == 0.0 and held[2] == 0.0 and event == "stopped"
+    assert held.shape == (5,) and held[1] == 0.0 and held[2] == 0.0 and event == "waiting"
     assert tail.tail(1.05)[1] is None and tail.tail(1.05)[0][1] == 0.0  # still held, no event
     sample, event = tail.tail(1.1)
     assert sample[1] == 0.2 and event == "resumed"
@@ -105,7 +105,7 @@ def test_a_buffered_command_stream_swims_exactly_as_one_command_per_step(lookahe
 def test_watchdog_holds_the_tail_and_resumes():
     tail = TailInput(timeout_s=0.2)
     _, event = tail.tail(0.0)
-    assert event == "stopped" and tail.holding  # nothing received yet: held at 0
+    assert event == "waiting" and tail.holding  # nothing received yet: held at 0, not a fault
     tail.offer(1.0, 0.05, 1.0, 0.0, now_s=1.0)
     sample, event = tail.tail(1.1)
     assert event == "resumed" and sample[1] == 0.05

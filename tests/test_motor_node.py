@@ -106,3 +106,33 @@ def test_the_hardware_swap_in_bypasses_the_motor_model(probe, ros_processes):
     assert probe.node.count_publishers("/motor_state") == 0
     recent = [msg.twist.linear.x for msg in twists[-50:]]
     assert recent and sum(recent) / len(recent) > 0.06
+
+
+@pytest.mark.timeout(120)
+def test_motor_state_is_offered_only_while_the_tail_is_motor_driven(probe, ros_processes):
+    """Before: the kinematic model advertised a motor_state that never carried a message."""
+    from ucika_msgs.msg import MotorState, TailCommand
+
+    from test_simulator_node import set_parameter
+
+    start(ros_processes, probe, "ucika_sim", "simulator", "simulator")
+
+    def offered():
+        return probe.node.count_publishers("/motor_state") > 0
+
+    probe.spin_until(lambda: any(name == "/pose" for name, _ in probe.node.get_topic_names_and_types()), 20, "/pose")
+    assert not offered()
+    assert set_parameter(probe, "tail_model", "motor").successful
+    motor = probe.listen(MotorState, "/motor_state")
+    publisher = probe.node.create_publisher(TailCommand, "/tail_command", 10)
+
+    def sent_and_reported():
+        msg = TailCommand(angle_rad=0.01)
+        msg.header.stamp = probe.node.get_clock().now().to_msg()
+        msg.header.frame_id = "tail_joint"
+        publisher.publish(msg)
+        return len(motor) > 0
+
+    probe.spin_until(sent_and_reported, 30, "a motor_state message")
+    assert set_parameter(probe, "tail_model", "kinematic").successful
+    probe.spin_until(lambda: not offered(), 30, "motor_state withdrawn")

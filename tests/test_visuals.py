@@ -191,3 +191,16 @@ def test_markers_updated_in_place_follow_each_instant():
     assert (end.x - start.x, end.y - start.y) == pytest.approx((0.0, -0.3))
     assert len(parts[TRAIL_ID].points) == 3
     assert {m.id for m in markers.update(seconds_to_time(3.0), 0.0).markers} == {0, 1, 2}
+
+
+def test_markers_expire_a_while_after_the_last_message():
+    """Before: lifetime 0 (for ever), so a stopped simulator's fish stayed drawn."""
+    from ucika_sim.ros.conversions import seconds_to_time
+    from ucika_sim.visual.markers import MARKER_LIFETIME_S, FishMarkers, fish_markers, trail_point
+
+    geometry = FishGeometry.from_design(TABLE1)
+    default = fish_markers(geometry, LinkNames(), seconds_to_time(1.0), 0.1, (0.2, 0.0), [[0, 0], [0.1, 0.01]])
+    assert len(default.markers) == 5
+    assert {(m.lifetime.sec, m.lifetime.nanosec) for m in default.markers} == {(int(MARKER_LIFETIME_S), 0)}
+    slow = FishMarkers(geometry, LinkNames(), lifetime_s=2.5).update(seconds_to_time(1.0), 0.0, (0.1, 0.0), [trail_point(0, 0), trail_point(0.1, 0)])
+    assert {(m.lifetime.sec, m.lifetime.nanosec) for m in slow.markers} == {(2, 500_000_000)}

@@ -459,7 +459,8 @@ class TailInput:
     def tail(self, now_s: float):
         """The tail motion to integrate with from now on, and whether the watchdog changed state.
 
-        Returns (tail sample (4,), event) where event is None, "stopped" or "resumed".
+        Returns (tail sample (4,), event) where event is None, "waiting" (held before any sample has
+        been due: the input has not started), "stopped" (samples stopped coming) or "resumed".
         """
         self.take_due(now_s)
         # Samples only waiting for a later stamp give nothing to follow yet: the tail stays held.
@@ -472,7 +473,7 @@ class TailInput:
             limit = self.limits.max_angle_rad
             self.held_angle_rad = min(max(angle, -limit), limit)
             self.holding = True
-            event = "stopped"
+            event = "waiting" if self.sample is None else "stopped"
         elif not stale and self.holding:
             self.holding = False
             event = "resumed"

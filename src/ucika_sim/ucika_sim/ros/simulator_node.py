@@ -45,7 +45,7 @@ from ucika_sim.physics.live import DUE_TOLERANCE_S, DivergedError, LiveSimulatio
 from ucika_sim.physics.model_options import ModelOptions, MotorParameters
 from ucika_sim.physics.warm_up import warm_kernels
 from ucika_sim.visual.fish_geometry import FishGeometry, fin_trailing_edge_xy
-from ucika_sim.visual.markers import FishMarkers, MovingTransforms, static_transforms, trail_point
+from ucika_sim.visual.markers import MARKER_LIFETIME_S, FishMarkers, MovingTransforms, static_transforms, trail_point
 from ucika_sim.visual.urdf import LinkNames, robot_urdf
 
 from . import conversions as conv
@@ -70,6 +70,11 @@ TRAIL_SAMPLE_RATE_HZ = 25.0
 COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: /clock as rclpy's time source subscribes to it (best effort, depth 1) accepts a reliable publisher.
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+
+def _marker_lifetime_s(marker_rate_hz: float) -> float:
+    """Three marker periods, at least MARKER_LIFETIME_S: a late message never lets the fish blink out."""
+    return max(MARKER_LIFETIME_S, 3.0 / marker_rate_hz) if marker_rate_hz > 0 else MARKER_LIFETIME_S
+
 
 class SimulatorNode(EpisodeServices, StrictParameters, Node):
     """The simulated UC-Ika 1: live state topics, tail input, episode services."""
@@ -122,14 +127,14 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
         if self.tail_source == "command":
             # The simulator reports the tail joint as a real encoder would.
             self.joint_pub = self.create_publisher(JointState, "joint_states", state_qos)
-            # What a real motor driver reports; meaningful with the motor-driven tail.
-            self.motor_pub = self.create_publisher(MotorState, "motor_state", state_qos)
             self.tail_sub = self.create_subscription(TailCommand, "tail_command", self._on_tail_command, COMMAND_QOS)
         else:
             # The motor driver publishes the joint state; the simulator only listens.
             self.joint_pub = None
-            self.motor_pub = None
             self.tail_sub = self.create_subscription(JointState, "measured_joint_states", self._on_joint_state, COMMAND_QOS)
+        self._state_qos = state_qos
+        self.motor_pub = None
+        self._update_motor_publisher()
 
         # The fish for RViz and Foxglove: its TF tree, its URDF and markers.
         self.tf_pub = self.create_publisher(TFMessage, vt.TF_TOPIC, vt.TF_QOS)
@@ -227,6 +232,7 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
         if names & set(DESIGN_FIELDS + CONSTANT_FIELDS + OPTION_FIELDS + MOTOR_FIELDS):
             self.design, self.constants, self.options, self.motor = self._candidate([])
             self.sim.set_model(self.design, self.constants, self._live_options(), self.motor)
+            self._update_motor_publisher()
             self.get_logger().info(f"model parameters changed: {', '.join(sorted(names))}")
         if names & {"command_timeout_s", "max_command_age_s", "max_tail_angle_rad", "max_tail_velocity_rad_s", "max_tail_acceleration_rad_s2"}:
             self.tail_input.timeout_s = self.get_parameter("command_timeout_s").value
@@ -246,6 +252,20 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
             self._make_visuals(force="publish_tf" in names or bool(names & {"odom_frame", "base_frame", "tail_joint_name"}))
         if "marker_rate_hz" in names:
             self._next_marker_s = -math.inf
+            rate = self.get_parameter("marker_rate_hz").value
+            self.fish_markers = FishMarkers(
+                self.geometry, self.frames, self.options.fin_force_at_mid_chord, lifetime_s=_marker_lifetime_s(rate)
+            )
+
+    def _update_motor_publisher(self) -> None:
+        """motor_state (what a real motor driver reports) is offered while the tail is motor-driven and
+        simulated, and withdrawn otherwise: a topic that never carries a message misleads a user."""
+        wanted = self.tail_source == "command" and self.options.motor
+        if wanted and self.motor_pub is None:
+            self.motor_pub = self.create_publisher(MotorState, "motor_state", self._state_qos)
+        elif not wanted and self.motor_pub is not None:
+            self.destroy_publisher(self.motor_pub)
+            self.motor_pub = None
 
     def _tail_limits(self) -> TailLimits:
         return TailLimits(
@@ -357,13 +377,18 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
 
     def _advance_with_tail(self, until_s: float):
         tail, event = self.tail_input.tail(self.sim.time_s)
-        if event == "stopped":
+        if event == "waiting":
+            # Not a fault: a driver started after the simulator, or not yet matched, has sent nothing yet.
+            self.get_logger().info(
+                f"waiting for the first tail sample on {self.tail_sub.topic_name}: the tail is held at 0 rad until one is due"
+            )
+        elif event == "stopped":
             self.get_logger().warn(
                 f"no valid tail sample for more than {self.tail_input.timeout_s:g} s: "
                 f"holding the tail still at {self.tail_input.held_angle_rad:.4f} rad"
             )
         elif event == "resumed":
-            self.get_logger().info("tail samples are back: following them again")
+            self.get_logger().info(f"following the tail samples on {self.tail_sub.topic_name}")
         self.current_tail = tail
         try:
             self.sim.advance_to(until_s, tail)
@@ -458,7 +483,8 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
             tail_joint=self.get_parameter("tail_joint_name").value,
         )
         self.moving_transforms = MovingTransforms(geometry, self.frames)
-        self.fish_markers = FishMarkers(geometry, self.frames, self.options.fin_force_at_mid_chord)
+        lifetime = _marker_lifetime_s(self.get_parameter("marker_rate_hz").value)
+        self.fish_markers = FishMarkers(geometry, self.frames, self.options.fin_force_at_mid_chord, lifetime_s=lifetime)
         self.description_pub.publish(String(data=robot_urdf(geometry, self.frames)))
         if self.publish_tf:
             self.tf_static_pub.publish(static_transforms(geometry, self.frames, conv.seconds_to_time(self._now())))

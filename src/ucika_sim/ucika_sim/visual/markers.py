@@ -24,6 +24,9 @@ from .fish_geometry import FishGeometry, fin_force_origin_xy
 from .urdf import LinkNames
 
 MARKER_NAMESPACE = "ucika"
+#: How long a drawn fish stays after its last marker message [s]: a stopped simulator's fish fades
+#: instead of staying drawn for ever (RViz's default, lifetime 0); markers come at several Hz.
+MARKER_LIFETIME_S = 1.0
 #: Marker ids, one per part.
 BODY_ID, PEDUNCLE_ID, FIN_ID, FORCE_ID, TRAIL_ID = range(5)
 #: Drawn length of the fin force arrow per newton [m/N]: Table 1's peak fin force (about 0.3 N) is a 0.3 m arrow.
@@ -66,8 +69,9 @@ class MovingTransforms:
         return self.message
 
 
-def _marker(frame: str, marker_id: int, marker_type: int, scale, rgba, xyz=(0.0, 0.0, 0.0)) -> Marker:
-    marker = Marker(ns=MARKER_NAMESPACE, id=marker_id, type=marker_type, action=Marker.ADD, lifetime=Duration())
+def _marker(frame: str, marker_id: int, marker_type: int, scale, rgba, xyz=(0.0, 0.0, 0.0), lifetime_s: float = MARKER_LIFETIME_S) -> Marker:
+    seconds, nanoseconds = divmod(int(round(lifetime_s * 1e9)), 1_000_000_000)
+    marker = Marker(ns=MARKER_NAMESPACE, id=marker_id, type=marker_type, action=Marker.ADD, lifetime=Duration(sec=seconds, nanosec=nanoseconds))
     marker.header.frame_id = frame
     marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = (float(v) for v in xyz)
     marker.pose.orientation.w = 1.0
@@ -89,20 +93,23 @@ class FishMarkers:
     the fin tip's trail change with every message.
     """
 
-    def __init__(self, geometry: FishGeometry, frames: LinkNames, force_at_mid_chord: bool = False):
+    def __init__(self, geometry: FishGeometry, frames: LinkNames, force_at_mid_chord: bool = False,
+                 lifetime_s: float = MARKER_LIFETIME_S):
+        """``lifetime_s``: how long each message's markers stay drawn without a newer one [s]."""
         self.geometry = geometry
         self.force_at_mid_chord = force_at_mid_chord
-        body = _marker(frames.base, BODY_ID, Marker.SPHERE, [2 * s for s in geometry.body_semi_axes_m], (0.95, 0.55, 0.15, 1.0))
+        life = {"lifetime_s": lifetime_s}
+        body = _marker(frames.base, BODY_ID, Marker.SPHERE, [2 * s for s in geometry.body_semi_axes_m], (0.95, 0.55, 0.15, 1.0), **life)
         peduncle = _marker(
-            frames.tail, PEDUNCLE_ID, Marker.CUBE, geometry.peduncle_size_xyz, (0.3, 0.3, 0.35, 1.0), (-geometry.peduncle_length_m / 2, 0, 0)
+            frames.tail, PEDUNCLE_ID, Marker.CUBE, geometry.peduncle_size_xyz, (0.3, 0.3, 0.35, 1.0), (-geometry.peduncle_length_m / 2, 0, 0), **life
         )
-        fin = _marker(frames.fin, FIN_ID, Marker.CUBE, geometry.fin_size_xyz, (0.2, 0.5, 0.9, 0.85), geometry.fin_centre_xyz)
+        fin = _marker(frames.fin, FIN_ID, Marker.CUBE, geometry.fin_size_xyz, (0.2, 0.5, 0.9, 0.85), geometry.fin_centre_xyz, **life)
         for part in (body, peduncle, fin):
             part.frame_locked = True
         self.parts = [body, peduncle, fin]
-        self.arrow = _marker(frames.base, FORCE_ID, Marker.ARROW, (0.006, 0.012, 0.015), (0.9, 0.1, 0.1, 1.0))
+        self.arrow = _marker(frames.base, FORCE_ID, Marker.ARROW, (0.006, 0.012, 0.015), (0.9, 0.1, 0.1, 1.0), **life)
         self.arrow.points = [Point(), Point()]
-        self.trail = _marker(frames.odom, TRAIL_ID, Marker.LINE_STRIP, (TRAIL_WIDTH_M, 0.0, 0.0), (0.2, 0.8, 0.9, 0.8))
+        self.trail = _marker(frames.odom, TRAIL_ID, Marker.LINE_STRIP, (TRAIL_WIDTH_M, 0.0, 0.0), (0.2, 0.8, 0.9, 0.8), **life)
         self.message = MarkerArray()
 
     def update(self, stamp: Time, tail_angle_rad: float, fin_force_xy_n=None, trail_points=None) -> MarkerArray:
