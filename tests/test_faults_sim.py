@@ -131,7 +131,7 @@ def test_an_unexpected_failure_in_an_episode_service_is_an_outcome(ros_context, 
     """Whatever raises inside the callbacks (here the evaluator itself) becomes STATUS_WORKER_FAILED."""
     from ucika_msgs.msg import EpisodeOutcome
     from ucika_msgs.srv import RunEpisode, RunEpisodeBatch
-    from ucika_sim.ros import simulator_node
+    from ucika_sim.ros import episode_services, simulator_node
     from ucika_sim.physics.design import TABLE1
     from ucika_sim.ros.conversions import design_to_msg
 
@@ -152,7 +152,7 @@ def test_an_unexpected_failure_in_an_episode_service_is_an_outcome(ros_context, 
         def broken(*args, **kwargs):
             raise MemoryError("no room for the batch")
 
-        monkeypatch.setattr(simulator_node, "evaluate_batch", broken)
+        monkeypatch.setattr(episode_services, "evaluate_batch", broken)
         good = design_to_msg(TABLE1)
         reply = serve(node._on_run_episode, RunEpisode.Request(design=good), RunEpisode.Response())
         batch = serve(node._on_run_episode_batch, RunEpisodeBatch.Request(designs=[good, good]), RunEpisodeBatch.Response())

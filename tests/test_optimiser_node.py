@@ -163,7 +163,8 @@ def test_a_worker_killed_mid_run_loses_no_episode(probe, ros_processes, tmp_path
     doomed = start_worker(ros_processes, probe, "/w2")
     progress = probe.listen(OptimiserProgress, "/optimiser/progress")
     run = tmp_path / "run"
-    budget = ("-p", "n_particles:=10", "-p", "n_iterations:=150", "-p", "chunk_size:=2", "-p", "call_timeout_s:=2.0")
+    # A call this slow has failed; 10 s leaves a busy machine's first calls (kernels loading) their time.
+    budget = ("-p", "n_particles:=10", "-p", "n_iterations:=150", "-p", "chunk_size:=2", "-p", "call_timeout_s:=10.0")
     optimiser = ros_processes.run("ucika_optimiser", "optimiser", *optimiser_args(run, *budget))
     probe.spin_until(lambda: progress and progress[-1].iteration >= 20, 120, "20 iterations")
     doomed.send_signal(signal.SIGKILL)
