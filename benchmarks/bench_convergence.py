@@ -44,8 +44,9 @@ BEST_KNOWN = {
     "speed": 0.766277,
     "cost_of_transport": 0.0407742,
     # A 0.31 kg body at the speed floor on the smallest gear: the objective's own defect (it rewards a robot
-    # that barely moves), kept as an option; multi-start seeds 0-2 at 32 starts agree to 6 digits.
-    "energy_per_metre": 0.370137,
+    # that barely moves), kept as an option; multi-start seeds 0-2 at 32 starts and the ten-seed runs
+    # of the default search agree to 5 digits.
+    "energy_per_metre": 0.370136,
     # The paper's model: its efficiency passes 1 (no losses), at A 0.1325 rad, f 0.510 Hz, a 0.020,
     # b 0.0703, l2 0.030, L 0.400, CC 0.150 m (multi-start, seeds 0-9).
     "eta_froude": 1.00491,

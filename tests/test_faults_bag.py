@@ -157,6 +157,56 @@ def _edited_count(case):
     return 'message_count'
 
 
+FORGED_COUNT = 10 ** 15
+
+
+def _forged_unchunked_count(case):
+    """The bag rewritten unchunked (messages in the data section, as mcap allows), its summary's
+    message count forged to 10^15 and metadata.yaml told the same lie; before, info believed it."""
+    import struct
+    import zlib
+
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    path = case['bag'] / 'bag_0.mcap'
+    with open(path, 'rb') as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        items = list(reader.iter_messages(log_time_order=False))
+    with open(path, 'wb') as out:
+        writer = Writer(out, use_chunking=False)
+        writer.start(profile=header.profile, library=header.library)
+        schemas, channels = {}, {}
+        for schema, channel, message in items:
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
+                                                               schemas[schema.id], channel.metadata)
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        writer.finish()
+    data = bytearray(path.read_bytes())
+    footer = len(data) - 8 - 29
+    summary_start, _, crc = struct.unpack_from('<QQI', data, footer + 9)
+    position = summary_start
+    while position < footer:
+        opcode, length = struct.unpack_from('<BQ', data, position)
+        if opcode == 0x0B:  # Statistics: its message_count comes first
+            struct.pack_into('<Q', data, position + 9, FORGED_COUNT)
+        position += 9 + length
+    if crc:
+        struct.pack_into('<I', data, footer + 25, zlib.crc32(bytes(data[summary_start:footer + 25])))
+    path.write_bytes(bytes(data))
+    doc = _meta(case['bag'])
+    info = doc['rosbag2_bagfile_information']
+    info['message_count'] = FORGED_COUNT
+    for entry in info['files']:
+        entry['message_count'] = FORGED_COUNT
+    _set_meta(case['bag'], doc)
+    return f'the file holds {N_EPISODES + 1} messages, the summary statistics say {FORGED_COUNT}'
+
+
 def _no_files_listed(case):
     doc = _meta(case['bag'])
     info = doc['rosbag2_bagfile_information']
@@ -205,6 +255,7 @@ _case('garbage_metadata_wrong_type',
       _garbage_metadata(b'rosbag2_bagfile_information:\n  version: nine\n'), ['info'])
 _case('edited_message_count', _edited_count, ['info'], ['echo'], repairable=True)
 _case('no_files_listed', _no_files_listed, ['info'], ['echo'], repairable=True)
+_case('forged_unchunked_count', _forged_unchunked_count, ['info'])
 # a file cut inside its magic holds nothing to salvage; the error says so instead
 for _where in ('empty', 'in_magic'):
     _case(f'truncated_{_where}', _truncated(_where), ['info'], ['echo'])

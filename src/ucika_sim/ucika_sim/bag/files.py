@@ -210,10 +210,35 @@ def _verify_data_section(stream: MappedFile, path: str, summary):
                                         f'({type(exc).__name__}: {exc})') from exc
         in_chunks += sum(isinstance(r, Message) for r in records)
     stats = summary.statistics
-    # unchunked files keep messages outside chunks, so only chunked ones are counted
     if summary.chunk_indexes and stats is not None and in_chunks != stats.message_count:
         raise BagCorruptError(path, f'the chunks hold {in_chunks} messages, the summary '
                                     f'statistics say {stats.message_count}')
+    if not summary.chunk_indexes and stats is not None:
+        # An unchunked file keeps its messages in the data section itself: counted by one pass
+        # over its records (bounded by the file's size), never taken from the statistics alone.
+        held = _unchunked_message_count(path)
+        if held != stats.message_count:
+            raise BagCorruptError(path, f'the file holds {held} messages, the summary statistics say '
+                                        f'{stats.message_count}')
+
+
+def _unchunked_message_count(path: str) -> int:
+    """Message records of a file's data section, read as a stream (records outside chunks)."""
+    from mcap.records import DataEnd
+    from mcap.stream_reader import StreamReader
+
+    count = 0
+    try:
+        with open(path, 'rb') as handle:
+            reader = StreamReader(handle, skip_magic=False, emit_chunks=True, record_size_limit=os.path.getsize(path))
+            for record in reader.records:
+                if isinstance(record, Message):
+                    count += 1
+                elif isinstance(record, (DataEnd, Chunk)):
+                    break  # the summary follows DataEnd; chunked messages are counted by their index
+    except Exception as exc:
+        raise BagCorruptError(path, f'the data section is damaged ({type(exc).__name__}: {exc})') from exc
+    return count
 
 
 def topic_from_channel(channel, schema, count: int) -> TopicInfo:
