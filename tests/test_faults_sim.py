@@ -111,14 +111,15 @@ def test_requests_beyond_the_work_limits_are_refused_and_the_node_keeps_serving(
     for request, words in batches:
         started = time.monotonic()
         outcomes = call_case(probe, proc, RunEpisodeBatch, "/run_episode_batch", request, timeout=60).outcomes
-        clear = len(outcomes) == len(request.designs) and all(o.status == invalid and words in o.message for o in outcomes)
+        # Refused as a whole: one outcome, not one per design (answering each cost the live loop its rate).
+        clear = len(outcomes) == 1 and outcomes[0].status == invalid and words in outcomes[0].message
         record(clear and still_serving(probe, proc))
         assert clear, outcomes[0].message if outcomes else "no outcomes"
         assert time.monotonic() - started < 30  # refused, not run
     # The limits are parameters: lowered, a batch of three is refused; raised again, served.
     assert set_parameter(probe, "max_batch_designs", 2).successful
     outcomes = call_case(probe, proc, RunEpisodeBatch, "/run_episode_batch", RunEpisodeBatch.Request(designs=[good] * 3)).outcomes
-    record([o.status for o in outcomes] == [invalid] * 3 and "max_batch_designs = 2" in outcomes[0].message)
+    record([o.status for o in outcomes] == [invalid] and "max_batch_designs = 2" in outcomes[0].message)
     assert "max_batch_designs = 2" in outcomes[0].message
     assert set_parameter(probe, "max_batch_designs", 1024).successful
     outcomes = call_case(probe, proc, RunEpisodeBatch, "/run_episode_batch", RunEpisodeBatch.Request(designs=[good] * 3)).outcomes
@@ -540,4 +541,34 @@ def test_a_simulator_waiting_for_its_first_tail_sample_says_so_without_a_warning
     clear = "no valid tail sample" not in log and "[WARN]" not in log
     record(clear)
     assert clear, log
+    assert still_serving(probe, proc)
+
+
+@pytest.mark.timeout(180)
+def test_a_20000_design_request_is_refused_without_a_missing_pose_stamp(probe, ros_processes):
+    """Before: the 20,000 refusal outcomes were built and serialised on the live loop's thread, and
+    /pose stamps jumped 1.5 s on a busy machine (about 77 states never published)."""
+    from geometry_msgs.msg import PoseStamped
+    from ucika_msgs.msg import Design, EpisodeOutcome
+    from ucika_msgs.srv import RunEpisodeBatch
+
+    from test_simulator_node import stamp_ns
+
+    proc = start_simulator(ros_processes, probe)
+    poses = probe.listen(PoseStamped, "/pose", depth=10000)
+    probe.spin_until(lambda: len(poses) >= 20, 30, "20 poses")
+    before = len(poses)
+    request = RunEpisodeBatch.Request(designs=[Design() for _ in range(20000)], duration_s=30.0, steady_start_s=15.0, objective="speed")
+    reply = call_case(probe, proc, RunEpisodeBatch, "/run_episode_batch", request, timeout=120)
+    after = len(poses)
+    probe.spin_until(lambda: len(poses) >= after + 25, 60, "25 poses after the reply")
+    stamps = [stamp_ns(msg) for msg in poses[before - 5:]]
+    steps = {b - a for a, b in zip(stamps, stamps[1:])}
+    refused = (len(reply.outcomes) == 1 and reply.outcomes[0].status == EpisodeOutcome.STATUS_INVALID_REQUEST
+               and "20000 designs is more than max_batch_designs = 1024" in reply.outcomes[0].message)
+    on_grid = max(abs(step - 20_000_000) for step in steps) <= 1_000  # 50 Hz, every stamp there
+    clear = refused and on_grid
+    record(clear)
+    assert refused, [o.message for o in reply.outcomes[:1]]
+    assert on_grid, sorted(steps)[-5:]
     assert still_serving(probe, proc)

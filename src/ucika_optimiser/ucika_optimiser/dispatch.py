@@ -180,6 +180,8 @@ class WorkerPool:
                         continue
                     if records is None or len(records) != len(call.chunk):
                         got = "nothing" if records is None else f"{len(records)} outcomes"
+                        if records and records[0].message:  # a request refused as a whole says why
+                            got += f" ({records[0].message})"
                         self._quarantine(worker, "bad_reply", f"replied {got} for {len(call.chunk)} designs", len(call.chunk))
                         self._requeue(queue, results, designs, call.chunk, attempts + 1, worker)
                         continue

@@ -97,16 +97,19 @@ class EpisodeServices:
             raise ValueError(f"objective = {request.objective!r} needs model.tail_model = 'motor'")
         return settings, options, motor
 
-    def _check_work(self, n_designs: int, settings: EpisodeSettings) -> None:
-        """Refuse a request that asks for more work than the node's limits (ValueError names the limit)."""
+    def _check_work(self, n_designs: int, duration_s: float) -> None:
+        """Refuse a request that asks for more work than the node's limits (ValueError names the limit);
+        a duration that is no number is left to the request's own check."""
         limit = self.get_parameter("max_batch_designs").value
         if n_designs > limit:
             raise ValueError(f"{n_designs} designs is more than max_batch_designs = {limit}")
-        total = n_designs * settings.duration_s
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            return
+        total = n_designs * duration_s
         limit = self.get_parameter("max_batch_episode_seconds").value
         if total > limit:
             raise ValueError(
-                f"{n_designs} designs x duration_s = {settings.duration_s:g} s is {total:g} s of episodes, "
+                f"{n_designs} designs x duration_s = {duration_s:g} s is {total:g} s of episodes, "
                 f"more than max_batch_episode_seconds = {limit:g}"
             )
 
@@ -161,8 +164,15 @@ class EpisodeServices:
     async def _run_episodes(self, service: str, request, design_msgs, want_trajectory: bool):
         """Checked and snapshotted here, in the executor's thread; integrated on a worker."""
         try:
+            # The size first, from the request's own numbers: a request over the limits is refused as a
+            # whole, with one outcome. Answering each of 20,000 designs cost the live loop 0.5 s of this
+            # thread (their outcomes built and serialised); the request's own decoding is all it costs now.
+            self._check_work(len(design_msgs), request.duration_s)
+        except ValueError as error:
+            self.get_logger().warn(f"{service} refused: {error}")
+            return [conv.invalid_request_outcome(f"the whole request: {error}", design_msgs[0], request.duration_s, request.steady_start_s)], None
+        try:
             settings, options, motor = self._episode_request(request)
-            self._check_work(len(design_msgs), settings)
             if want_trajectory:
                 self._check_trajectory(request, settings)
         except ValueError as error:
