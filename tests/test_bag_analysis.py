@@ -221,6 +221,26 @@ def test_info_shows_each_topics_rate(tmp_path, capsys, physical_swim):
     assert by_topic["/motor/joint_states"] == pytest.approx(200.0, rel=1e-9)
 
 
+def test_info_gives_no_rate_for_a_burst(tmp_path, capsys):
+    """Before: 8 messages logged within 0.16 ms showed as a 43,532 Hz topic."""
+    from std_msgs.msg import String
+    from ucika_sim import bag
+
+    folder = tmp_path / "burst"
+    with bag.BagWriter(folder) as writer:
+        for k in range(8):
+            writer.write("/burst", String(data=str(k)), 1_000_000_000 + 20_000 * k)
+        for k in range(3):
+            writer.write("/slow", String(data=str(k)), 1_000_000_000 + 5_000_000_000 * k)
+    code, out, err = cli(["info", str(folder), "--json"], capsys)
+    assert code == 0, err
+    by_topic = {t["name"]: t["rate_hz"] for t in json.loads(out)["topics"]}
+    assert by_topic["/burst"] is None
+    assert by_topic["/slow"] == pytest.approx(0.2)  # few messages, but over 10 s: a rate
+    code, out, err = cli(["info", str(folder)], capsys)
+    assert "/burst: -" in out.split("Topic rates:")[1]
+
+
 def export_fixture(folder):
     """Topics of every kind of field: nested, stamps, fixed arrays, variable and long sequences, strings."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue

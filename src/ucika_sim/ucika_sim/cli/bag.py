@@ -46,15 +46,24 @@ def _info(args):
     return 0
 
 
+#: A rate needs this many messages, or this long a span [s]: a burst of 8 messages logged within
+#: 0.2 ms is no 43 kHz stream (None: "-" in the table).
+MIN_MESSAGES_FOR_A_RATE = 10
+MIN_SPAN_FOR_A_RATE_S = 1.0
+
+
 def _topic_rates(path, info) -> dict:
-    """Mean message rate of each topic over its own first to last log time [Hz] (None below 2 messages)."""
+    """Mean message rate of each topic over its own first to last log time [Hz]; None for a topic of
+    fewer than MIN_MESSAGES_FOR_A_RATE messages over less than MIN_SPAN_FOR_A_RATE_S."""
     spans = {}
     for topic, _type, time_ns, _data in bag.read_bag(path, decode='raw'):
         first, last, count = spans.get(topic, (time_ns, time_ns, 0))
         spans[topic] = (min(first, time_ns), max(last, time_ns), count + 1)
     rates = {t['name']: None for t in info['topics']}
     for topic, (first, last, count) in spans.items():
-        rates[topic] = (count - 1) / ((last - first) * 1e-9) if count > 1 and last > first else None
+        span_s = (last - first) * 1e-9
+        enough = count > 1 and span_s > 0 and (count >= MIN_MESSAGES_FOR_A_RATE or span_s >= MIN_SPAN_FOR_A_RATE_S)
+        rates[topic] = (count - 1) / span_s if enough else None
     return rates
 
 
