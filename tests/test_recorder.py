@@ -109,6 +109,10 @@ def test_bad_output_is_one_line_and_exit_2(tmp_path):
     assert done.returncode == 2
     lines = [line for line in done.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "exists and is not empty" in lines[0], done.stderr
+    # Before: a traceback (ValueError) for a name that is no folder.
+    done = subprocess.run([installed_executable("ucika_sim", "ucika-record"), "-o", "/"], capture_output=True, text=True, timeout=60)
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert done.returncode == 2 and len(lines) == 1 and "is not a usable bag folder name" in lines[0], done.stderr
 
 
 @pytest.mark.timeout(240)

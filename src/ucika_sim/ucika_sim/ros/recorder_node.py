@@ -57,7 +57,7 @@ class RecorderNode(StrictParameters, Node):
             topics = None
         try:
             self.bag = BagWriter(output, flush_period_s=self.get_parameter("flush_period_s").value)
-        except (BagError, OSError) as error:
+        except (BagError, OSError, ValueError) as error:  # ValueError: a name that is no folder ("/", "..")
             raise NodeStartupError("recorder", f"output = {output!r}: {error}") from None
         try:
             self.recorder = TopicRecorder(
