@@ -279,8 +279,7 @@ def run_pareto(
                     reused=generation.reused,
                 )
             )
-    if hasattr(swarm, "close"):
-        swarm.close()
+    swarm.close()
     archive, front_designs, front_values = _sorted_front(swarm, run)
     return ParetoResult(
         settings=settings,
@@ -294,7 +293,7 @@ def run_pareto(
         failures=generation.failures,
         records=all_records,
         stopped_early=generation.stopped_early,
-        search=swarm.report() if hasattr(swarm, "report") else {},
+        search=swarm.report(),
     )
 
 

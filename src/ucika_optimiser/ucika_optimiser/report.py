@@ -333,7 +333,7 @@ def pareto_markdown(summary: dict) -> str:
         lines.append(f"- {OBJECTIVE_LABELS.get(name, name)}: {low:.4g} to {high:.4g}")
     table1 = summary["table1_objectives"]
     lines += [
-        f"- Table 1 in the same model: " + ", ".join(f"{name} {_fmt(table1.get(name))}" for name in objectives),
+        "- Table 1 in the same model: " + ", ".join(f"{name} {_fmt(table1.get(name))}" for name in objectives),
         "",
         "The knee (marked) is the design closest to the ideal point once each objective is scaled to [0, 1] over "
         "the front: the best compromise independent of the objectives' units.",

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from ucika_sim.physics.batch import DEFAULT_SPEED_LIMIT_MPS
 from ucika_sim.physics.design import FixedConstants, design_error
-from ucika_sim.physics.metrics import GRAVITY_MPS2, METRIC_NAMES, OBJECTIVES, EpisodeStatus
+from ucika_sim.physics.metrics import GRAVITY_MPS2, METRIC_NAMES, EpisodeStatus
 
 from .pareto import ParetoSettings, objective_values
 from .run import EpisodeRecord, EvaluationStopped, RunSettings, design_key, objective_value

@@ -610,8 +610,7 @@ def run_optimisation(
                     )
                 )
     finally:
-        if hasattr(swarm, "close"):
-            swarm.close()
+        swarm.close()
     by_key = {design_key(record.design): record for record in all_records}
     best = designs_of(swarm.best_position)[0] if swarm.best_position is not None else None
     return RunResult(
@@ -625,7 +624,7 @@ def run_optimisation(
         failures=generation.failures,
         records=all_records,
         stopped_early=generation.stopped_early,
-        search=swarm.report() if hasattr(swarm, "report") else {},
+        search=swarm.report(),
     )
 
 

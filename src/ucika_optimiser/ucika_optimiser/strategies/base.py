@@ -174,6 +174,13 @@ class BestSoFar:
                 self._best_x = positions[i].copy()
                 self._best_value = float(values[i])
 
+    def close(self) -> None:
+        """End the search's threads when the run loop stops early (a strategy without any has none)."""
+
+    def report(self) -> dict:
+        """What the search says of how it ended, for the run's summary ({} when it says nothing)."""
+        return {}
+
     def _population_snapshot(self) -> dict:
         """The keys of ParticleSwarm.snapshot() the run loop and its messages use, for a strategy with no
         personal bests: its last told batch (``self._last``: positions, values, violations) stands for the

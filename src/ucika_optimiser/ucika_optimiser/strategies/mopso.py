@@ -596,6 +596,13 @@ class MultiObjectiveSwarm:
         if not self.done:
             self._move()
 
+    def close(self) -> None:
+        """The run loops' interface: a swarm has no threads to end."""
+
+    def report(self) -> dict:
+        """The run loops' interface: a swarm reports nothing beyond its archive."""
+        return {}
+
     def snapshot(self) -> dict:
         """The swarm after the last ``tell()``, as numpy arrays and Python numbers.
 

@@ -253,7 +253,6 @@ def compute_metrics(
     designs, start, end, steady, whole, status, messages = _window_means(
         designs, settings, settings.steady_start_s, state_at_steady_start, state_at_end, status, messages
     )
-    n = len(designs)
     window = settings.duration_s - settings.steady_start_s
     amplitude, frequency, l2 = designs[:, 0], designs[:, 1], designs[:, 4]
 
@@ -364,7 +363,6 @@ def compute_physical_metrics(
     designs, _, _, steady, whole, status, messages = _window_means(
         designs, settings, window_start_s, window_state, end_state, status, messages
     )
-    n = len(designs)
     amplitude, frequency, l2, half_chord = designs[:, 0], designs[:, 1], designs[:, 4], designs[:, 6]
     mass = body_mass_kg(designs, constants) + tail_mass_kg(designs, constants)
     motor_driven = options.motor

@@ -252,10 +252,7 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
             self._make_visuals(force="publish_tf" in names or bool(names & {"odom_frame", "base_frame", "tail_joint_name"}))
         if "marker_rate_hz" in names:
             self._next_marker_s = -math.inf
-            rate = self.get_parameter("marker_rate_hz").value
-            self.fish_markers = FishMarkers(
-                self.geometry, self.frames, self.options.fin_force_at_mid_chord, lifetime_s=_marker_lifetime_s(rate)
-            )
+            self._build_markers()
 
     def _update_motor_publisher(self) -> None:
         """motor_state (what a real motor driver reports) is offered while the tail is motor-driven and
@@ -467,6 +464,11 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
         self.wrench_msg.header.frame_id = base_frame
         self.joint_msg = JointState(name=[self.get_parameter("tail_joint_name").value])
 
+    def _build_markers(self) -> None:
+        """The fish's markers for the current geometry and frames, lasting three marker periods."""
+        lifetime = _marker_lifetime_s(self.get_parameter("marker_rate_hz").value)
+        self.fish_markers = FishMarkers(self.geometry, self.frames, self.options.fin_force_at_mid_chord, lifetime_s=lifetime)
+
     def _make_visuals(self, force: bool = False):
         """Geometry, frame names and TF messages of the current design; publishes the URDF and the
         static transform again when the drawn geometry changed (or ``force``: names or publish_tf did)."""
@@ -483,8 +485,7 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
             tail_joint=self.get_parameter("tail_joint_name").value,
         )
         self.moving_transforms = MovingTransforms(geometry, self.frames)
-        lifetime = _marker_lifetime_s(self.get_parameter("marker_rate_hz").value)
-        self.fish_markers = FishMarkers(geometry, self.frames, self.options.fin_force_at_mid_chord, lifetime_s=lifetime)
+        self._build_markers()
         self.description_pub.publish(String(data=robot_urdf(geometry, self.frames)))
         if self.publish_tf:
             self.tf_static_pub.publish(static_transforms(geometry, self.frames, conv.seconds_to_time(self._now())))

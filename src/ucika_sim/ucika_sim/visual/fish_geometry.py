@@ -10,7 +10,6 @@ eqs. 2 and 5). Plain numpy, no ROS.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
