@@ -16,6 +16,7 @@ from .batch import DEFAULT_SPEED_LIMIT_MPS
 from .design import Design, FixedConstants
 from .metrics import EpisodeMetrics, EpisodeStatus, compute_metrics, cycle_x_length
 from .model import N_SWITCHES, harmonic_tail, model_coefficients, motor_drive
+from .planar import planar_derivative
 
 
 def evaluate_reference(
@@ -115,23 +116,65 @@ def evaluate_physical_reference(
     (checked at step ends) miss: it is integrated from the dense output on a
     20 us grid instead, as is the peak current.
     """
-    from .metrics import compute_physical_metrics, whole_cycle_window_start
-    from .model import consistent_modes, physical_coefficients
+    from .metrics import compute_physical_metrics
+    from .model import physical_coefficients
     from .model_options import PHYSICAL, STAND_IN_MOTOR
 
     options = PHYSICAL if options is None else options
     motor = STAND_IN_MOTOR if motor is None else motor
     design_row = design.as_array()
     c = physical_coefficients(design_row, options, motor, constants)
+    status, states, cycle_x, peak, window_start = integrate_switched_episode(
+        ep.physical_derivative, ep.physical_initial_state(settings), c, design.frequency_hz, settings,
+        motor.regeneration_efficiency, rtol, atol, speed_limit_mps,
+    )
+    nan_state = np.full(ep.PHYSICAL_STATE_SIZE, np.nan)
+    batch = compute_physical_metrics(
+        design_row[None, :],
+        settings,
+        np.array([window_start]),
+        states.get("window", nan_state)[None, :],
+        states.get("end", nan_state)[None, :],
+        cycle_x[None, :],
+        [int(status)],
+        np.array([[peak, np.nan, np.nan]]),
+        options,
+        motor,
+        constants=constants,
+    )
+    return batch.episode(0)
+
+
+def _command(t, c, tail_bias_rad):
+    """The tail command (angle [rad], rate, acceleration) at t: eq. 1 plus the bias."""
+    command, command_rate, command_acceleration = harmonic_tail(t, c[0], c[1])
+    return command + tail_bias_rad, command_rate, command_acceleration
+
+
+def integrate_switched_episode(
+    derivative_function, initial_state, c, frequency, settings, regeneration_efficiency,
+    rtol, atol, speed_limit_mps, tail_bias_rad=0.0,
+):
+    """Integrate one episode of a model with the motor's switches (physical or planar) by DOP853.
+
+    ``derivative_function(t, y, c, modes, out, switches)`` returns the current [A]
+    and follows :func:`ucika_sim.physics.episode.physical_derivative` (the first
+    columns of its state are the physical state's). Returns (status, states
+    {"window", "end"}, cycle_x, peak current [A], window start [s]).
+    """
+    from .metrics import whole_cycle_window_start
+    from .model import consistent_modes
+
+    size = initial_state.shape[0]
     motor_driven = c[13] > 0
     modes = np.ones(N_SWITCHES)
-    state = ep.physical_initial_state(settings)
+    state = initial_state.copy()
     if motor_driven:
-        command, command_rate, _ = harmonic_tail(0.0, c[0], c[1])
+        command, command_rate, _ = _command(0.0, c, tail_bias_rad)
         consistent_modes(state[ep.P_THETA], state[ep.P_DTHETA], command, command_rate, c, modes)
     else:
         switches = np.empty(N_SWITCHES)
-        ep.physical_derivative(0.0, state, c, modes, np.empty(ep.PHYSICAL_STATE_SIZE), switches)
+        derivative_function(0.0, state, c, modes, np.empty(size), switches)
         modes[6] = 1.0 if switches[6] >= 0 else -1.0
     electrical_switch = 5
     watched = tuple(k for k in range(N_SWITCHES) if k != electrical_switch) if motor_driven else (6,)
@@ -144,9 +187,9 @@ def evaluate_physical_reference(
         key = (t, y.tobytes(), modes.tobytes())
         if key not in cache:
             cache.clear()
-            out = np.empty(ep.PHYSICAL_STATE_SIZE)
+            out = np.empty(size)
             switches = np.empty(N_SWITCHES)
-            current = ep.physical_derivative(t, y, c, modes, out, switches)
+            current = derivative_function(t, y, c, modes, out, switches)
             cache[key] = (out, switches, current)
         return cache[key]
 
@@ -166,7 +209,6 @@ def evaluate_physical_reference(
     too_fast.terminal = True
     events = [make_event(k) for k in watched]
 
-    frequency = design.frequency_hz
     cycle_x = np.full(cycle_x_length(frequency, settings.duration_s), np.nan)
     cycle_times = np.arange(len(cycle_x)) / frequency
     window_start = float(whole_cycle_window_start(np.array([frequency]), settings)[0])
@@ -211,7 +253,7 @@ def evaluate_physical_reference(
                 probe = state + probe_step * evaluate(t_end, state)[0]
                 cache.clear()
                 if motor_driven:
-                    command, command_rate, _ = harmonic_tail(t_end + probe_step, c[0], c[1])
+                    command, command_rate, _ = _command(t_end + probe_step, c, tail_bias_rad)
                     consistent_modes(probe[ep.P_THETA], probe[ep.P_DTHETA], command, command_rate, c, modes)
                     modes[electrical_switch] = 1.0
                 else:
@@ -229,36 +271,73 @@ def evaluate_physical_reference(
             n_points = max(3, int(np.ceil((piece_end - piece_start) / 2e-5)) + 1)
             times = np.linspace(piece_start, piece_end, n_points)
             samples = sol(times)
-            power, current = _electrical_samples(times, samples[ep.P_THETA], samples[ep.P_DTHETA], c, piece_modes)
+            power, current = _electrical_samples(times, samples[ep.P_THETA], samples[ep.P_DTHETA], c, piece_modes, tail_bias_rad)
             negative += np.trapezoid(np.minimum(power, 0.0), times)
             peak = max(peak, float(np.max(np.abs(current))))
         signed = states["end"][ep.P_ELECTRICAL] - states["window"][ep.P_ELECTRICAL]
         states["window"][ep.P_ELECTRICAL_COUNTED] = 0.0
-        states["end"][ep.P_ELECTRICAL_COUNTED] = signed - (1.0 - motor.regeneration_efficiency) * negative
-    nan_state = np.full(ep.PHYSICAL_STATE_SIZE, np.nan)
-    batch = compute_physical_metrics(
-        design_row[None, :],
-        settings,
-        np.array([window_start]),
-        states.get("window", nan_state)[None, :],
-        states.get("end", nan_state)[None, :],
-        cycle_x[None, :],
-        [int(status)],
-        np.array([[peak, np.nan, np.nan]]),
-        options,
-        motor,
-        constants=constants,
-    )
-    return batch.episode(0)
+        states["end"][ep.P_ELECTRICAL_COUNTED] = signed - (1.0 - regeneration_efficiency) * negative
+    return status, states, cycle_x, peak, window_start
 
 
 @numba.njit(cache=True)
-def _electrical_samples(times, theta, dtheta, c, modes):
+def _electrical_samples(times, theta, dtheta, c, modes, tail_bias_rad):
     """Electrical power [W] and current [A] at given tail states, with the voltage and current modes given."""
     power = np.empty(times.shape[0])
     current = np.empty(times.shape[0])
     switches = np.empty(N_SWITCHES)
     for j in range(times.shape[0]):
         command, command_rate, _ = harmonic_tail(times[j], c[0], c[1])
+        command += tail_bias_rad
         _, current[j], _, power[j], _, _ = motor_drive(theta[j], dtheta[j], command, command_rate, c, modes, switches)
     return power, current
+
+
+@numba.njit(cache=True)
+def _planar_derivative(t, y, c, modes, out, switches):
+    """:func:`ucika_sim.physics.planar.planar_derivative` compiled, with its scratch arrays made here."""
+    return planar_derivative(t, y, c, modes, out, switches, np.empty((4, 4)), np.empty(4))
+
+
+def evaluate_planar_reference(
+    design: Design,
+    settings: ep.EpisodeSettings = ep.EpisodeSettings(),
+    constants: FixedConstants = FixedConstants(),
+    options=None,
+    motor=None,
+    planar=None,
+    rtol: float = 1e-11,
+    atol: float = 1e-13,
+    speed_limit_mps: float = DEFAULT_SPEED_LIMIT_MPS,
+):
+    """One planar-model episode with DOP853 (as :func:`evaluate_physical_reference`).
+
+    Returns (metrics, planar metrics by :data:`ucika_sim.physics.planar_metrics.PLANAR_METRIC_NAMES`,
+    the states {"window", "end"}). The metrics' speed is X's (the start heading's) mean rate.
+    """
+    from .metrics import compute_physical_metrics
+    from .model_options import PHYSICAL, STAND_IN_MOTOR
+    from .planar import PLANAR, PLANAR_STATE_SIZE, BIAS, planar_coefficients, planar_initial_state
+    from .planar_metrics import PLANAR_METRIC_NAMES, planar_metrics
+
+    options = PHYSICAL if options is None else options
+    motor = STAND_IN_MOTOR if motor is None else motor
+    planar = PLANAR if planar is None else planar
+    design_row = design.as_array()
+    c = planar_coefficients(design_row, options, motor, planar, constants)
+    status, states, cycle_x, peak, window_start = integrate_switched_episode(
+        _planar_derivative, planar_initial_state(settings, c), c, design.frequency_hz, settings,
+        motor.regeneration_efficiency, rtol, atol, speed_limit_mps, tail_bias_rad=float(c[BIAS]),
+    )
+    nan_state = np.full(PLANAR_STATE_SIZE, np.nan)
+    window, end = states.get("window", nan_state), states.get("end", nan_state)
+    batch = compute_physical_metrics(
+        design_row[None, :], settings, np.array([window_start]),
+        window[None, : ep.PHYSICAL_STATE_SIZE], end[None, : ep.PHYSICAL_STATE_SIZE], cycle_x[None, :],
+        [int(status)], np.array([[peak, np.nan, np.nan]]), options, motor, constants=constants,
+    )
+    extra = planar_metrics(window[None, :], end[None, :], np.array([window_start]), settings.duration_s,
+                           constants.body_length_m)[0]
+    if not batch.episode(0).ok:
+        extra[:] = np.nan
+    return batch.episode(0), dict(zip(PLANAR_METRIC_NAMES, extra.tolist())), {"window": window, "end": end}
