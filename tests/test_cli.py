@@ -50,6 +50,23 @@ def test_evaluate_runs_the_physical_model_with_a_gear_ratio():
     assert 0 < metrics["eta_electrical"] < 1 and metrics["cost_of_transport"] > 0
 
 
+def test_evaluate_runs_the_planar_model_and_a_biased_tail_turns():
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.physics.episode import EpisodeSettings
+    from ucika_sim.physics.planar import PlanarOptions
+    from ucika_sim.physics.reference import evaluate_planar_reference
+
+    args = ["--model", "planar", "--duration", "6", "--steady-start", "3"]
+    result = run("ucika-evaluate", *args, "--tail-bias", "0.1")
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads(result.stdout)
+    expected, planar, _ = evaluate_planar_reference(TABLE1, EpisodeSettings(duration_s=6, steady_start_s=3),
+                                                    planar=PlanarOptions(tail_bias_rad=0.1))
+    assert metrics["mean_speed"] == pytest.approx(expected.mean_speed, rel=1e-12)
+    assert metrics["planar"]["turn_rate_rad_s"] == pytest.approx(planar["turn_rate_rad_s"], rel=1e-12)
+    assert metrics["planar"]["turn_rate_rad_s"] < 0 and metrics["planar"]["yaw_amplitude_rad"] > 0
+
+
 @pytest.mark.parametrize(
     "args, words",
     [
@@ -61,6 +78,9 @@ def test_evaluate_runs_the_physical_model_with_a_gear_ratio():
         (["--steps-per-cycle", "1000000000000"], ["--steps-per-cycle", "4096"]),
         (["--steps-per-cycle", "1" + "0" * 30], ["--steps-per-cycle", "4096"]),
         (["--steps-per-cycle", "2"], ["--steps-per-cycle", "[4, 4096]"]),
+        (["--tail-bias", "0.1"], ["--tail-bias", "--model planar"]),
+        (["--model", "planar", "--tail-bias", "1"], ["tail_bias_rad", "30 deg"]),
+        (["--model", "planar", "--integrator", "batch"], ["--integrator batch", "reference"]),
     ],
 )
 def test_evaluate_rejects_bad_input_clearly(args, words):

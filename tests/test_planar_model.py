@@ -15,7 +15,7 @@ from ucika_sim.physics.design import TABLE1, Design
 from ucika_sim.physics.model import N_SWITCHES, consistent_modes, harmonic_tail, physical_coefficients
 from ucika_sim.physics.model_options import PHYSICAL, STAND_IN_MOTOR
 from ucika_sim.physics.planar_metrics import PLANAR_METRIC_NAMES
-from ucika_sim.physics.reference import _planar_derivative, evaluate_physical_reference, evaluate_planar_reference
+from ucika_sim.physics.reference import evaluate_physical_reference, evaluate_planar_reference
 
 KINEMATIC = PHYSICAL.replace(tail_model="kinematic")
 #: The planar model reduced as MODEL.md's check (a) says: yaw held, no body added mass, the rod lumped.
@@ -40,7 +40,7 @@ def _random_designs(count, seed):
 def _derivative(t, state, c, modes=None):
     out = np.empty(pl.PLANAR_STATE_SIZE)
     modes = np.ones(N_SWITCHES) if modes is None else modes
-    _planar_derivative(t, state, c, modes, out, np.empty(N_SWITCHES))
+    pl.compiled_planar_derivative(t, state, c, modes, out, np.empty(N_SWITCHES))
     return out
 
 

@@ -4,11 +4,14 @@ Example::
 
     ucika-evaluate --A 0.0524 --f 1.502 --duration 30 --steady-start 15
     ucika-evaluate --model physical --gear-ratio 100   # Table 1 with losses and the motor-driven tail
+    ucika-evaluate --model planar --tail-bias 0.1      # the body yaws; a biased tail turns it
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import sys
 
 from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, MAX_STEPS_PER_CYCLE, evaluate_batch
@@ -16,7 +19,11 @@ from ucika_sim.physics.design import DesignError
 from .design_arguments import add_design_arguments, design_from_arguments
 from ucika_sim.physics.episode import EpisodeSettings
 from ucika_sim.physics.model_options import PRESETS
-from ucika_sim.physics.reference import evaluate_physical_reference, evaluate_reference
+from ucika_sim.physics.planar import PlanarOptions
+from ucika_sim.physics.reference import evaluate_physical_reference, evaluate_planar_reference, evaluate_reference
+
+#: The models: the paper's, the physical one, and the planar one (the physical model with the body's yaw).
+MODELS = (*PRESETS, "planar")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,15 +33,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_design_arguments(parser)
     parser.add_argument(
-        "--model", choices=tuple(PRESETS), default="paper", help="paper (default) or physical (losses, motor-driven tail, stand-in motor)"
+        "--model", choices=MODELS, default="paper",
+        help="paper (default), physical (losses, motor-driven tail, stand-in motor) or planar (physical, the body yaws)",
+    )
+    parser.add_argument(
+        "--tail-bias", type=float, default=0.0,
+        help="planar model: tail bias theta0 [rad], theta_cmd = theta0 - A sin(2 pi f t); > 0 turns clockwise",
     )
     parser.add_argument("--duration", type=float, default=30.0, help="episode length [s] (default 30)")
     parser.add_argument("--steady-start", type=float, default=15.0, help="start of the steady window [s] (default 15)")
     parser.add_argument(
         "--integrator",
         choices=("batch", "reference"),
-        default="batch",
-        help="batch: compiled RK4 (fast); reference: scipy DOP853 at tight tolerance",
+        default=None,
+        help="batch: compiled RK4 (fast; default); reference: scipy DOP853 at tight tolerance (the planar model's only one)",
     )
     parser.add_argument(
         "--steps-per-cycle",
@@ -52,9 +64,21 @@ def main(argv=None) -> int:
         settings = EpisodeSettings(duration_s=args.duration, steady_start_s=args.steady_start)
         if not 4 <= args.steps_per_cycle <= MAX_STEPS_PER_CYCLE:
             raise ValueError(f"--steps-per-cycle = {args.steps_per_cycle} is invalid: must be in [4, {MAX_STEPS_PER_CYCLE}]")
+        if args.model == "planar":
+            planar = PlanarOptions(tail_bias_rad=args.tail_bias)
+            if args.integrator == "batch":
+                raise ValueError("--integrator batch: the planar model runs on the reference integrator only (for now)")
+        elif args.tail_bias != 0.0:
+            raise ValueError("--tail-bias needs --model planar")
     except (DesignError, ValueError) as error:
         print(f"ucika-evaluate: error: {error}", file=sys.stderr)
         return 2
+    if args.model == "planar":
+        metrics, planar_values, _ = evaluate_planar_reference(design, settings, planar=planar)
+        output = json.loads(metrics.to_json())
+        output["planar"] = {name: (value if math.isfinite(value) else None) for name, value in planar_values.items()}
+        print(json.dumps(output))
+        return 0 if metrics.ok else 1
     options = PRESETS[args.model]
     if args.integrator == "reference":
         metrics = evaluate_reference(design, settings) if options.is_paper else evaluate_physical_reference(design, settings, options=options)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numba.extending import register_jitable
 
@@ -353,13 +354,12 @@ def planar_derivative(t, state, c, modes, out, switches, matrix, rhs):
     if motor_driven:
         theta = state[ep.P_THETA]
         omega = state[ep.P_DTHETA]
-        voltage, current, joint_torque, electrical, rotor_power, friction = motor_drive(
+        _, current, joint_torque, electrical, rotor_power, friction = motor_drive(
             theta, omega, theta_cmd, dtheta_cmd, c, modes, switches
         )
     else:
         theta = theta_cmd
         omega = dtheta_cmd
-        voltage = 0.0
         current = 0.0
         joint_torque = 0.0
         electrical = 0.0
@@ -407,13 +407,16 @@ def planar_derivative(t, state, c, modes, out, switches, matrix, rhs):
     g_dot = -sin_t * du + cos_t * dv + (-b1 * cos_t - c[3]) * dr - c[3] * domega
     normal_force = c[5] * g_dot + n_known
     tail_normal = ped_force - normal_force
-    thrust = -tail_normal * sin_t - profile * cos_t
-    joint_power = joint_torque * omega
     psi = state[PSI]
     cos_psi = math.cos(psi)
     sin_psi = math.sin(psi)
+    # Thrust is the tail's force along the world's X (the straight swimmer's mean heading), its
+    # power that force times dX/dt: in the body's axes the rotating frame's terms would count too.
+    thrust = cos_psi * (-tail_normal * sin_t - profile * cos_t) - sin_psi * (tail_normal * cos_t - profile * sin_t)
+    joint_power = joint_torque * omega
     y = state[ep.P_Y]
-    out[ep.P_X] = u * cos_psi - v * sin_psi
+    velocity_x = u * cos_psi - v * sin_psi
+    out[ep.P_X] = velocity_x
     out[ep.P_Y] = u * sin_psi + v * cos_psi
     out[ep.P_VX] = du
     out[ep.P_VY] = dv
@@ -421,7 +424,7 @@ def planar_derivative(t, state, c, modes, out, switches, matrix, rhs):
     out[ep.P_DTHETA] = domega if motor_driven else 0.0
     out[ep.P_THRUST_IMPULSE] = thrust
     out[ep.P_TAIL_TRAVEL] = abs(omega)
-    out[ep.P_THRUST_WORK] = thrust * u
+    out[ep.P_THRUST_WORK] = thrust * velocity_x
     out[ep.P_JOINT_WORK] = joint_power
     out[ep.P_JOINT_WORK_POSITIVE] = joint_power if modes[6] > 0.0 else 0.0
     out[ep.P_Y_INTEGRAL] = y
@@ -460,6 +463,13 @@ def planar_derivative(t, state, c, modes, out, switches, matrix, rhs):
         - drag_x * u + strip_force * v + strip_moment * r
     )
     return current
+
+
+# Compiled here, beside the code it runs: numba's cache sees changes of its own file only.
+@numba.njit(cache=True)
+def compiled_planar_derivative(t, state, c, modes, out, switches):
+    """:func:`planar_derivative` compiled, with its scratch arrays made here (the reference integrator's)."""
+    return planar_derivative(t, state, c, modes, out, switches, np.empty((4, 4)), np.empty(4))
 
 
 def planar_initial_state(settings: ep.EpisodeSettings, c) -> np.ndarray:

@@ -16,7 +16,7 @@ from .batch import DEFAULT_SPEED_LIMIT_MPS
 from .design import Design, FixedConstants
 from .metrics import EpisodeMetrics, EpisodeStatus, compute_metrics, cycle_x_length
 from .model import N_SWITCHES, harmonic_tail, model_coefficients, motor_drive
-from .planar import planar_derivative
+from .planar import compiled_planar_derivative
 
 
 def evaluate_reference(
@@ -293,12 +293,6 @@ def _electrical_samples(times, theta, dtheta, c, modes, tail_bias_rad):
     return power, current
 
 
-@numba.njit(cache=True)
-def _planar_derivative(t, y, c, modes, out, switches):
-    """:func:`ucika_sim.physics.planar.planar_derivative` compiled, with its scratch arrays made here."""
-    return planar_derivative(t, y, c, modes, out, switches, np.empty((4, 4)), np.empty(4))
-
-
 def evaluate_planar_reference(
     design: Design,
     settings: ep.EpisodeSettings = ep.EpisodeSettings(),
@@ -326,7 +320,7 @@ def evaluate_planar_reference(
     design_row = design.as_array()
     c = planar_coefficients(design_row, options, motor, planar, constants)
     status, states, cycle_x, peak, window_start = integrate_switched_episode(
-        _planar_derivative, planar_initial_state(settings, c), c, design.frequency_hz, settings,
+        compiled_planar_derivative, planar_initial_state(settings, c), c, design.frequency_hz, settings,
         motor.regeneration_efficiency, rtol, atol, speed_limit_mps, tail_bias_rad=float(c[BIAS]),
     )
     nan_state = np.full(PLANAR_STATE_SIZE, np.nan)
