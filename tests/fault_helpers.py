@@ -8,14 +8,21 @@ from pathlib import Path
 import pytest
 
 
-def new_tally(data_lost: bool = True) -> dict:
-    """Counts of a fault suite: cases tried, handled with a clear error, crashes, hangs (and data lost)."""
-    return {'tried': 0, 'handled': 0, 'crashes': 0, 'hangs': 0, **({'data lost': 0} if data_lost else {})}
+def new_tally(data_lost: bool = True, silently_wrong: bool = False) -> dict:
+    """Counts of a fault suite: cases tried, handled with a clear error, crashes, hangs (and, with
+    ``silently_wrong``, refusals in one line that do not name the cause ("unclear") and results
+    silently wrong: exit 0 where a refusal or another answer was due; and data lost)."""
+    judged = {'unclear': 0, 'silently wrong': 0} if silently_wrong else {}
+    return {'tried': 0, 'handled': 0, 'crashes': 0, 'hangs': 0, **judged, **({'data lost': 0} if data_lost else {})}
 
 
 def summary_line(suite: str, tally: dict) -> str:
+    # a suite that counts wrong answers also counts right ones as handled
+    how = '(a clear error or the right result)' if 'silently wrong' in tally else 'with a clear error'
     line = (f"{suite} fault suite: {tally['tried']} cases tried, {tally['handled']} handled "
-            f"with a clear error, {tally['crashes']} crashes, {tally['hangs']} hangs")
+            f"{how}, {tally['crashes']} crashes, {tally['hangs']} hangs")
+    for extra in ('unclear', 'silently wrong'):
+        line += f", {tally[extra]} {extra}" if extra in tally else ''
     return line + (f", {tally['data lost']} data lost" if 'data lost' in tally else '')
 
 

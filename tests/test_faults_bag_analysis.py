@@ -1,4 +1,13 @@
-"""Bad input to ``ucika-bag analyse|export``: one clear line, exit 1, nothing written outside the chosen folder."""
+"""Bad input to ``ucika-bag analyse|export``: one clear line, exit 1, nothing written outside the chosen folder.
+
+Each case is judged (:func:`judge`) and counted: handled (a clear one-line
+error with exit 1, or the right result with whatever warning was due), a crash
+(a traceback, exit 70 for a bug, killed, or more than one line), a hang (no
+answer in time), unclear (a one-line refusal that does not name the
+cause), silently wrong (exit 0 where a refusal, a warning or
+another value was due) or data lost (a file outside the output changed). The module
+ends with the summary line.
+"""
 
 import json
 import math
@@ -10,6 +19,13 @@ from sensor_msgs.msg import JointState
 
 from ucika_sim.cli import bag as bag_cli
 from ucika_sim.bag import BagWriter
+from ucika_sim.bag.cdr import serialize_cdr
+
+from fault_helpers import new_tally, summary_fixture
+
+_tally = new_tally(silently_wrong=True)
+
+fault_summary = summary_fixture('bag analysis', _tally)
 
 
 def cli(argv, capsys):
@@ -18,26 +34,33 @@ def cli(argv, capsys):
     return code, out, err
 
 
-def write_swim(folder, n=400, joint=True, bad_every=0, unstamped_joint=False, start_ns=1_000_000_000, stray_stamp=None):
-    """A swimming body at 0.1 m/s with a 1.5 Hz tail; every ``bad_every``-th pose is NaN or inf;
-    ``stray_stamp``: the 10th joint state is stamped with this (sec, nanosec)."""
+def write_swim(folder, n=400, joint=True, bad_every=0, unstamped_joint=False, start_ns=1_000_000_000, stray_stamp=None,
+               stray_pose=None, joint_shift_s=0.0, swap_poses=None, pose_bytes_of_joint_states=False):
+    """A swimming body at 0.1 m/s with a 1.5 Hz tail, sampled at 100 Hz; every ``bad_every``-th pose is NaN or inf;
+    ``stray_stamp``: the 10th joint state is stamped with this (sec, nanosec); ``stray_pose``: (index, (sec, nanosec)),
+    that pose stamped so; ``joint_shift_s``: every joint stamp that much later; ``swap_poses``: poses k and k + 1 logged
+    in each other's place (arrived out of order, stamps true); ``pose_bytes_of_joint_states``: /pose declared a
+    PoseStamped but each message a JointState's bytes."""
     with BagWriter(folder) as bag:
         bag.add_topic("/pose", PoseStamped)
         if joint:
             bag.add_topic("/joint_states", JointState)
         for k in range(n):
-            t = 0.01 * k
-            ns = int(round(t * 1e9)) + start_ns
+            ns = int(round(0.01 * k * 1e9)) + start_ns
+            sample = {swap_poses: swap_poses + 1, (swap_poses or 0) + 1: swap_poses}.get(k, k) if swap_poses else k
+            t = 0.01 * sample
             pose = PoseStamped()
-            pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(int(round(t * 1e9)) + start_ns, 1_000_000_000)
             pose.pose.position.x = 0.1 * t
             if bad_every and k % bad_every == 0:
                 pose.pose.position.x = [math.nan, math.inf][k // bad_every % 2]
-            bag.write("/pose", pose, ns)
+            if stray_pose and k == stray_pose[0]:
+                pose.header.stamp.sec, pose.header.stamp.nanosec = stray_pose[1]
+            state = JointState(name=["tail_joint"], position=[0.3 * math.sin(2 * math.pi * 1.5 * 0.01 * k)])
+            bag.write("/pose", serialize_cdr(state) if pose_bytes_of_joint_states else pose, ns)
             if joint:
-                state = JointState(name=["tail_joint"], position=[0.3 * math.sin(2 * math.pi * 1.5 * t)])
                 if not unstamped_joint:
-                    state.header.stamp = pose.header.stamp
+                    state.header.stamp.sec, state.header.stamp.nanosec = divmod(ns + int(round(joint_shift_s * 1e9)), 1_000_000_000)
                 if stray_stamp and k == 10:
                     state.header.stamp.sec, state.header.stamp.nanosec = stray_stamp
                 bag.write("/joint_states", state, ns)
@@ -47,41 +70,77 @@ def one_line(err):
     return err.startswith("ucika-bag: ") and err.count("\n") == 1
 
 
+def judge(result, *, refused_with=(), mean_speed=None, warned_with=()):
+    """Count one case in the tally and return its outcome: 'handled', 'crash', 'hang', 'unclear' (one line
+    without the words) or 'silently wrong'.
+
+    ``result`` is (code, out, err) or None (a hang). A case wants a refusal (exit 1, one line holding
+    each of ``refused_with``) or, with ``mean_speed``, a result: exit 0, that speed (from --json
+    output) and a warning holding each of ``warned_with``.
+    """
+    _tally['tried'] += 1
+    if result is None:
+        _tally['hangs'] += 1
+        return 'hang'
+    code, out, err = result
+    if code not in (0, 1) or 'Traceback' in err:
+        outcome = 'crash'
+    elif mean_speed is None:
+        outcome = 'silently wrong' if code == 0 else 'crash' if not one_line(err) else 'handled' if all(
+            w in err for w in refused_with) else 'unclear'
+    elif code != 0:
+        outcome = 'crash'
+    else:
+        speed = json.loads(out)["bag"]["mean_speed_mps"]
+        right = speed == pytest.approx(mean_speed, rel=1e-6) and all(w in err for w in warned_with)
+        outcome = 'handled' if right else 'silently wrong'
+    _tally['crashes' if outcome == 'crash' else outcome] += 1
+    return outcome
+
+
+def analyse(folder, capsys, *flags):
+    return cli(["analyse", str(folder), "--plots", "", *flags], capsys)
+
+
 def test_a_bag_without_a_joint_state_is_named_with_its_topics(tmp_path, capsys):
     write_swim(tmp_path / "b", joint=False)
-    code, _, err = cli(["analyse", str(tmp_path / "b"), "--plots", ""], capsys)
-    assert code == 1 and one_line(err) and "no JointState topic" in err and "/pose [geometry_msgs/msg/PoseStamped]" in err
+    outcome = judge(analyse(tmp_path / "b", capsys), refused_with=("no JointState topic", "/pose [geometry_msgs/msg/PoseStamped]"))
+    assert outcome == 'handled'
 
 
 def test_non_finite_poses_are_dropped_not_trusted(tmp_path, capsys):
     write_swim(tmp_path / "b", bad_every=7)
-    code, out, err = cli(["analyse", str(tmp_path / "b"), "--json", "--plots", ""], capsys)
-    assert code == 0, err
-    estimate = json.loads(out)["bag"]
-    assert estimate["mean_speed_mps"] == pytest.approx(0.1, rel=1e-9)
-    assert estimate["tail_frequency_hz"] == pytest.approx(1.5, rel=1e-6)
+    result = analyse(tmp_path / "b", capsys, "--json")
+    assert judge(result, mean_speed=0.1) == 'handled', result[2]
+    assert json.loads(result[1])["bag"]["tail_frequency_hz"] == pytest.approx(1.5, rel=1e-6)
 
 
 def test_unset_joint_stamps_fall_back_to_the_log_time(tmp_path, capsys):
     write_swim(tmp_path / "b", unstamped_joint=True)
-    code, out, err = cli(["analyse", str(tmp_path / "b"), "--json", "--plots", ""], capsys)
-    assert code == 0, err
-    assert json.loads(out)["bag"]["tail_amplitude_rad"] == pytest.approx(0.3, rel=1e-6)
+    result = analyse(tmp_path / "b", capsys, "--json")
+    assert judge(result, mean_speed=0.1) == 'handled', result[2]
+    assert json.loads(result[1])["bag"]["tail_amplitude_rad"] == pytest.approx(0.3, rel=1e-6)
 
 
 def test_a_swim_stamped_from_zero_keeps_its_first_sample(tmp_path, capsys):
     # simulated time starts at 0: a zero stamp there is a time, not an unset stamp
     write_swim(tmp_path / "b", start_ns=0)
-    code, out, err = cli(["analyse", str(tmp_path / "b"), "--json", "--plots", ""], capsys)
-    assert code == 0, err
-    estimate = json.loads(out)["bag"]
+    result = analyse(tmp_path / "b", capsys, "--json")
+    assert judge(result, mean_speed=0.1) == 'handled', result[2]
+    estimate = json.loads(result[1])["bag"]
     assert estimate["record_s"] == pytest.approx(3.99) and estimate["tail_frequency_hz"] == pytest.approx(1.5, rel=1e-6)
 
 
 def test_a_stray_stamp_is_one_line_not_a_huge_allocation(tmp_path, capsys):
     write_swim(tmp_path / "b", stray_stamp=(1_700_000_000, 0))
-    code, _, err = cli(["analyse", str(tmp_path / "b"), "--plots", ""], capsys)
-    assert code == 1 and one_line(err) and "tail angle: samples too unevenly spaced" in err, err
+    result = analyse(tmp_path / "b", capsys)
+    assert judge(result, refused_with=("tail angle: samples too unevenly spaced",)) == 'handled', result[2]
+
+
+# -- design files --------------------------------------------------------------------------------------------
+
+DESIGN = {"amplitude_rad": 0.3, "frequency_hz": 1.5, "body_vertical_semi_axis_m": 0.05, "body_horizontal_semi_axis_m": 0.05,
+          "peduncle_length_m": 0.14, "fin_span_m": 0.26, "fin_half_chord_m": 0.07}
 
 
 @pytest.mark.parametrize("content, words", [
@@ -89,16 +148,17 @@ def test_a_stray_stamp_is_one_line_not_a_huge_allocation(tmp_path, capsys):
     ("[1, 2]", "not a JSON object"),
     ('{"amplitude_rad": 0.05}', "the design lacks frequency_hz"),
     (json.dumps({"best_design": None}), "the run found no design"),
-    (json.dumps({"amplitude_rad": 5.0, "frequency_hz": 1.5, "body_vertical_semi_axis_m": 0.05,
-                 "body_horizontal_semi_axis_m": 0.05, "peduncle_length_m": 0.14, "fin_span_m": 0.26,
-                 "fin_half_chord_m": 0.07}), "amplitude_rad"),
+    (json.dumps({**DESIGN, "amplitude_rad": 5.0}), "amplitude_rad"),
 ])
 def test_a_bad_design_file_is_one_line(tmp_path, capsys, content, words):
     write_swim(tmp_path / "b")
     design = tmp_path / "design.json"
     design.write_text(content)
-    code, _, err = cli(["analyse", str(tmp_path / "b"), "--design", str(design), "--plots", ""], capsys)
-    assert code == 1 and one_line(err) and words in err, err
+    result = analyse(tmp_path / "b", capsys, "--design", str(design), "--json", "--compare-with-model")
+    if words is None:
+        assert judge(result, mean_speed=0.1) == 'handled', result[2]
+    else:
+        assert judge(result, refused_with=(words,)) == 'handled', result
 
 
 @pytest.mark.parametrize("flag, value, words", [
@@ -108,19 +168,31 @@ def test_a_bad_design_file_is_one_line(tmp_path, capsys, content, words):
 ])
 def test_bad_timing_flags_are_one_line(tmp_path, capsys, flag, value, words):
     write_swim(tmp_path / "b")
-    code, _, err = cli(["analyse", str(tmp_path / "b"), flag, value, "--plots", ""], capsys)
-    assert code == 1 and one_line(err) and words in err, err
+    assert judge(analyse(tmp_path / "b", capsys, flag, value), refused_with=(words,)) == 'handled'
+
+
+def count_export(result, lost: bool, refused_with=None) -> str:
+    """Count an export case: data lost if a file outside the output folder changed, else as :func:`judge`."""
+    if lost:
+        _tally['tried'] += 1
+        _tally['data lost'] += 1
+        return 'data lost'
+    if refused_with is None:
+        _tally['tried'] += 1
+        ok = result[0] == 0
+        _tally['handled' if ok else 'crashes'] += 1
+        return 'handled' if ok else 'crash'
+    return judge(result, refused_with=refused_with)
 
 
 def test_export_into_a_file_or_an_unknown_topic_is_one_line(tmp_path, capsys):
     write_swim(tmp_path / "b", n=20)
     target = tmp_path / "taken"
     target.write_text("keep me")
-    code, _, err = cli(["export", str(tmp_path / "b"), str(target)], capsys)
-    assert code == 1 and one_line(err) and str(target) in err
-    assert target.read_text() == "keep me"
-    code, _, err = cli(["export", str(tmp_path / "b"), str(tmp_path / "out"), "-t", "/nope"], capsys)
-    assert code == 1 and one_line(err) and "no topic /nope" in err and not (tmp_path / "out").exists()
+    result = cli(["export", str(tmp_path / "b"), str(target)], capsys)
+    assert count_export(result, target.read_text() != "keep me", refused_with=(str(target),)) == 'handled'
+    result = cli(["export", str(tmp_path / "b"), str(tmp_path / "out"), "-t", "/nope"], capsys)
+    assert count_export(result, (tmp_path / "out").exists(), refused_with=("no topic /nope",)) == 'handled'
 
 
 def test_export_of_hostile_topic_names_stays_in_the_folder(tmp_path, capsys):
@@ -129,9 +201,8 @@ def test_export_of_hostile_topic_names_stays_in_the_folder(tmp_path, capsys):
             bag.add_topic(topic, JointState)
             bag.write(topic, JointState(name=["j"], position=[1.0]), 1)
     out_dir = tmp_path / "deep" / "out"
-    code, _, err = cli(["export", str(tmp_path / "b"), str(out_dir)], capsys)
-    assert code == 0, err
-    written = sorted(p.name for p in out_dir.iterdir())
-    assert written == sorted(["escape.csv", "_.csv", "a.b.csv"])
-    assert sorted(p.name for p in (tmp_path / "deep").iterdir()) == ["out"]
-    assert np.array_equal(sorted(p.name for p in tmp_path.iterdir()), ["b", "deep"])
+    result = cli(["export", str(tmp_path / "b"), str(out_dir)], capsys)
+    outside = sorted(p.name for p in (tmp_path / "deep").iterdir()) != ["out"] or not np.array_equal(
+        sorted(p.name for p in tmp_path.iterdir()), ["b", "deep"])
+    assert count_export(result, outside) == 'handled', result[2]
+    assert sorted(p.name for p in out_dir.iterdir()) == sorted(["escape.csv", "_.csv", "a.b.csv"])
