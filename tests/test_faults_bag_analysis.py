@@ -3,14 +3,19 @@
 Each case is judged (:func:`judge`) and counted: handled (a clear one-line
 error with exit 1, or the right result with whatever warning was due), a crash
 (a traceback, exit 70 for a bug, killed, or more than one line), a hang (no
-answer in time), unclear (a one-line refusal that does not name the
+answer within TIMEOUT_S), unclear (a one-line refusal that does not name the
 cause), silently wrong (exit 0 where a refusal, a warning or
-another value was due) or data lost (a file outside the output changed). The module
+another value was due) or data lost (a file outside the output changed). Cases
+that could exhaust memory run the CLI in a subprocess under MEMORY_LIMIT_BYTES,
+so a grid of 24 GB is a crash of that process, not of the test run. The module
 ends with the summary line.
 """
 
 import json
 import math
+import resource
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -23,6 +28,10 @@ from ucika_sim.bag.cdr import serialize_cdr
 
 from fault_helpers import new_tally, summary_fixture
 
+TIMEOUT_S = 120
+#: Address space of a subprocess case: ample for the CLI (about 1 GB), far below a runaway grid.
+MEMORY_LIMIT_BYTES = 4 << 30
+
 _tally = new_tally(silently_wrong=True)
 
 fault_summary = summary_fixture('bag analysis', _tally)
@@ -32,6 +41,20 @@ def cli(argv, capsys):
     code = bag_cli.main(argv)
     out, err = capsys.readouterr()
     return code, out, err
+
+
+def _limit_memory():
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT_BYTES, MEMORY_LIMIT_BYTES))
+
+
+def cli_subprocess(argv):
+    """(exit code, stdout, stderr) of the CLI in its own process under MEMORY_LIMIT_BYTES; None on a hang."""
+    try:
+        done = subprocess.run([sys.executable, '-m', 'ucika_sim.cli.bag', *argv], capture_output=True, text=True,
+                              timeout=TIMEOUT_S, check=False, preexec_fn=_limit_memory)
+    except subprocess.TimeoutExpired:
+        return None
+    return done.returncode, done.stdout, done.stderr
 
 
 def write_swim(folder, n=400, joint=True, bad_every=0, unstamped_joint=False, start_ns=1_000_000_000, stray_stamp=None,
@@ -134,7 +157,56 @@ def test_a_swim_stamped_from_zero_keeps_its_first_sample(tmp_path, capsys):
 def test_a_stray_stamp_is_one_line_not_a_huge_allocation(tmp_path, capsys):
     write_swim(tmp_path / "b", stray_stamp=(1_700_000_000, 0))
     result = analyse(tmp_path / "b", capsys)
-    assert judge(result, refused_with=("tail angle: samples too unevenly spaced",)) == 'handled', result[2]
+    assert judge(result, refused_with=("/joint_states: message 10 is stamped 1.7e+09 s, far outside",)) == 'handled', result[2]
+
+
+# -- stamps: far off, out of order, disjoint streams; and arrays no larger than the input justifies -----------
+
+#: An ordinary 20 s swim at 100 Hz.
+N_20_S = 2000
+
+
+@pytest.mark.parametrize("stray_pose, flags, words", [
+    # one pose stamped in 2033: the cycle grid over the span alone was 24 GB
+    ((1000, (2_000_000_000, 0)), (), "/pose: message 1000 is stamped 2e+09 s, far outside the rest of its stream (1 to 20.99 s"),
+    # one pose stamped 1 ns after the epoch in a bag stamped from 2023: the same grid, backwards
+    ((1000, (0, 1)), (), "/pose: message 1000 is stamped 1e-09 s, far outside"),
+    # a time origin 30 years before a clean swim: the cycles before the first pose were a grid too
+    (None, ("--time-origin=-1e9",), "before the first pose"),
+    # ... unless the steady start puts the window on the poses: then the cycles before are counted, not a grid
+    (None, ("--time-origin=-1e9", "--steady-start=1000000010", "--json"), None),
+])
+def test_a_far_stamp_or_origin_is_one_line_not_a_huge_allocation(tmp_path, stray_pose, flags, words):
+    start_ns = 1_700_000_000_000_000_000 if stray_pose and stray_pose[1] == (0, 1) else 1_000_000_000
+    write_swim(tmp_path / "b", n=N_20_S, stray_pose=stray_pose, start_ns=start_ns)
+    result = cli_subprocess(["analyse", str(tmp_path / "b"), "--plots", "", *flags])
+    if words is None:
+        assert judge(result, mean_speed=0.1) == 'handled', result
+        assert json.loads(result[1])["bag"]["record_s"] == pytest.approx(1e9 + 20.99, rel=1e-12)
+    else:
+        assert judge(result, refused_with=(words,)) == 'handled', result
+
+
+def test_a_pose_stamped_far_ahead_is_refused_not_a_wrong_speed(tmp_path, capsys):
+    # was: mean speed -1e-6 m/s, exit 0 (true 0.1 m/s)
+    write_swim(tmp_path / "b", n=N_20_S, stray_pose=(1000, (1_000_000, 0)))
+    result = analyse(tmp_path / "b", capsys, "--json")
+    assert judge(result, refused_with=("/pose: message 1000 is stamped 1000000 s, far outside", "--time log")) == 'handled', result
+
+
+def test_out_of_order_stamps_are_named_and_analysed_in_stamp_order(tmp_path, capsys):
+    write_swim(tmp_path / "b", n=N_20_S, swap_poses=500)
+    result = analyse(tmp_path / "b", capsys, "--json")
+    warning = "/pose: 1 stamp(s) out of order, the first message 501 stamped 6 s after one stamped 6.01 s; analysed in stamp order"
+    assert judge(result, mean_speed=0.1, warned_with=(f"ucika-bag: warning: {warning}\n",)) == 'handled', result[2]
+    assert json.loads(result[1])["warnings"] == [warning]
+
+
+def test_pose_and_tail_streams_of_disjoint_times_are_refused_naming_both(tmp_path, capsys):
+    write_swim(tmp_path / "b", n=N_20_S, joint_shift_s=100.0)
+    result = analyse(tmp_path / "b", capsys)
+    words = ("/pose (1 to 20.99 s) and /joint_states (101 to 120.99 s) do not overlap",)
+    assert judge(result, refused_with=words) == 'handled', result
 
 
 # -- design files --------------------------------------------------------------------------------------------

@@ -12,7 +12,10 @@ tail joint (``sensor_msgs/JointState``, the joint picked by name), and where
 recorded the fin force (``geometry_msgs/WrenchStamped``) and the motor driver's
 state (``ucika_msgs/MotorState``). Times are the messages' header stamps
 (``--time log`` takes the bag's log times instead; so does a topic whose
-stamps are all zero).
+stamps are all zero). Before anything is estimated the stamps are checked
+(:mod:`ucika_sim.bag.stamps`): a stamp far from the rest of its stream, or pose
+and tail streams of disjoint times, is refused naming topic, message and
+stamp; out-of-order stamps are analysed in stamp order with a warning.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import math
 import pathlib
 from dataclasses import dataclass
 
+from ucika_sim.bag import stamps
 from ucika_sim.physics import analysis
 from ucika_sim.physics.design import DESIGN_FIELDS, Design, FixedConstants
 
@@ -106,18 +110,38 @@ STREAM_ARRAYS = {
 
 class SwimRecord:
     """The arrays of one recorded swim, as lists named in :data:`STREAM_ARRAYS` (empty where not
-    recorded), and ``joint_names_seen``, the joints the JointState topic named."""
+    recorded); ``message_index``, for each stream the index of each sample's message on its topic;
+    ``joint_names_seen``, the joints the JointState topic named; ``warnings``, what the stamp
+    checks found and let pass (see :func:`check_stamps`)."""
 
     def __init__(self):
         for names in STREAM_ARRAYS.values():
             for name in names:
                 setattr(self, name, [])
+        self.message_index = {stream: [] for stream in STREAM_ARRAYS}
         self.joint_names_seen = set()
+        self.warnings = []
 
-    def add(self, stream: str, time_s: float, *values) -> None:
-        """One sample of a stream: its time and its values in the order of STREAM_ARRAYS."""
-        for name, value in zip(STREAM_ARRAYS[stream], (time_s, *values), strict=True):
+    def add(self, stream: str, index: int, time_s: float, *values) -> None:
+        """One sample of a stream: its message's index on the topic, its time and its values in the
+        order of STREAM_ARRAYS (as floats: a field that is not a number is a TypeError or ValueError)."""
+        numbers = [float(value) for value in (time_s, *values)]
+        for name, value in zip(STREAM_ARRAYS[stream], numbers, strict=True):
             getattr(self, name).append(value)
+        self.message_index[stream].append(index)
+
+
+def _joint_sample(message, joint_name: str, record: SwimRecord):
+    """(index of the tail joint in a JointState, or None to skip the message)."""
+    names = list(message.name)
+    record.joint_names_seen.update(str(name) for name in names)
+    if joint_name in names:
+        index = names.index(joint_name)
+    elif len(message.position) == 1 and len(names) <= 1:
+        index = 0
+    else:
+        return None
+    return index if index < len(message.position) else None
 
 
 def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_NAME, time_source: str = "stamp") -> SwimRecord:
@@ -129,36 +153,31 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
     """
     record = SwimRecord()
     logged = {stream: [] for stream in STREAM_ARRAYS}
+    counts = {}
     rate_complete = effort_complete = True
     for topic, type_name, time_ns, message in messages:
-        use_stamp = time_source == "stamp" and hasattr(message, "header")
-        stamp = _seconds(message.header.stamp) if use_stamp else time_ns * 1e-9
+        index = counts[topic] = counts.get(topic, -1) + 1
 
         def add(stream, *values):
-            record.add(stream, stamp, *values)
+            use_stamp = time_source == "stamp" and hasattr(message, "header")
+            stamp = _seconds(message.header.stamp) if use_stamp else time_ns * 1e-9
+            record.add(stream, index, stamp, *values)
             logged[stream].append(time_ns * 1e-9)
 
         if topic == choice.pose:
             position = _position(type_name, message)
             add("pose", position.x, position.y)
         elif topic == choice.joint:
-            names = list(message.name)
-            record.joint_names_seen.update(names)
-            if joint_name in names:
-                index = names.index(joint_name)
-            elif len(message.position) == 1 and len(names) <= 1:
-                index = 0
-            else:
+            k = _joint_sample(message, joint_name, record)
+            if k is None:
                 continue
-            if index >= len(message.position):
-                continue
-            rate_complete &= index < len(message.velocity)
-            effort_complete &= index < len(message.effort)
+            rate_complete &= k < len(message.velocity)
+            effort_complete &= k < len(message.effort)
             add(
                 "joint",
-                message.position[index],
-                message.velocity[index] if index < len(message.velocity) else math.nan,
-                message.effort[index] if index < len(message.effort) else math.nan,
+                message.position[k],
+                message.velocity[k] if k < len(message.velocity) else math.nan,
+                message.effort[k] if k < len(message.effort) else math.nan,
             )
         elif topic == choice.fin:
             add("fin", message.wrench.force.x, message.wrench.force.y)
@@ -172,6 +191,22 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
     if not (rate_complete and effort_complete):
         record.tail_velocity_rad_s, record.tail_effort_nm = [], []
     return record
+
+
+def check_stamps(record: SwimRecord, choice: TopicChoice) -> list:
+    """Check the record's stamps (:mod:`ucika_sim.bag.stamps`): an outlying stamp or disjoint pose
+    and tail streams are an :class:`AnalysisError`; out-of-order stamps are kept (the estimators
+    sort by time) and their warnings returned, and kept in ``record.warnings``."""
+    streams = {
+        stream: stamps.Stream.of(getattr(choice, stream), getattr(record, names[0]), record.message_index[stream])
+        for stream, names in STREAM_ARRAYS.items()
+        if getattr(record, names[0])
+    }
+    try:
+        record.warnings = stamps.check_streams(streams)
+    except stamps.StampError as error:
+        raise AnalysisError(str(error)) from None
+    return record.warnings
 
 
 @dataclass
@@ -348,13 +383,13 @@ def format_table(estimate_: analysis.SwimEstimate, comparison: ModelComparison |
     return "\n".join(lines)
 
 
-def result_dict(estimate_: analysis.SwimEstimate, choice: TopicChoice, comparison: ModelComparison | None) -> dict:
-    """The analysis as JSON-ready data (NaN as null)."""
+def result_dict(estimate_: analysis.SwimEstimate, choice: TopicChoice, comparison: ModelComparison | None, warnings=()) -> dict:
+    """The analysis as JSON-ready data (NaN as null), with the stamp checks' warnings."""
 
     def clean(value):
         return value if not isinstance(value, float) or math.isfinite(value) else None
 
-    data = {"topics": vars(choice), "bag": {k: clean(v) for k, v in estimate_.to_dict().items()}}
+    data = {"topics": vars(choice), "bag": {k: clean(v) for k, v in estimate_.to_dict().items()}, "warnings": list(warnings)}
     if comparison:
         data["model"] = {k: clean(v) for k, v in comparison.values.items()}
         data["model_name"] = comparison.model_name

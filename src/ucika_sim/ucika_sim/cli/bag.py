@@ -77,13 +77,15 @@ def _analyse(args):
         choice = bag_analyse.choose_topics(topics, args.pose_topic, args.joint_topic, args.fin_topic, args.motor_topic)
         wanted = [t for t in (choice.pose, choice.joint, choice.fin, choice.motor) if t]
         record = bag_analyse.collect_swim(bag.read_bag(args.bag, topics=wanted), choice, args.joint_name, args.time)
+        for warning in bag_analyse.check_stamps(record, choice):
+            print(f'ucika-bag: warning: {_one_line(warning)}', file=sys.stderr)
         context = bag_analyse.load_context(args.bag, args.design)
         estimate = bag_analyse.estimate(record, choice, context, args.steady_start, args.time_origin)
         comparison = bag_analyse.simulate_model(context, estimate, args.model) if args.compare_with_model else None
     except bag_analyse.AnalysisError as exc:
         raise _Failure(f'{args.bag}: {exc}') from None
     if args.json:
-        print(json.dumps(bag_analyse.result_dict(estimate, choice, comparison), indent=2))
+        print(json.dumps(bag_analyse.result_dict(estimate, choice, comparison, record.warnings), indent=2))
     else:
         print(f'pose {choice.pose}, tail {choice.joint} ({args.joint_name})'
               + (f', fin force {choice.fin}' if choice.fin else '')

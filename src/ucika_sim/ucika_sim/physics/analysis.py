@@ -253,6 +253,27 @@ class SwimEstimate:
         return asdict(self)
 
 
+def whole_cycle_times(time_s, origin_s: float, frequency_hz: float):
+    """Whole tail cycles from ``origin_s``: (how many end before the first sample, the times of
+    those from the first sample to the last, shape (k,)).
+
+    The cycles before the first sample are only counted (an origin far before
+    the record must not become a grid over the gap); ``k`` is at most
+    :data:`MAX_GRID_RATIO` per sample, else :class:`SignalError` names the cap.
+    """
+    first, last = float(time_s[0]), float(time_s[-1])
+    unseen = max(int(math.ceil((first - origin_s) * frequency_hz)), 0)
+    total = int(math.floor((last - origin_s) * frequency_hz)) + 1
+    if total - unseen > MAX_GRID_RATIO * len(time_s):
+        raise SignalError(
+            f"pose: {total - unseen} tail cycles at {frequency_hz:.3g} Hz over {len(time_s)} samples"
+            f" (cap: MAX_GRID_RATIO = {MAX_GRID_RATIO} per sample)"
+        )
+    cycle_times = origin_s + np.arange(unseen, total) / frequency_hz
+    early = cycle_times < first  # a cycle the rounding of the count above put on the wrong side
+    return unseen + int(np.count_nonzero(early)), cycle_times[~early]
+
+
 def estimate_swim(
     pose_time_s,
     x_m,
@@ -307,13 +328,18 @@ def estimate_swim(
     tail = tail_harmonic(joint_time_s, tail_angle_rad, fit_from_s=origin + steady_start_s)
     frequency, amplitude = tail.frequency_hz, tail.amplitude
     start, end = steady_window(end, origin + steady_start_s, frequency)
+    if start < pose_time_s[0]:
+        # np.interp would hold the first pose's X over the gap: a speed from poses never recorded
+        raise SignalError(
+            f"time origin {origin:g} s and steady start {steady_start_s:g} s put the steady window's start at"
+            f" {start:g} s, before the first pose ({pose_time_s[0]:g} s)"
+        )
     mean_speed = (np.interp(end, pose_time_s, x_m) - np.interp(start, pose_time_s, x_m)) / (end - start)
 
-    cycle_times = origin + np.arange(int(math.floor((pose_time_s[-1] - origin) * frequency)) + 1) / frequency
-    recorded = cycle_times >= pose_time_s[0]
-    cycle_x = np.interp(cycle_times[recorded], pose_time_s, x_m)
+    unseen, cycle_times = whole_cycle_times(pose_time_s, origin, frequency)
+    cycle_x = np.interp(cycle_times, pose_time_s, x_m)
     # cycles before the first pose are not seen; count the steady time from the origin all the same
-    steady_time = float(time_to_steady(cycle_x[None, :], np.array([frequency]))[0]) + np.count_nonzero(~recorded) / frequency
+    steady_time = float(time_to_steady(cycle_x[None, :], np.array([frequency]))[0]) + unseen / frequency
 
     y_offset = window_mean(pose_time_s, y_m, start, end)
     y_square = window_mean(pose_time_s, y_m**2, start, end)
@@ -370,7 +396,6 @@ def cycle_average_speed(time_s, x_m, frequency_hz: float, time_origin_s: float |
     """Speed averaged over each whole tail cycle: (cycle end times (k,) [s], speeds (k,) [m/s])."""
     time_s, x_m = clean_series(time_s, x_m, name="pose")
     origin = time_s[0] if time_origin_s is None else time_origin_s
-    ends = origin + np.arange(int(math.floor((time_s[-1] - origin) * frequency_hz)) + 1) / frequency_hz
-    ends = ends[ends >= time_s[0]]
+    _unseen, ends = whole_cycle_times(time_s, origin, frequency_hz)
     x = np.interp(ends, time_s, x_m)
     return ends[1:], np.diff(x) * frequency_hz
