@@ -24,7 +24,9 @@ from sensor_msgs.msg import JointState
 
 from ucika_sim.cli import bag as bag_cli
 from ucika_sim.bag import BagWriter
+from ucika_sim.bag import writer as bag_writer
 from ucika_sim.bag.cdr import serialize_cdr
+from ucika_sim.bag.definitions import message_definition
 
 from fault_helpers import new_tally, summary_fixture
 
@@ -207,6 +209,35 @@ def test_pose_and_tail_streams_of_disjoint_times_are_refused_naming_both(tmp_pat
     result = analyse(tmp_path / "b", capsys)
     words = ("/pose (1 to 20.99 s) and /joint_states (101 to 120.99 s) do not overlap",)
     assert judge(result, refused_with=words) == 'handled', result
+
+
+# -- topics of the wrong type, schemas that lie ----------------------------------------------------------------
+
+@pytest.mark.parametrize("flag, topic, words", [
+    ("--pose-topic", "/joint_states", "--pose-topic /joint_states: its type is sensor_msgs/msg/JointState, not geometry_msgs"),
+    ("--fin-topic", "/pose", "--fin-topic /pose: its type is geometry_msgs/msg/PoseStamped, not geometry_msgs/msg/WrenchStamped"),
+    ("--motor-topic", "/pose", "--motor-topic /pose: its type is geometry_msgs/msg/PoseStamped, not ucika_msgs/msg/MotorState"),
+    ("--joint-topic", "/pose", "--joint-topic /pose: its type is geometry_msgs/msg/PoseStamped, not sensor_msgs/msg/JointState"),
+])
+def test_a_topic_of_the_wrong_type_is_one_line(tmp_path, capsys, flag, topic, words):
+    write_swim(tmp_path / "b")
+    assert judge(analyse(tmp_path / "b", capsys, flag, topic), refused_with=(words,)) == 'handled'
+
+
+def test_a_schema_named_for_one_type_holding_another_is_one_line(tmp_path, capsys, monkeypatch):
+    # the channel's schema is named PoseStamped, its text (which the reader decodes with) is JointState's
+    joint_state_text = message_definition("sensor_msgs/msg/JointState")
+    monkeypatch.setattr(bag_writer, "message_definition",
+                        lambda name: joint_state_text if name == "geometry_msgs/msg/PoseStamped" else message_definition(name))
+    write_swim(tmp_path / "b", pose_bytes_of_joint_states=True)
+    words = ("/pose: message 0 does not hold what a geometry_msgs/msg/PoseStamped holds",)
+    assert judge(analyse(tmp_path / "b", capsys), refused_with=words) == 'handled'
+
+
+def test_data_that_does_not_decode_as_its_schema_is_one_line(tmp_path, capsys):
+    write_swim(tmp_path / "b", pose_bytes_of_joint_states=True)
+    words = ("/pose", "does not decode as geometry_msgs/msg/PoseStamped")
+    assert judge(analyse(tmp_path / "b", capsys), refused_with=words) == 'handled'
 
 
 # -- design files --------------------------------------------------------------------------------------------

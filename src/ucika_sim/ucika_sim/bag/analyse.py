@@ -76,9 +76,18 @@ def choose_topics(topics: dict, pose=None, joint=None, fin=None, motor=None) -> 
     Where several topics have the type, the one named like the simulator's
     (``.../pose``, ``.../joint_states``, ``.../fin_wrench``, ``.../motor_state``) is taken.
     """
-    for name, flag in ((pose, "--pose-topic"), (joint, "--joint-topic"), (fin, "--fin-topic"), (motor, "--motor-topic")):
-        if name is not None and name not in topics:
+    for name, flag, types in (
+        (pose, "--pose-topic", POSE_TYPES),
+        (joint, "--joint-topic", (JOINT_TYPE,)),
+        (fin, "--fin-topic", (WRENCH_TYPE,)),
+        (motor, "--motor-topic", (MOTOR_TYPE,)),
+    ):
+        if name is None:
+            continue
+        if name not in topics:
             raise AnalysisError(f"{flag} {name}: no such topic in this bag (its topics: {', '.join(sorted(topics)) or 'none'})")
+        if topics[name] not in types:
+            raise AnalysisError(f"{flag} {name}: its type is {topics[name] or 'unknown'}, not {' or '.join(types)}")
     return TopicChoice(
         pose=pose or _pick(topics, POSE_TYPES, "/pose", "pose", "--pose-topic", True),
         joint=joint or _pick(topics, (JOINT_TYPE,), "/joint_states", "JointState", "--joint-topic", True),
@@ -149,7 +158,9 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
 
     A JointState without the named joint is skipped, except that a message
     with a single joint stands for the tail whatever its name. Rate and
-    effort count only where every message of the joint carried them.
+    effort count only where every message of the joint carried them. A
+    message without the fields its type names (a schema that lies about the
+    type) is an :class:`AnalysisError` naming the topic and the message.
     """
     record = SwimRecord()
     logged = {stream: [] for stream in STREAM_ARRAYS}
@@ -164,25 +175,29 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
             record.add(stream, index, stamp, *values)
             logged[stream].append(time_ns * 1e-9)
 
-        if topic == choice.pose:
-            position = _position(type_name, message)
-            add("pose", position.x, position.y)
-        elif topic == choice.joint:
-            k = _joint_sample(message, joint_name, record)
-            if k is None:
-                continue
-            rate_complete &= k < len(message.velocity)
-            effort_complete &= k < len(message.effort)
-            add(
-                "joint",
-                message.position[k],
-                message.velocity[k] if k < len(message.velocity) else math.nan,
-                message.effort[k] if k < len(message.effort) else math.nan,
-            )
-        elif topic == choice.fin:
-            add("fin", message.wrench.force.x, message.wrench.force.y)
-        elif topic == choice.motor:
-            add("motor", message.electrical_power_w)
+        try:
+            if topic == choice.pose:
+                position = _position(type_name, message)
+                add("pose", position.x, position.y)
+            elif topic == choice.joint:
+                k = _joint_sample(message, joint_name, record)
+                if k is None:
+                    continue
+                rate_complete &= k < len(message.velocity)
+                effort_complete &= k < len(message.effort)
+                add(
+                    "joint",
+                    message.position[k],
+                    message.velocity[k] if k < len(message.velocity) else math.nan,
+                    message.effort[k] if k < len(message.effort) else math.nan,
+                )
+            elif topic == choice.fin:
+                add("fin", message.wrench.force.x, message.wrench.force.y)
+            elif topic == choice.motor:
+                add("motor", message.electrical_power_w)
+        except (AttributeError, TypeError, ValueError) as error:
+            # the schema's name promised these fields; the schema's text (which decoded it) did not hold them
+            raise AnalysisError(f"{topic}: message {index} does not hold what a {type_name} holds ({error})") from None
     for stream, log_times in logged.items():
         # a driver that never sets the stamp (all zero): when each message was logged
         time_name = STREAM_ARRAYS[stream][0]
