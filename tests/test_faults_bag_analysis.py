@@ -244,14 +244,40 @@ def test_data_that_does_not_decode_as_its_schema_is_one_line(tmp_path, capsys):
 
 DESIGN = {"amplitude_rad": 0.3, "frequency_hz": 1.5, "body_vertical_semi_axis_m": 0.05, "body_horizontal_semi_axis_m": 0.05,
           "peduncle_length_m": 0.14, "fin_span_m": 0.26, "fin_half_chord_m": 0.07}
+#: An integer JSON allows and no float holds (float() of it is an OverflowError).
+HUGE = "1" + "0" * 400
+
+
+def _run(settings):
+    """A run's summary.json of DESIGN and these settings (the text "HUGE" stands for the number)."""
+    return json.dumps({"best_design": DESIGN, "settings": settings}).replace('"HUGE"', HUGE)
 
 
 @pytest.mark.parametrize("content, words", [
     ("{not json", "not a readable JSON design"),
     ("[1, 2]", "not a JSON object"),
+    ('"x"', "not a JSON object"),
+    ("{}", "the design lacks amplitude_rad"),
     ('{"amplitude_rad": 0.05}', "the design lacks frequency_hz"),
+    ('{"amplitude": 0.3, "frequency": 1.5}', "the design lacks amplitude_rad"),
     (json.dumps({"best_design": None}), "the run found no design"),
     (json.dumps({**DESIGN, "amplitude_rad": 5.0}), "amplitude_rad"),
+    ('{"amplitude_rad": 1e400, "frequency_hz": 1.5}', "the design lacks body_vertical_semi_axis_m"),
+    (json.dumps(DESIGN).replace("0.3", "1e400"), "amplitude_rad = inf is invalid"),
+    (json.dumps(DESIGN).replace("0.3", "NaN"), "amplitude_rad = nan is invalid"),
+    (json.dumps(DESIGN).replace("0.3", HUGE), "amplitude_rad is an integer of 401 digits, too large"),
+    (json.dumps({**DESIGN, "amplitude_rad": "0.3"}), 'amplitude_rad is "0.3", not a number'),
+    (json.dumps({**DESIGN, "amplitude_rad": True}), "amplitude_rad is true, not a number"),
+    (json.dumps({**DESIGN, "fin_span_m": [0.26]}), "fin_span_m is [0.26], not a number"),
+    (json.dumps({**DESIGN, "gear_ratio": None}), "gear_ratio is null, not a number"),
+    (_run(3), "settings is 3, not a JSON object"),
+    (_run({"model": {}}), None),  # a run's settings without an episode: the bag's own timing (was a KeyError)
+    (_run({"episode": 5}), "settings.episode is 5, not a JSON object"),
+    (_run({"episode": {"steady_start_s": "x"}}), 'settings.episode.steady_start_s is "x", not a number'),
+    (_run({"episode": {"steady_start_s": 1e400}}), "steady start inf s is outside"),
+    (_run({"episode": {"steady_start_s": "HUGE"}}), "settings.episode.steady_start_s is an integer of 401 digits"),
+    (_run({"motor": 5}), "settings.motor is 5, not a JSON object"),
+    (_run({"motor": {"torque_constant_nm_per_a": "HUGE"}}), "settings.motor.torque_constant_nm_per_a is an integer of 401 digits"),
 ])
 def test_a_bad_design_file_is_one_line(tmp_path, capsys, content, words):
     write_swim(tmp_path / "b")

@@ -234,13 +234,71 @@ class SwimContext:
 
     @property
     def steady_start_s(self):
-        return self.settings["episode"]["steady_start_s"] if self.settings else None
+        return (self.settings or {}).get("episode", {}).get("steady_start_s")
+
+
+#: How a run's settings write a non-finite number (JSON has none): the only text taken for one.
+NON_FINITE_TEXT = ("inf", "-inf", "nan")
+
+
+def _shown(value) -> str:
+    """A JSON value as it was written, cut short."""
+    text = json.dumps(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _json_number(value, what: str, non_finite_text: bool = False) -> float:
+    """A JSON number as a float; a string, a boolean, a list or an integer too large for a float
+    is refused (``"0.3"`` or ``true`` is a design file gone wrong, not a value), except
+    :data:`NON_FINITE_TEXT` where ``non_finite_text``."""
+    if non_finite_text and value in NON_FINITE_TEXT:
+        return float(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise AnalysisError(f"{what} is {_shown(value)}, not a number")
+    try:
+        return float(value)
+    except OverflowError:
+        raise AnalysisError(f"{what} is an integer of {len(str(value))} digits, too large for a number") from None
+
+
+def _design(fields: dict) -> Design:
+    missing = [name for name in DESIGN_FIELDS[:7] if name not in fields]
+    if missing:
+        raise AnalysisError(f"the design lacks {missing[0]}")
+    values = [_json_number(fields[name], name) for name in DESIGN_FIELDS[:7]]
+    if "gear_ratio" in fields:
+        values.append(_json_number(fields["gear_ratio"], "gear_ratio"))
+    try:
+        return Design(*values)
+    except (TypeError, ValueError) as error:
+        raise AnalysisError(str(error)) from None
+
+
+#: The parts of a run's settings analyse reads, and which of them hold only numbers.
+SETTINGS_PARTS = {"episode": True, "motor": True, "model": False}
+
+
+def _settings(settings) -> dict | None:
+    """A run's settings, each part analyse reads checked to be an object (of numbers where it must be)."""
+    if settings is None:
+        return None
+    if not isinstance(settings, dict):
+        raise AnalysisError(f"settings is {_shown(settings)}, not a JSON object")
+    for part, numbers_only in SETTINGS_PARTS.items():
+        value = settings.get(part, {})
+        if not isinstance(value, dict):
+            raise AnalysisError(f"settings.{part} is {_shown(value)}, not a JSON object")
+        if numbers_only:
+            for key, item in value.items():
+                _json_number(item, f"settings.{part}.{key}", non_finite_text=True)
+    return settings or None
 
 
 def load_context(bag_path, design_file=None) -> SwimContext:
     """The design and settings of a swim: from ``design_file`` (a run's summary.json or a
     ``{field: value}`` design), else from the summary.json of the run folder the bag is in
-    (``runs/<run>/replay``), else unknown."""
+    (``runs/<run>/replay``), else unknown. Design fields and the settings' episode and motor
+    values must be JSON numbers."""
     if design_file is not None:
         path = pathlib.Path(design_file)
     else:
@@ -256,17 +314,12 @@ def load_context(bag_path, design_file=None) -> SwimContext:
     if not isinstance(data, dict):
         raise AnalysisError(f"{path}: not a JSON object")
     fields = data.get("best_design", data) if "best_design" in data else data
-    settings = data.get("settings") if isinstance(data.get("settings"), dict) else None
     if not isinstance(fields, dict):
         raise AnalysisError(f"{path}: the run found no design (best_design is empty)")
     try:
-        values = [float(fields[name]) for name in DESIGN_FIELDS[:7]]
-        design = Design(*values, *([float(fields["gear_ratio"])] if "gear_ratio" in fields else []))
-    except KeyError as missing:
-        raise AnalysisError(f"{path}: the design lacks {missing.args[0]}") from None
-    except (TypeError, ValueError) as error:
+        return SwimContext(design=_design(fields), settings=_settings(data.get("settings")), source=str(path))
+    except AnalysisError as error:
         raise AnalysisError(f"{path}: {error}") from None
-    return SwimContext(design=design, settings=settings, source=str(path))
 
 
 def estimate(record: SwimRecord, choice: TopicChoice, context: SwimContext, steady_start_s=None, time_origin_s=None):
@@ -352,7 +405,7 @@ def simulate_model(context: SwimContext, estimate_: analysis.SwimEstimate, model
             steady_start_s=episode.get("steady_start_s", estimate_.window_start_s),
             initial_speed_mps=episode.get("initial_speed_mps", EpisodeSettings().initial_speed_mps),
         )
-    except (TypeError, ValueError) as error:
+    except (TypeError, ValueError, OverflowError) as error:
         raise AnalysisError(f"{context.source or 'the design'}: {error}") from None
     metrics = evaluate_batch([context.design], timing, options=options, motor=motor).episode(0)
     if not metrics.ok:
