@@ -12,7 +12,10 @@ tail joint (``sensor_msgs/JointState``, the joint picked by name), and where
 recorded the fin force (``geometry_msgs/WrenchStamped``) and the motor driver's
 state (``ucika_msgs/MotorState``). Times are the messages' header stamps
 (``--time log`` takes the bag's log times instead; so does a topic whose
-stamps are all zero).
+stamps are all zero). Before anything is estimated the stamps are checked
+(:mod:`ucika_sim.bag.stamps`): a stamp far from the rest of its stream, or pose
+and tail streams of disjoint times, is refused naming topic, message and
+stamp; out-of-order stamps are analysed in stamp order with a warning.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import math
 import pathlib
 from dataclasses import dataclass
 
+from ucika_sim.bag import stamps
 from ucika_sim.physics import analysis
 from ucika_sim.physics.design import DESIGN_FIELDS, Design, FixedConstants
 
@@ -72,9 +76,18 @@ def choose_topics(topics: dict, pose=None, joint=None, fin=None, motor=None) -> 
     Where several topics have the type, the one named like the simulator's
     (``.../pose``, ``.../joint_states``, ``.../fin_wrench``, ``.../motor_state``) is taken.
     """
-    for name, flag in ((pose, "--pose-topic"), (joint, "--joint-topic"), (fin, "--fin-topic"), (motor, "--motor-topic")):
-        if name is not None and name not in topics:
+    for name, flag, types in (
+        (pose, "--pose-topic", POSE_TYPES),
+        (joint, "--joint-topic", (JOINT_TYPE,)),
+        (fin, "--fin-topic", (WRENCH_TYPE,)),
+        (motor, "--motor-topic", (MOTOR_TYPE,)),
+    ):
+        if name is None:
+            continue
+        if name not in topics:
             raise AnalysisError(f"{flag} {name}: no such topic in this bag (its topics: {', '.join(sorted(topics)) or 'none'})")
+        if topics[name] not in types:
+            raise AnalysisError(f"{flag} {name}: its type is {topics[name] or 'unknown'}, not {' or '.join(types)}")
     return TopicChoice(
         pose=pose or _pick(topics, POSE_TYPES, "/pose", "pose", "--pose-topic", True),
         joint=joint or _pick(topics, (JOINT_TYPE,), "/joint_states", "JointState", "--joint-topic", True),
@@ -106,18 +119,38 @@ STREAM_ARRAYS = {
 
 class SwimRecord:
     """The arrays of one recorded swim, as lists named in :data:`STREAM_ARRAYS` (empty where not
-    recorded), and ``joint_names_seen``, the joints the JointState topic named."""
+    recorded); ``message_index``, for each stream the index of each sample's message on its topic;
+    ``joint_names_seen``, the joints the JointState topic named; ``warnings``, what the stamp
+    checks found and let pass (see :func:`check_stamps`)."""
 
     def __init__(self):
         for names in STREAM_ARRAYS.values():
             for name in names:
                 setattr(self, name, [])
+        self.message_index = {stream: [] for stream in STREAM_ARRAYS}
         self.joint_names_seen = set()
+        self.warnings = []
 
-    def add(self, stream: str, time_s: float, *values) -> None:
-        """One sample of a stream: its time and its values in the order of STREAM_ARRAYS."""
-        for name, value in zip(STREAM_ARRAYS[stream], (time_s, *values), strict=True):
+    def add(self, stream: str, index: int, time_s: float, *values) -> None:
+        """One sample of a stream: its message's index on the topic, its time and its values in the
+        order of STREAM_ARRAYS (as floats: a field that is not a number is a TypeError or ValueError)."""
+        numbers = [float(value) for value in (time_s, *values)]
+        for name, value in zip(STREAM_ARRAYS[stream], numbers, strict=True):
             getattr(self, name).append(value)
+        self.message_index[stream].append(index)
+
+
+def _joint_sample(message, joint_name: str, record: SwimRecord):
+    """(index of the tail joint in a JointState, or None to skip the message)."""
+    names = list(message.name)
+    record.joint_names_seen.update(str(name) for name in names)
+    if joint_name in names:
+        index = names.index(joint_name)
+    elif len(message.position) == 1 and len(names) <= 1:
+        index = 0
+    else:
+        return None
+    return index if index < len(message.position) else None
 
 
 def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_NAME, time_source: str = "stamp") -> SwimRecord:
@@ -125,45 +158,46 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
 
     A JointState without the named joint is skipped, except that a message
     with a single joint stands for the tail whatever its name. Rate and
-    effort count only where every message of the joint carried them.
+    effort count only where every message of the joint carried them. A
+    message without the fields its type names (a schema that lies about the
+    type) is an :class:`AnalysisError` naming the topic and the message.
     """
     record = SwimRecord()
     logged = {stream: [] for stream in STREAM_ARRAYS}
+    counts = {}
     rate_complete = effort_complete = True
     for topic, type_name, time_ns, message in messages:
-        use_stamp = time_source == "stamp" and hasattr(message, "header")
-        stamp = _seconds(message.header.stamp) if use_stamp else time_ns * 1e-9
+        index = counts[topic] = counts.get(topic, -1) + 1
 
         def add(stream, *values):
-            record.add(stream, stamp, *values)
+            use_stamp = time_source == "stamp" and hasattr(message, "header")
+            stamp = _seconds(message.header.stamp) if use_stamp else time_ns * 1e-9
+            record.add(stream, index, stamp, *values)
             logged[stream].append(time_ns * 1e-9)
 
-        if topic == choice.pose:
-            position = _position(type_name, message)
-            add("pose", position.x, position.y)
-        elif topic == choice.joint:
-            names = list(message.name)
-            record.joint_names_seen.update(names)
-            if joint_name in names:
-                index = names.index(joint_name)
-            elif len(message.position) == 1 and len(names) <= 1:
-                index = 0
-            else:
-                continue
-            if index >= len(message.position):
-                continue
-            rate_complete &= index < len(message.velocity)
-            effort_complete &= index < len(message.effort)
-            add(
-                "joint",
-                message.position[index],
-                message.velocity[index] if index < len(message.velocity) else math.nan,
-                message.effort[index] if index < len(message.effort) else math.nan,
-            )
-        elif topic == choice.fin:
-            add("fin", message.wrench.force.x, message.wrench.force.y)
-        elif topic == choice.motor:
-            add("motor", message.electrical_power_w)
+        try:
+            if topic == choice.pose:
+                position = _position(type_name, message)
+                add("pose", position.x, position.y)
+            elif topic == choice.joint:
+                k = _joint_sample(message, joint_name, record)
+                if k is None:
+                    continue
+                rate_complete &= k < len(message.velocity)
+                effort_complete &= k < len(message.effort)
+                add(
+                    "joint",
+                    message.position[k],
+                    message.velocity[k] if k < len(message.velocity) else math.nan,
+                    message.effort[k] if k < len(message.effort) else math.nan,
+                )
+            elif topic == choice.fin:
+                add("fin", message.wrench.force.x, message.wrench.force.y)
+            elif topic == choice.motor:
+                add("motor", message.electrical_power_w)
+        except (AttributeError, TypeError, ValueError) as error:
+            # the schema's name promised these fields; the schema's text (which decoded it) did not hold them
+            raise AnalysisError(f"{topic}: message {index} does not hold what a {type_name} holds ({error})") from None
     for stream, log_times in logged.items():
         # a driver that never sets the stamp (all zero): when each message was logged
         time_name = STREAM_ARRAYS[stream][0]
@@ -172,6 +206,22 @@ def collect_swim(messages, choice: TopicChoice, joint_name: str = DEFAULT_JOINT_
     if not (rate_complete and effort_complete):
         record.tail_velocity_rad_s, record.tail_effort_nm = [], []
     return record
+
+
+def check_stamps(record: SwimRecord, choice: TopicChoice) -> list:
+    """Check the record's stamps (:mod:`ucika_sim.bag.stamps`): an outlying stamp or disjoint pose
+    and tail streams are an :class:`AnalysisError`; out-of-order stamps are kept (the estimators
+    sort by time) and their warnings returned, and kept in ``record.warnings``."""
+    streams = {
+        stream: stamps.Stream.of(getattr(choice, stream), getattr(record, names[0]), record.message_index[stream])
+        for stream, names in STREAM_ARRAYS.items()
+        if getattr(record, names[0])
+    }
+    try:
+        record.warnings = stamps.check_streams(streams)
+    except stamps.StampError as error:
+        raise AnalysisError(str(error)) from None
+    return record.warnings
 
 
 @dataclass
@@ -184,13 +234,71 @@ class SwimContext:
 
     @property
     def steady_start_s(self):
-        return self.settings["episode"]["steady_start_s"] if self.settings else None
+        return (self.settings or {}).get("episode", {}).get("steady_start_s")
+
+
+#: How a run's settings write a non-finite number (JSON has none): the only text taken for one.
+NON_FINITE_TEXT = ("inf", "-inf", "nan")
+
+
+def _shown(value) -> str:
+    """A JSON value as it was written, cut short."""
+    text = json.dumps(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _json_number(value, what: str, non_finite_text: bool = False) -> float:
+    """A JSON number as a float; a string, a boolean, a list or an integer too large for a float
+    is refused (``"0.3"`` or ``true`` is a design file gone wrong, not a value), except
+    :data:`NON_FINITE_TEXT` where ``non_finite_text``."""
+    if non_finite_text and value in NON_FINITE_TEXT:
+        return float(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise AnalysisError(f"{what} is {_shown(value)}, not a number")
+    try:
+        return float(value)
+    except OverflowError:
+        raise AnalysisError(f"{what} is an integer of {len(str(value))} digits, too large for a number") from None
+
+
+def _design(fields: dict) -> Design:
+    missing = [name for name in DESIGN_FIELDS[:7] if name not in fields]
+    if missing:
+        raise AnalysisError(f"the design lacks {missing[0]}")
+    values = [_json_number(fields[name], name) for name in DESIGN_FIELDS[:7]]
+    if "gear_ratio" in fields:
+        values.append(_json_number(fields["gear_ratio"], "gear_ratio"))
+    try:
+        return Design(*values)
+    except (TypeError, ValueError) as error:
+        raise AnalysisError(str(error)) from None
+
+
+#: The parts of a run's settings analyse reads, and which of them hold only numbers.
+SETTINGS_PARTS = {"episode": True, "motor": True, "model": False}
+
+
+def _settings(settings) -> dict | None:
+    """A run's settings, each part analyse reads checked to be an object (of numbers where it must be)."""
+    if settings is None:
+        return None
+    if not isinstance(settings, dict):
+        raise AnalysisError(f"settings is {_shown(settings)}, not a JSON object")
+    for part, numbers_only in SETTINGS_PARTS.items():
+        value = settings.get(part, {})
+        if not isinstance(value, dict):
+            raise AnalysisError(f"settings.{part} is {_shown(value)}, not a JSON object")
+        if numbers_only:
+            for key, item in value.items():
+                _json_number(item, f"settings.{part}.{key}", non_finite_text=True)
+    return settings or None
 
 
 def load_context(bag_path, design_file=None) -> SwimContext:
     """The design and settings of a swim: from ``design_file`` (a run's summary.json or a
     ``{field: value}`` design), else from the summary.json of the run folder the bag is in
-    (``runs/<run>/replay``), else unknown."""
+    (``runs/<run>/replay``), else unknown. Design fields and the settings' episode and motor
+    values must be JSON numbers."""
     if design_file is not None:
         path = pathlib.Path(design_file)
     else:
@@ -206,17 +314,12 @@ def load_context(bag_path, design_file=None) -> SwimContext:
     if not isinstance(data, dict):
         raise AnalysisError(f"{path}: not a JSON object")
     fields = data.get("best_design", data) if "best_design" in data else data
-    settings = data.get("settings") if isinstance(data.get("settings"), dict) else None
     if not isinstance(fields, dict):
         raise AnalysisError(f"{path}: the run found no design (best_design is empty)")
     try:
-        values = [float(fields[name]) for name in DESIGN_FIELDS[:7]]
-        design = Design(*values, *([float(fields["gear_ratio"])] if "gear_ratio" in fields else []))
-    except KeyError as missing:
-        raise AnalysisError(f"{path}: the design lacks {missing.args[0]}") from None
-    except (TypeError, ValueError) as error:
+        return SwimContext(design=_design(fields), settings=_settings(data.get("settings")), source=str(path))
+    except AnalysisError as error:
         raise AnalysisError(f"{path}: {error}") from None
-    return SwimContext(design=design, settings=settings, source=str(path))
 
 
 def estimate(record: SwimRecord, choice: TopicChoice, context: SwimContext, steady_start_s=None, time_origin_s=None):
@@ -302,7 +405,7 @@ def simulate_model(context: SwimContext, estimate_: analysis.SwimEstimate, model
             steady_start_s=episode.get("steady_start_s", estimate_.window_start_s),
             initial_speed_mps=episode.get("initial_speed_mps", EpisodeSettings().initial_speed_mps),
         )
-    except (TypeError, ValueError) as error:
+    except (TypeError, ValueError, OverflowError) as error:
         raise AnalysisError(f"{context.source or 'the design'}: {error}") from None
     metrics = evaluate_batch([context.design], timing, options=options, motor=motor).episode(0)
     if not metrics.ok:
@@ -348,13 +451,13 @@ def format_table(estimate_: analysis.SwimEstimate, comparison: ModelComparison |
     return "\n".join(lines)
 
 
-def result_dict(estimate_: analysis.SwimEstimate, choice: TopicChoice, comparison: ModelComparison | None) -> dict:
-    """The analysis as JSON-ready data (NaN as null)."""
+def result_dict(estimate_: analysis.SwimEstimate, choice: TopicChoice, comparison: ModelComparison | None, warnings=()) -> dict:
+    """The analysis as JSON-ready data (NaN as null), with the stamp checks' warnings."""
 
     def clean(value):
         return value if not isinstance(value, float) or math.isfinite(value) else None
 
-    data = {"topics": vars(choice), "bag": {k: clean(v) for k, v in estimate_.to_dict().items()}}
+    data = {"topics": vars(choice), "bag": {k: clean(v) for k, v in estimate_.to_dict().items()}, "warnings": list(warnings)}
     if comparison:
         data["model"] = {k: clean(v) for k, v in comparison.values.items()}
         data["model_name"] = comparison.model_name
