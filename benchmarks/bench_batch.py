@@ -18,6 +18,11 @@ Run: ``python benchmarks/bench_batch.py`` (after ``source scripts/env.sh``).
 5. The same two batches on one thread in CPU seconds (best of 5, alternated),
    which the other jobs on a shared machine disturb less than wall time; the
    load average is printed at the start and the end.
+6. The planar model (the physical model with the body's yaw): its batch
+   throughput on the same 64 designs beside the physical model's (alternated,
+   best of 3), and its worst and median relative errors in mean speed,
+   electrical power and eta_electrical against the planar DOP853 reference on
+   Table 1 and the first designs, at 128, 512 and 1024 steps per cycle.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--steps-per-cycle", type=int, default=DEFAULT_STEPS_PER_CYCLE)
     parser.add_argument("--physical-designs", type=int, default=6, help="designs of the physical model's accuracy check")
+    parser.add_argument("--planar-designs", type=int, default=8, help="designs of the planar model's accuracy check")
     args = parser.parse_args()
     print(f"load average at the start: {os.getloadavg()[0]:.2f} (1 min), {os.cpu_count()} cores")
 
@@ -90,6 +96,7 @@ def main() -> None:
     print(f"throughput ratio: {loop_time / batch_time:.0f}x (target >= 100x)")
     print(f"batch vs loop mean-speed agreement: {agreement:.1e} relative")
     physical_section(designs, batch_time, args)
+    planar_section(designs, args)
 
 
 def physical_errors(candidates, references):
@@ -165,6 +172,37 @@ def physical_section(designs, paper_batch_time, args) -> None:
         loop_rate = len(subset) / loop_time
         print(f"physical loop at the same accuracy (rtol={matched:.0e}): {loop_rate:.2f} episodes/s; "
               f"batch/loop throughput ratio {batch_rate / loop_rate:.0f}x")
+
+
+def planar_section(designs, args) -> None:
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.physics.planar_batch import evaluate_planar_batch
+    from ucika_sim.physics.reference import evaluate_planar_reference
+
+    print()
+    print("planar model (PHYSICAL preset, the body yaws)")
+    evaluate_planar_batch(designs[:2])  # JIT warm-up (or cache load)
+    physical_times, planar_times = [], []
+    for _ in range(3):
+        start = time.perf_counter()
+        evaluate_batch(designs, options=PHYSICAL, steps_per_cycle=args.steps_per_cycle)
+        physical_times.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        metrics, _ = evaluate_planar_batch(designs, steps_per_cycle=args.steps_per_cycle)
+        planar_times.append(time.perf_counter() - start)
+    n = len(designs)
+    physical_time, planar_time = min(physical_times), min(planar_times)
+    print(f"physical batch  : {physical_time:8.3f} s  {n / physical_time:9.1f} episodes/s (alternated with the next, best of 3)")
+    print(f"planar batch    : {planar_time:8.3f} s  {n / planar_time:9.1f} episodes/s "
+          f"({physical_time / planar_time:.3f} of the physical model's), {int(np.sum(metrics.status == 0))} of {n} OK")
+    subset = [TABLE1] + [Design.from_array(row) for row in designs[: args.planar_designs - 1]]
+    truth = [evaluate_planar_reference(design)[0] for design in subset]
+    for steps in (128, 512, 1024):
+        batch, _ = evaluate_planar_batch(subset, steps_per_cycle=steps)
+        errors = {name: [abs(batch[name][k] / getattr(reference, name) - 1.0) for k, reference in enumerate(truth)]
+                  for name in ("mean_speed", "mean_electrical_power", "eta_electrical")}
+        print(f"  {steps:5d} steps/cycle, {len(subset)} designs (Table 1 first), worst / median relative error: "
+              + ", ".join(f"{name} {max(values):.1e} / {np.median(values):.1e}" for name, values in errors.items()))
     print(f"load average at the end: {os.getloadavg()[0]:.2f} (1 min)")
 
 

@@ -56,7 +56,7 @@ def test_evaluate_runs_the_planar_model_and_a_biased_tail_turns():
     from ucika_sim.physics.planar import PlanarOptions
     from ucika_sim.physics.reference import evaluate_planar_reference
 
-    args = ["--model", "planar", "--duration", "6", "--steady-start", "3"]
+    args = ["--model", "planar", "--duration", "6", "--steady-start", "3", "--integrator", "reference"]
     result = run("ucika-evaluate", *args, "--tail-bias", "0.1")
     assert result.returncode == 0, result.stderr
     metrics = json.loads(result.stdout)
@@ -65,6 +65,9 @@ def test_evaluate_runs_the_planar_model_and_a_biased_tail_turns():
     assert metrics["mean_speed"] == pytest.approx(expected.mean_speed, rel=1e-12)
     assert metrics["planar"]["turn_rate_rad_s"] == pytest.approx(planar["turn_rate_rad_s"], rel=1e-12)
     assert metrics["planar"]["turn_rate_rad_s"] < 0 and metrics["planar"]["yaw_amplitude_rad"] > 0
+    fast = json.loads(run("ucika-evaluate", *args[:-2], "--tail-bias", "0.1", "--steps-per-cycle", "1024").stdout)
+    assert fast["mean_speed"] == pytest.approx(expected.mean_speed, rel=1e-6)
+    assert fast["planar"]["turn_rate_rad_s"] == pytest.approx(planar["turn_rate_rad_s"], rel=1e-5)
 
 
 @pytest.mark.parametrize(
@@ -80,7 +83,6 @@ def test_evaluate_runs_the_planar_model_and_a_biased_tail_turns():
         (["--steps-per-cycle", "2"], ["--steps-per-cycle", "[4, 4096]"]),
         (["--tail-bias", "0.1"], ["--tail-bias", "--model planar"]),
         (["--model", "planar", "--tail-bias", "1"], ["tail_bias_rad", "30 deg"]),
-        (["--model", "planar", "--integrator", "batch"], ["--integrator batch", "reference"]),
     ],
 )
 def test_evaluate_rejects_bad_input_clearly(args, words):

@@ -95,8 +95,9 @@ def test_the_mass_matrix_and_velocity_terms_are_lagranges(lagrange_equations):
                                           [0, 0, 0, 0], [0, 0, 0, 0]])
             expected_matrix = rotation.T @ m_q @ rotation
             expected_rhs = rotation.T @ (f_q - m_q @ rotation_rate @ [u, v, r, omega])
-            matrix, rhs = np.empty((4, 4)), np.empty(4)
-            pl.planar_system(u, v, r, omega, math.cos(theta), math.sin(theta), 0.0, c, matrix, rhs)
+            system = np.empty(pl.SYSTEM_SIZE)
+            pl.planar_system(u, v, r, omega, math.cos(theta), math.sin(theta), 0.0, c, system)
+            matrix, rhs = system[:16].reshape(4, 4), system[16:]
             np.testing.assert_allclose(matrix, expected_matrix, rtol=1e-12, atol=1e-12 * np.abs(expected_matrix).max())
             np.testing.assert_allclose(rhs, expected_rhs, rtol=1e-10, atol=1e-12 * np.abs(expected_rhs).max())
 
@@ -287,3 +288,36 @@ def test_planar_options_refuse_nonsense():
     for bad in (dict(tail_bias_rad=math.nan), dict(tail_bias_rad=1.0), dict(yaw_free="yes")):
         with pytest.raises(ValueError, match=next(iter(bad))):
             pl.PlanarOptions(**bad)
+
+
+# -- the batch integrator ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("options", [KINEMATIC, PHYSICAL], ids=["kinematic", "motor"])
+def test_batch_with_the_yaw_held_is_the_physical_batch(options):
+    from ucika_sim.physics.batch import evaluate_batch
+    from ucika_sim.physics.planar_batch import evaluate_planar_batch
+
+    designs = [TABLE1, *_random_designs(5, 4)]
+    physical = evaluate_batch(designs, SHORT, options=options)
+    planar, extra = evaluate_planar_batch(designs, SHORT, options=options, planar=AS_TWO_DOF)
+    assert np.all(planar.status == 0) and np.all(physical.status == 0)
+    for name in ("mean_speed", "mean_thrust", "eta_froude", "mean_electrical_power", "eta_electrical", "tail_amplitude"):
+        np.testing.assert_allclose(planar[name], physical[name], rtol=1e-9, err_msg=name)
+    assert np.all(extra[:, PLANAR_METRIC_NAMES.index("yaw_amplitude_rad")] == 0.0)
+
+
+@pytest.mark.parametrize("options", [KINEMATIC, PHYSICAL], ids=["kinematic", "motor"])
+def test_batch_agrees_with_the_reference(options):
+    from ucika_sim.physics.planar_batch import evaluate_planar_batch
+
+    designs = [TABLE1, *_random_designs(3, 1)]
+    bias = pl.PlanarOptions(tail_bias_rad=0.05)
+    batch, extra = evaluate_planar_batch(designs, SHORT, options=options, planar=bias, steps_per_cycle=1024)
+    for k, design in enumerate(designs):
+        reference, reference_extra, _ = evaluate_planar_reference(design, SHORT, options=options, planar=bias)
+        assert batch.status[k] == 0
+        assert batch["mean_speed"][k] == pytest.approx(reference.mean_speed, rel=1e-6)
+        if options.motor:
+            assert batch["mean_electrical_power"][k] == pytest.approx(reference.mean_electrical_power, rel=1e-6)
+        for name in ("yaw_amplitude_rad", "turn_rate_rad_s"):
+            assert extra[k, PLANAR_METRIC_NAMES.index(name)] == pytest.approx(reference_extra[name], rel=1e-5), name

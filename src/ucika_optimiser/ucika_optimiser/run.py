@@ -652,14 +652,20 @@ def _full_snapshot(snapshot: dict, settings: RunSettings) -> dict:
     return snapshot
 
 
-def in_process_evaluator(settings: RunSettings, steps_per_cycle: Optional[int] = None) -> Evaluator:
-    """Evaluate designs with the batch evaluator in this process (no ROS)."""
+def in_process_evaluator(settings: RunSettings, steps_per_cycle: Optional[int] = None, planar=None) -> Evaluator:
+    """Evaluate designs with the batch evaluator in this process (no ROS); ``planar``
+    (:class:`ucika_sim.physics.planar.PlanarOptions`): the planar model on ``settings.model``'s options."""
     from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, evaluate_batch
+    from ucika_sim.physics.planar_batch import evaluate_planar_batch
 
     steps = steps_per_cycle or DEFAULT_STEPS_PER_CYCLE
 
     def evaluate(designs):
-        batch = evaluate_batch(designs, settings.episode, steps_per_cycle=steps, options=settings.model, motor=settings.motor)
+        if planar is None:
+            batch = evaluate_batch(designs, settings.episode, steps_per_cycle=steps, options=settings.model, motor=settings.motor)
+        else:
+            batch, _ = evaluate_planar_batch(designs, settings.episode, steps_per_cycle=steps, options=settings.model,
+                                             motor=settings.motor, planar=planar)
         return [
             EpisodeRecord(
                 design=batch.designs[row].copy(),

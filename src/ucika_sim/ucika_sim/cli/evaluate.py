@@ -20,6 +20,8 @@ from .design_arguments import add_design_arguments, design_from_arguments
 from ucika_sim.physics.episode import EpisodeSettings
 from ucika_sim.physics.model_options import PRESETS
 from ucika_sim.physics.planar import PlanarOptions
+from ucika_sim.physics.planar_batch import evaluate_planar_batch
+from ucika_sim.physics.planar_metrics import PLANAR_METRIC_NAMES
 from ucika_sim.physics.reference import evaluate_physical_reference, evaluate_planar_reference, evaluate_reference
 
 #: The models: the paper's, the physical one, and the planar one (the physical model with the body's yaw).
@@ -46,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--integrator",
         choices=("batch", "reference"),
         default=None,
-        help="batch: compiled RK4 (fast; default); reference: scipy DOP853 at tight tolerance (the planar model's only one)",
+        help="batch: compiled RK4 (fast; default); reference: scipy DOP853 at tight tolerance",
     )
     parser.add_argument(
         "--steps-per-cycle",
@@ -66,15 +68,17 @@ def main(argv=None) -> int:
             raise ValueError(f"--steps-per-cycle = {args.steps_per_cycle} is invalid: must be in [4, {MAX_STEPS_PER_CYCLE}]")
         if args.model == "planar":
             planar = PlanarOptions(tail_bias_rad=args.tail_bias)
-            if args.integrator == "batch":
-                raise ValueError("--integrator batch: the planar model runs on the reference integrator only (for now)")
         elif args.tail_bias != 0.0:
             raise ValueError("--tail-bias needs --model planar")
     except (DesignError, ValueError) as error:
         print(f"ucika-evaluate: error: {error}", file=sys.stderr)
         return 2
     if args.model == "planar":
-        metrics, planar_values, _ = evaluate_planar_reference(design, settings, planar=planar)
+        if args.integrator == "reference":
+            metrics, planar_values, _ = evaluate_planar_reference(design, settings, planar=planar)
+        else:
+            batch, values = evaluate_planar_batch([design], settings, steps_per_cycle=args.steps_per_cycle, planar=planar)
+            metrics, planar_values = batch.episode(0), dict(zip(PLANAR_METRIC_NAMES, values[0].tolist()))
         output = json.loads(metrics.to_json())
         output["planar"] = {name: (value if math.isfinite(value) else None) for name, value in planar_values.items()}
         print(json.dumps(output))

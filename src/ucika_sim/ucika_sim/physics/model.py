@@ -571,6 +571,14 @@ def servo_linear_part(c, modes):
     theta2 - damping dtheta2 + terms that vary on the tail's own time scale
     (the command, the fluid loads, the motor friction).
     """
+    mass = c[6] + c[5]
+    added_arm = c[5] * c[3]
+    return servo_linear_part_with(c, modes, c[35] - added_arm * added_arm / mass)
+
+
+@register_jitable(_nrt=False, inline="always")
+def servo_linear_part_with(c, modes, effective_inertia):
+    """:func:`servo_linear_part` over a given effective joint inertia [kg m^2] (the planar model's)."""
     if modes[2] > 0.0 or modes[3] < 0.0:
         return 0.0, 0.0
     if modes[0] > 0.0 or modes[1] < 0.0:
@@ -580,9 +588,6 @@ def servo_linear_part(c, modes):
         current_per_angle = c[24]
         current_per_rate = c[25]
     efficiency = c[15] if modes[4] > 0.0 else 1.0 / c[15]
-    mass = c[6] + c[5]
-    added_arm = c[5] * c[3]
-    effective_inertia = c[35] - added_arm * added_arm / mass
     torque_per_amp = c[14] * efficiency * c[17]
     return torque_per_amp * current_per_angle / effective_inertia, torque_per_amp * current_per_rate / effective_inertia
 

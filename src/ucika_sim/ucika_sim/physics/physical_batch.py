@@ -40,7 +40,11 @@ import numpy as np
 from . import episode as ep
 from .hermite import hermite_weights
 from .metrics import EpisodeStatus
-from .model import N_SWITCHES, SWITCH_NAMES, consistent_modes, motor_drive, servo_linear_part
+from .model import (
+    N_PHYSICAL_COEFFICIENTS, N_SWITCHES, SWITCH_NAMES, consistent_modes, motor_drive, servo_linear_part,
+    servo_linear_part_with,
+)
+from .planar import BIAS, EFFECTIVE_INERTIA, PSI, YAW_RATE, planar_derivative, planar_derivative_at
 
 _OK = int(EpisodeStatus.OK)
 _DIVERGED = int(EpisodeStatus.DIVERGED)
@@ -88,8 +92,8 @@ MIN_STEPS_PER_SECOND = 100.0
 #: the stages. The kernels take the work arrays and row numbers instead of one array per vector:
 #: numba passes every array argument as seven words, and those pushes were a third of the episode
 #: loop's own time in a perf profile.
-S0, K1, S1, K_END, S_EVENT, K_LEFT, STAGE, SCRATCH, K2, K3, K4 = range(11)
-N_STATE_ROWS = 11
+S0, K1, S1, K_END, S_EVENT, K_LEFT, STAGE, SCRATCH, K2, K3, K4, SYSTEM = range(12)
+N_STATE_ROWS = 12
 #: Rows of its switch work array (N_SWITCH_ROWS, N_SWITCHES): the switching functions' latest
 #: values, at the piece's start, mid-step and end, each switch's crossing, the stages' flags
 #: (1.0 where a stage saw the switch flipped) and the modes held over the piece.
@@ -156,8 +160,17 @@ def _rotate(phase, cosine, sine):
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _command(phase, c):
     """Eq. 1 (theta_cmd [rad], its rate, its acceleration) from ``phase`` = (sin, cos) of omega t
-    (:func:`ucika_sim.physics.model.harmonic_tail`'s formulas)."""
+    (:func:`ucika_sim.physics.model.harmonic_tail`'s formulas), plus the planar model's bias."""
+    if _is_planar(c):
+        return -c[0] * phase[0] + c[BIAS], -c[0] * c[1] * phase[1], c[0] * c[1] ** 2 * phase[0]
     return -c[0] * phase[0], -c[0] * c[1] * phase[1], c[0] * c[1] ** 2 * phase[0]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
+def _is_planar(c):
+    """Whether a coefficient row is the planar model's (it has more columns than the physical model's):
+    the one kernel integrates both, the planar model's state being the physical one's extended."""
+    return c.shape[0] > N_PHYSICAL_COEFFICIENTS
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -248,6 +261,8 @@ def _linear_part(c, modes):
     """(stiffness, damping) of the tail's linear part: the servo's, none for the kinematic tail."""
     if c[13] <= 0.0:
         return 0.0, 0.0
+    if _is_planar(c):
+        return servo_linear_part_with(c, modes, c[EFFECTIVE_INERTIA])
     return servo_linear_part(c, modes)
 
 
@@ -298,10 +313,24 @@ def _derivative(theta_cmd, dtheta_cmd, ddtheta_cmd, c, work, state, out, switch_
         sin_t, cos_t = _advance((tail[0], tail[1]), work[state, ep.P_THETA] - tail[2])
     else:
         cos_t, sin_t = math.cos(theta_cmd), math.sin(theta_cmd)
-    current = ep.physical_derivative_at(
-        theta_cmd, dtheta_cmd, ddtheta_cmd, cos_t, sin_t, work[state], c, switch_work[MODES], work[out], switch_work[switches]
-    )
+    if _is_planar(c):
+        current = planar_derivative_at(
+            theta_cmd, dtheta_cmd, ddtheta_cmd, cos_t, sin_t, work[state], c, switch_work[MODES], work[out],
+            switch_work[switches], work[SYSTEM],
+        )
+    else:
+        current = ep.physical_derivative_at(
+            theta_cmd, dtheta_cmd, ddtheta_cmd, cos_t, sin_t, work[state], c, switch_work[MODES], work[out], switch_work[switches]
+        )
     return current, sin_t, cos_t
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _derivative_at_time(t, c, work, state, out, modes, switches):
+    """The model's derivative at time t from eq. 1 itself (the kinematic tail's start and its switch searches)."""
+    if _is_planar(c):
+        return planar_derivative(t, work[state], c, modes, work[out], switches, work[SYSTEM])
+    return ep.physical_derivative(t, work[state], c, modes, work[out], switches)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -350,8 +379,12 @@ def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, s
     full_rate = w[row, 17] * angle + w[row, 18] * rate
     n1 = k1[ep.P_DTHETA] - shift * command0[2] + stiffness * angle + damping * rate
     stage_flags[:] = 0.0
+    planar = _is_planar(c)
     for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + half * k1[q]
+    if planar:
+        stage[PSI] = s0[PSI] + half * k1[PSI]
+        stage[YAW_RATE] = s0[YAW_RATE] + half * k1[YAW_RATE]
     angle = half_angle + w[row, 8] * n1
     rate = half_rate + w[row, 10] * n1
     stage[ep.P_THETA] = angle + shift * command_half[0]
@@ -361,6 +394,9 @@ def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, s
     n2 = k2[ep.P_DTHETA] - shift * command_half[2] + stiffness * angle + damping * rate
     for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + half * k2[q]
+    if planar:
+        stage[PSI] = s0[PSI] + half * k2[PSI]
+        stage[YAW_RATE] = s0[YAW_RATE] + half * k2[YAW_RATE]
     angle = half_angle + w[row, 8] * n1 + w[row, 12] * (n2 - n1)
     rate = half_rate + w[row, 10] * n1 + w[row, 14] * (n2 - n1)
     stage[ep.P_THETA] = angle + shift * command_half[0]
@@ -372,6 +408,9 @@ def _exponential_step(t0, h, phase0, c, stiffness, damping, w, row, work, end, s
     n3 = k3[ep.P_DTHETA] - shift * command_half[2] + stiffness * angle + damping * rate
     for q in ep.PHYSICAL_MOTION_STATES:
         stage[q] = s0[q] + h * k3[q]
+    if planar:
+        stage[PSI] = s0[PSI] + h * k3[PSI]
+        stage[YAW_RATE] = s0[YAW_RATE] + h * k3[YAW_RATE]
     angle = full_angle + w[row, 20] * n1 + w[row, 24] * (n3 - n1)
     rate = full_rate + w[row, 22] * n1 + w[row, 26] * (n3 - n1)
     stage[ep.P_THETA] = angle + shift * command1[0]
@@ -438,7 +477,7 @@ def _switch_at(theta, h, t0, phase0, c, work, end, end_rate, switch_work, k):
             return _terminal_voltage(current, rate, c)
         return switches[k]
     _interpolate(theta, h, s0, d0, s1, d1, work[STAGE])
-    ep.physical_derivative(t0 + theta * h, work[STAGE], c, modes, work[SCRATCH], switches)
+    _derivative_at_time(t0 + theta * h, c, work, STAGE, SCRATCH, modes, switches)
     return switches[k]
 
 
@@ -720,7 +759,7 @@ def integrate_physical_one(
     cycle_x (K,) receives x1 at whole cycles; window_state / end_state the state at
     window_start and at duration; extras (N_EXTRAS,) peak |i| and event counts.
     """
-    n_state = ep.PHYSICAL_STATE_SIZE
+    n_state = window_state.shape[0]  # the physical model's state, or the planar model's
     frequency = c[1] / (2.0 * math.pi)
     dt = 1.0 / (frequency * steps_per_cycle)
     n_steps = int(math.ceil(duration / dt * (1.0 - 1e-14)))
@@ -730,6 +769,8 @@ def integrate_physical_one(
     modes, switches, switches_start, switches_end = switch_work[MODES], switch_work[SWITCHES], switch_work[SWITCHES_START], switch_work[SWITCHES_END]
     stage, fractions = work[STAGE], switch_work[FRACTIONS]
     s0[ep.P_VX] = initial_speed
+    if _is_planar(c) and c[13] > 0.0:
+        s0[ep.P_THETA] = c[BIAS]  # the tail starts at its command
     cache = np.full((CACHE_ROWS + 1, 3 + N_PACK), np.nan)
     phase = (0.0, 1.0)  # (sin, cos) of eq. 1's phase omega t
     command = _command(phase, c)
@@ -741,7 +782,7 @@ def integrate_physical_one(
     else:
         for k in range(N_SWITCHES):
             modes[k] = 1.0
-        ep.physical_derivative(0.0, s0, c, modes, k1, switches)
+        _derivative_at_time(0.0, c, work, S0, K1, modes, switches)
         modes[JOINT] = 1.0 if switches[JOINT] >= 0.0 else -1.0
     tail = _tail_trig(s0[ep.P_THETA])
     current_start = _derivative(command[0], command[1], command[2], c, work, S0, K1, switch_work, SWITCHES_START, tail)[0]
@@ -875,7 +916,7 @@ def integrate_physical_batch(
 ):
     """Every row of ``coefficients`` in parallel; window_start and steps_per_cycle are per row."""
     no_times = np.empty(0)
-    no_samples = np.empty((0, ep.PHYSICAL_STATE_SIZE))
+    no_samples = np.empty((0, window_state.shape[1]))
     for row in numba.prange(coefficients.shape[0]):
         status[row] = integrate_physical_one(
             coefficients[row],

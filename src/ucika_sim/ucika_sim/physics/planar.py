@@ -59,10 +59,11 @@ PLANAR_COEFFICIENT_NAMES = PHYSICAL_COEFFICIENT_NAMES + (
     "rigid_tail_rod",  # 44: 1.0 the rod's mass at its centre; 0.0 lumped as the 2-DOF models take it
     "yaw_free",  # 45: 1.0 the heading is a degree of freedom; 0.0 held at 0
     "tail_bias_rad",  # 46: theta0 of theta_cmd = theta0 - A sin(omega t)
+    "joint_effective_inertia_kg_m2",  # 47: 1 / (M^-1)_theta2 at rest: the servo's linear part in the batch
 )
 N_PLANAR_COEFFICIENTS = len(PLANAR_COEFFICIENT_NAMES)
 (
-    B1, M1, M2, I1, MX, MY, JZ, STRIP, RIGID_ROD, YAW_FREE, BIAS,
+    B1, M1, M2, I1, MX, MY, JZ, STRIP, RIGID_ROD, YAW_FREE, BIAS, EFFECTIVE_INERTIA,
 ) = range(N_PHYSICAL_COEFFICIENTS, N_PLANAR_COEFFICIENTS)
 
 #: State of a planar episode: the physical model's, then these (integrals from t = 0).
@@ -181,9 +182,25 @@ def planar_coefficients(designs, options, motor, planar: PlanarOptions = PLANAR,
         1.0 if planar.rigid_tail_rod else 0.0,
         1.0 if planar.yaw_free else 0.0,
         planar.tail_bias_rad,
+        np.nan,
     )
     extra = np.stack(np.broadcast_arrays(*[np.asarray(column, dtype=float) for column in columns]), axis=-1)
-    return np.concatenate([physical, extra], axis=-1)
+    coefficients = np.concatenate([physical, extra], axis=-1)
+    flat = coefficients.reshape(-1, N_PLANAR_COEFFICIENTS)
+    for row in flat:
+        row[EFFECTIVE_INERTIA] = joint_effective_inertia(row)
+    return flat.reshape(coefficients.shape)
+
+
+def joint_effective_inertia(c) -> float:
+    """The inertia [kg m^2] a joint torque meets at rest with the tail straight: 1 / (M^-1)_theta2 of
+    the planar mass matrix over the free speeds (the 2-DOF models' J + m_a r_f^2 M / (M + m_a) with the
+    yaw held and the rod lumped)."""
+    system = np.empty(SYSTEM_SIZE)
+    planar_system(0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, c, system)
+    matrix = system[:_RHS].reshape(4, 4)
+    free = [U, V, R, W] if c[YAW_FREE] > 0.0 else [U, V, W]
+    return float(1.0 / np.linalg.inv(matrix[np.ix_(free, free)])[-1, -1])
 
 
 @register_jitable(_nrt=False, inline="always")
@@ -233,41 +250,46 @@ def crossflow_strips(v, r, c):
     return -gain * zeroth, -gain * c[B1] * first
 
 
+#: Length of the scratch array of one 4x4 system: the matrix row by row, then the right-hand side.
+SYSTEM_SIZE = 20
+_RHS = 16
+
+
 @register_jitable(_nrt=False, inline="always")
-def _add_outer(matrix, scale, a0, a1, a2, a3):
-    """matrix += scale a a^T for a = (a0, a1, a2, a3), the rows and columns (u, v, r, dtheta2)."""
+def _add_outer(system, scale, a0, a1, a2, a3):
+    """M += scale a a^T for a = (a0, a1, a2, a3), the rows and columns (u, v, r, dtheta2)."""
     a = (a0, a1, a2, a3)
     for i in range(4):
         for j in range(4):
-            matrix[i, j] += scale * a[i] * a[j]
+            system[4 * i + j] += scale * a[i] * a[j]
 
 
 @register_jitable(_nrt=False, inline="always")
-def _solve4(matrix, rhs):
-    """Solve the symmetric positive definite 4x4 system in place (Gaussian elimination); rhs becomes x."""
+def _solve4(system):
+    """Solve the symmetric positive definite 4x4 system M x = f in place (Gaussian elimination); f becomes x."""
     for k in range(4):
-        pivot = matrix[k, k]
+        pivot = system[5 * k]
         for i in range(k + 1, 4):
-            factor = matrix[i, k] / pivot
+            factor = system[4 * i + k] / pivot
             if factor != 0.0:
                 for j in range(k, 4):
-                    matrix[i, j] -= factor * matrix[k, j]
-                rhs[i] -= factor * rhs[k]
+                    system[4 * i + j] -= factor * system[4 * k + j]
+                system[_RHS + i] -= factor * system[_RHS + k]
     for k in range(3, -1, -1):
-        total = rhs[k]
+        total = system[_RHS + k]
         for j in range(k + 1, 4):
-            total -= matrix[k, j] * rhs[j]
-        rhs[k] = total / matrix[k, k]
+            total -= system[4 * k + j] * system[_RHS + j]
+        system[_RHS + k] = total / system[5 * k]
 
 
 @register_jitable(_nrt=False)
-def planar_system(u, v, r, omega, cos_t, sin_t, joint_torque, c, matrix, rhs):
+def planar_system(u, v, r, omega, cos_t, sin_t, joint_torque, c, system):
     """Assemble Kane's equations M(theta2) dw/dt = f of the planar model at one instant.
 
     Parameters: the generalized speeds (u, v [m/s], r, omega = dtheta2 [rad/s]), the
     tail angle's cosine and sine, the joint torque [N m] (0 for a kinematic tail:
     its row is then the torque's residual), the coefficients ``c``
-    (:data:`PLANAR_COEFFICIENT_NAMES`); ``matrix`` (4, 4) and ``rhs`` (4,) are overwritten.
+    (:data:`PLANAR_COEFFICIENT_NAMES`); ``system`` (SYSTEM_SIZE,) is overwritten with M row by row and f.
 
     Returns the fluid loads that the outputs need: (v_t, v_n [m/s], the fin's normal
     force without its acceleration part N_known [N] (N = m_a g . dw/dt + N_known),
@@ -284,20 +306,18 @@ def planar_system(u, v, r, omega, cos_t, sin_t, joint_torque, c, matrix, rhs):
     n_known = n0 + added * r * v_t
     drag_x = c[7] * u * abs(u)
     strip_force, strip_moment = crossflow_strips(v, r, c)
-    for i in range(4):
-        rhs[i] = 0.0
-        for j in range(4):
-            matrix[i, j] = 0.0
+    for i in range(SYSTEM_SIZE):
+        system[i] = 0.0
     # Body: rigid, plus Kirchhoff's added mass.
     m1 = c[M1]
     mx = c[MX]
     my = c[MY]
-    matrix[U, U] += m1 + mx
-    matrix[V, V] += m1 + my
-    matrix[R, R] += c[I1] + c[JZ]
-    rhs[U] += (m1 + my) * r * v - drag_x
-    rhs[V] += -(m1 + mx) * r * u + strip_force
-    rhs[R] += -(my - mx) * u * v + strip_moment
+    system[0] += m1 + mx
+    system[5] += m1 + my
+    system[10] += c[I1] + c[JZ]
+    system[_RHS + U] += (m1 + my) * r * v - drag_x
+    system[_RHS + V] += -(m1 + mx) * r * u + strip_force
+    system[_RHS + R] += -(my - mx) * u * v + strip_moment
     # The tail rod.
     m2 = c[M2]
     if c[RIGID_ROD] > 0.0:
@@ -309,43 +329,54 @@ def planar_system(u, v, r, omega, cos_t, sin_t, joint_torque, c, matrix, rhs):
         vcy = v_joint - d * cos_t * phi_rate
         bias_x = d * cos_t * omega * phi_rate - r * vcy
         bias_y = d * sin_t * omega * phi_rate + r * vcx
-        _add_outer(matrix, m2, 1.0, 0.0, ax2, ax2)
-        _add_outer(matrix, m2, 0.0, 1.0, ay2, ay3)
-        rhs[U] -= m2 * bias_x
-        rhs[V] -= m2 * bias_y
-        rhs[R] -= m2 * (ax2 * bias_x + ay2 * bias_y)
-        rhs[W] -= m2 * (ax2 * bias_x + ay3 * bias_y)
+        _add_outer(system, m2, 1.0, 0.0, ax2, ax2)
+        _add_outer(system, m2, 0.0, 1.0, ay2, ay3)
+        system[_RHS + U] -= m2 * bias_x
+        system[_RHS + V] -= m2 * bias_y
+        system[_RHS + R] -= m2 * (ax2 * bias_x + ay2 * bias_y)
+        system[_RHS + W] -= m2 * (ax2 * bias_x + ay3 * bias_y)
         rod_inertia = m2 * c[2] * c[2] / 12.0
     else:
-        matrix[U, U] += m2
-        matrix[V, V] += m2
-        rhs[U] += m2 * r * v
-        rhs[V] -= m2 * r * u
+        system[0] += m2
+        system[5] += m2
+        system[_RHS + U] += m2 * r * v
+        system[_RHS + V] -= m2 * r * u
         rod_inertia = c[9]
-    _add_outer(matrix, rod_inertia, 0.0, 0.0, 1.0, 1.0)
-    matrix[W, W] += c[21] - c[9]  # the reflected rotor, N_g^2 J_m
+    _add_outer(system, rod_inertia, 0.0, 0.0, 1.0, 1.0)
+    system[15] += c[21] - c[9]  # the reflected rotor, N_g^2 J_m
     # The fin: added mass on v_n, whose partial velocities are g.
     g0 = -sin_t
     g1 = cos_t
     g2 = -b1 * cos_t - c[3]
     g3 = -c[3]
-    _add_outer(matrix, added, g0, g1, g2, g3)
-    rhs[U] += -n_known * g0 - profile * cos_t - ped_force * sin_t
-    rhs[V] += -n_known * g1 - profile * sin_t + ped_force * cos_t
-    rhs[R] += -n_known * g2 + profile * b1 * sin_t - ped_force * b1 * cos_t + ped_moment
-    rhs[W] += -n_known * g3 + ped_moment + joint_torque
+    _add_outer(system, added, g0, g1, g2, g3)
+    system[_RHS + U] += -n_known * g0 - profile * cos_t - ped_force * sin_t
+    system[_RHS + V] += -n_known * g1 - profile * sin_t + ped_force * cos_t
+    system[_RHS + R] += -n_known * g2 + profile * b1 * sin_t - ped_force * b1 * cos_t + ped_moment
+    system[_RHS + W] += -n_known * g3 + ped_moment + joint_torque
     return v_t, v_n, n_known, profile, ped_force, ped_moment, drag_x, strip_force, strip_moment
 
 
 @register_jitable(_nrt=False)
-def planar_derivative(t, state, c, modes, out, switches, matrix, rhs):
-    """Write d(state)/dt of a planar episode into ``out`` (PLANAR_STATE_SIZE,); returns the current i [A].
+def planar_derivative(t, state, c, modes, out, switches, system):
+    """Write d(state)/dt of a planar episode into ``out`` (PLANAR_STATE_SIZE,); returns the current i [A], signed.
 
     As :func:`ucika_sim.physics.episode.physical_derivative`, with the tail command
-    theta0 - A sin(omega t) and the scratch arrays ``matrix`` (4, 4), ``rhs`` (4,).
+    theta0 - A sin(omega t) and the scratch array ``system`` (SYSTEM_SIZE,).
     """
     theta_cmd, dtheta_cmd, ddtheta_cmd = harmonic_tail(t, c[0], c[1])
     theta_cmd += c[BIAS]
+    theta = state[ep.P_THETA] if c[13] > 0.0 else theta_cmd
+    return planar_derivative_at(
+        theta_cmd, dtheta_cmd, ddtheta_cmd, math.cos(theta), math.sin(theta), state, c, modes, out, switches, system
+    )
+
+
+@register_jitable(_nrt=False)
+def planar_derivative_at(theta_cmd, dtheta_cmd, ddtheta_cmd, cos_t, sin_t, state, c, modes, out, switches, system):
+    """:func:`planar_derivative` given the tail command at that instant (bias included) and the cosine
+    and sine of the tail angle it uses (theta2 motor-driven, theta_cmd kinematic), as the batch
+    integrator carries them (:func:`ucika_sim.physics.episode.physical_derivative_at`)."""
     u = state[ep.P_VX]
     v = state[ep.P_VY]
     yaw_free = c[YAW_FREE] > 0.0
@@ -365,35 +396,33 @@ def planar_derivative(t, state, c, modes, out, switches, matrix, rhs):
         electrical = 0.0
         rotor_power = 0.0
         friction = 0.0
-    cos_t = math.cos(theta)
-    sin_t = math.sin(theta)
     v_t, v_n, n_known, profile, ped_force, ped_moment, drag_x, strip_force, strip_moment = planar_system(
-        u, v, r, omega, cos_t, sin_t, joint_torque, c, matrix, rhs
+        u, v, r, omega, cos_t, sin_t, joint_torque, c, system
     )
-    joint_row0 = matrix[W, 0]
-    joint_row1 = matrix[W, 1]
-    joint_row2 = matrix[W, 2]
-    joint_row3 = matrix[W, 3]
-    joint_rhs = rhs[W]
+    joint_row0 = system[12]
+    joint_row1 = system[13]
+    joint_row2 = system[14]
+    joint_row3 = system[15]
+    joint_rhs = system[_RHS + W]
     # Known accelerations (an imposed tail, a held heading): their columns move to the right.
     if not motor_driven:
         for i in range(4):
-            rhs[i] -= matrix[i, W] * ddtheta_cmd
-            matrix[i, W] = 0.0
-            matrix[W, i] = 0.0
-        matrix[W, W] = 1.0
-        rhs[W] = ddtheta_cmd
+            system[_RHS + i] -= system[4 * i + W] * ddtheta_cmd
+            system[4 * i + W] = 0.0
+            system[4 * W + i] = 0.0
+        system[15] = 1.0
+        system[_RHS + W] = ddtheta_cmd
     if not yaw_free:
         for i in range(4):
-            matrix[i, R] = 0.0
-            matrix[R, i] = 0.0
-        matrix[R, R] = 1.0
-        rhs[R] = 0.0
-    _solve4(matrix, rhs)
-    du = rhs[U]
-    dv = rhs[V]
-    dr = rhs[R]
-    domega = rhs[W]
+            system[4 * i + R] = 0.0
+            system[4 * R + i] = 0.0
+        system[10] = 1.0
+        system[_RHS + R] = 0.0
+    _solve4(system)
+    du = system[_RHS + U]
+    dv = system[_RHS + V]
+    dr = system[_RHS + R]
+    domega = system[_RHS + W]
     if not motor_driven:
         joint_torque = joint_row0 * du + joint_row1 * dv + joint_row2 * dr + joint_row3 * domega - joint_rhs
         switches[0] = -1.0
@@ -468,8 +497,8 @@ def planar_derivative(t, state, c, modes, out, switches, matrix, rhs):
 # Compiled here, beside the code it runs: numba's cache sees changes of its own file only.
 @numba.njit(cache=True)
 def compiled_planar_derivative(t, state, c, modes, out, switches):
-    """:func:`planar_derivative` compiled, with its scratch arrays made here (the reference integrator's)."""
-    return planar_derivative(t, state, c, modes, out, switches, np.empty((4, 4)), np.empty(4))
+    """:func:`planar_derivative` compiled, with its scratch array made here (the reference integrator's)."""
+    return planar_derivative(t, state, c, modes, out, switches, np.empty(SYSTEM_SIZE))
 
 
 def planar_initial_state(settings: ep.EpisodeSettings, c) -> np.ndarray:
@@ -489,7 +518,6 @@ def kinetic_energy(state, t, c) -> float:
         theta, omega = theta_cmd + c[BIAS], dtheta_cmd
     r = state[YAW_RATE] if c[YAW_FREE] > 0.0 else 0.0
     speeds = np.array([state[ep.P_VX], state[ep.P_VY], r, omega])
-    matrix = np.empty((4, 4))
-    rhs = np.empty(4)
-    planar_system(speeds[0], speeds[1], r, omega, math.cos(theta), math.sin(theta), 0.0, c, matrix, rhs)
-    return 0.5 * float(speeds @ matrix @ speeds)
+    system = np.empty(SYSTEM_SIZE)
+    planar_system(speeds[0], speeds[1], r, omega, math.cos(theta), math.sin(theta), 0.0, c, system)
+    return 0.5 * float(speeds @ system[:_RHS].reshape(4, 4) @ speeds)

@@ -153,7 +153,7 @@ def _command(t, c, tail_bias_rad):
 
 def integrate_switched_episode(
     derivative_function, initial_state, c, frequency, settings, regeneration_efficiency,
-    rtol, atol, speed_limit_mps, tail_bias_rad=0.0,
+    rtol, atol, speed_limit_mps, tail_bias_rad=0.0, electrical_grid_s=2e-5,
 ):
     """Integrate one episode of a model with the motor's switches (physical or planar) by DOP853.
 
@@ -268,7 +268,7 @@ def integrate_switched_episode(
         # the state, less the small negative part from the grid.
         negative = 0.0
         for piece_start, piece_end, sol, piece_modes in pieces:
-            n_points = max(3, int(np.ceil((piece_end - piece_start) / 2e-5)) + 1)
+            n_points = max(3, int(np.ceil((piece_end - piece_start) / electrical_grid_s)) + 1)
             times = np.linspace(piece_start, piece_end, n_points)
             samples = sol(times)
             power, current = _electrical_samples(times, samples[ep.P_THETA], samples[ep.P_DTHETA], c, piece_modes, tail_bias_rad)
@@ -322,6 +322,9 @@ def evaluate_planar_reference(
     status, states, cycle_x, peak, window_start = integrate_switched_episode(
         compiled_planar_derivative, planar_initial_state(settings, c), c, design.frequency_hz, settings,
         motor.regeneration_efficiency, rtol, atol, speed_limit_mps, tail_bias_rad=float(c[BIAS]),
+        # The negative electrical power's grid: at the physical reference's 20 us its trapezoids were
+        # 2e-6 of the power on a 4.3 Hz design at 114:1 (the batch, converged, agrees to 2e-9 at 2.5 us).
+        electrical_grid_s=2.5e-6,
     )
     nan_state = np.full(PLANAR_STATE_SIZE, np.nan)
     window, end = states.get("window", nan_state), states.get("end", nan_state)

@@ -1,0 +1,70 @@
+"""Batch integration of the planar model: the physical model's kernel, on the planar state.
+
+:func:`ucika_sim.physics.physical_batch.integrate_physical_batch` integrates a
+planar coefficient row (it has more columns than a physical one) with the
+planar derivative and state: the same exponential RK4 across the motor's
+switches, its linear part the servo over the planar model's effective joint
+inertia (:func:`ucika_sim.physics.planar.joint_effective_inertia`), the rest
+(the yaw's coupling with the tail included) in the RK4 part.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import episode as ep
+from .metrics import BatchMetrics, EpisodeStatus
+from .planar import PLANAR, PLANAR_STATE_SIZE, PlanarOptions, planar_coefficients
+
+
+def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None, steps_per_cycle: int = 128,
+                          speed_limit_mps=None, options=None, motor=None,
+                          planar: PlanarOptions = PLANAR) -> tuple[BatchMetrics, np.ndarray]:
+    """Planar-model episodes of n designs.
+
+    Returns the metrics (as :func:`ucika_sim.physics.batch.evaluate_batch`; the speed is X's
+    mean rate) and the planar metrics, shape (n, len(PLANAR_METRIC_NAMES)), NaN where an
+    episode failed.
+    """
+    from .batch import DEFAULT_SPEED_LIMIT_MPS
+    from .design import FixedConstants, as_design_array, validate_design_array
+    from .metrics import compute_physical_metrics, cycle_x_length, whole_cycle_window_start
+    from .model_options import PHYSICAL, STAND_IN_MOTOR
+    from .physical_batch import N_EXTRAS, integrate_physical_batch, physical_steps_per_cycle
+    from .planar_metrics import PLANAR_METRIC_NAMES, planar_metrics
+
+    constants = FixedConstants() if constants is None else constants
+    options = PHYSICAL if options is None else options
+    motor = STAND_IN_MOTOR if motor is None else motor
+    speed_limit_mps = DEFAULT_SPEED_LIMIT_MPS if speed_limit_mps is None else speed_limit_mps
+    designs = as_design_array(designs)
+    errors = validate_design_array(designs)
+    rows = np.array([index for index, error in enumerate(errors) if error is None], dtype=int)
+    n = len(designs)
+    window_start = whole_cycle_window_start(designs[:, 1], settings) if n else np.empty(0)
+    window_state = np.full((n, PLANAR_STATE_SIZE), np.nan)
+    end_state = np.full((n, PLANAR_STATE_SIZE), np.nan)
+    extras = np.full((n, N_EXTRAS), np.nan)
+    cycle_x = np.full((n, cycle_x_length(designs[rows, 1], settings.duration_s)), np.nan)
+    status = np.full(n, int(EpisodeStatus.INVALID_DESIGN), dtype=np.int64)
+    if len(rows):
+        coefficients = np.ascontiguousarray(planar_coefficients(designs[rows], options, motor, planar, constants))
+        sub = {name: np.full((len(rows), width), np.nan) for name, width in
+               (("window", PLANAR_STATE_SIZE), ("end", PLANAR_STATE_SIZE), ("extras", N_EXTRAS), ("cycles", cycle_x.shape[1]))}
+        sub_status = np.empty(len(rows), dtype=np.int64)
+        integrate_physical_batch(
+            coefficients, settings.duration_s, np.ascontiguousarray(window_start[rows]), settings.initial_speed_mps,
+            physical_steps_per_cycle(coefficients, motor, steps_per_cycle), float(speed_limit_mps),
+            sub["cycles"], sub["window"], sub["end"], sub["extras"], sub_status,
+        )
+        window_state[rows], end_state[rows], extras[rows], status[rows] = sub["window"], sub["end"], sub["extras"], sub_status
+        cycle_x[rows] = sub["cycles"]
+    messages = [str(error) if error is not None else "" for error in errors]
+    metrics = compute_physical_metrics(
+        designs, settings, window_start, window_state[:, : ep.PHYSICAL_STATE_SIZE], end_state[:, : ep.PHYSICAL_STATE_SIZE],
+        cycle_x, status, extras, options, motor, messages, constants,
+    )
+    planar_values = planar_metrics(window_state, end_state, window_start, settings.duration_s, constants.body_length_m)
+    planar_values[metrics.status != EpisodeStatus.OK] = np.nan
+    assert planar_values.shape[1] == len(PLANAR_METRIC_NAMES)
+    return metrics, planar_values
