@@ -184,6 +184,39 @@ def test_impossible_episodes_are_evaluated_again_and_the_resumed_run_is_the_true
     assert summary['episodes_evaluated'] == 1 + (failed is not None) and math.isfinite(summary['best_value'])
 
 
+def point_metadata_at(bag: Path, entry: str) -> None:
+    """metadata.yaml of ``bag`` rewritten to list only ``entry`` as the bag's file."""
+    import yaml
+
+    path = bag / 'metadata.yaml'
+    node = yaml.safe_load(path.read_text())
+    info = node['rosbag2_bagfile_information']
+    info['relative_file_paths'] = [entry]
+    for listed in info.get('files', []):
+        listed['path'] = entry
+    path.write_text(yaml.safe_dump(node, sort_keys=False))
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize('entry', ['../../etc/passwd', '/etc/passwd', 'absolute copy', '../outside.mcap'])
+def test_a_resume_refuses_a_bag_whose_metadata_points_outside_it_and_reads_nothing_there(finished_run, tmp_path, entry):
+    # Before: a BagCorruptError traceback out of the resume (exit 1, several lines).
+    base, _ = finished_run
+    run = tmp_path / 'run'
+    shutil.copytree(base, run)
+    # The outside file is a true copy of the run's own bag file: read, it would make a valid resume.
+    outside = run / 'outside.mcap'
+    shutil.copy(next((run / 'bag').glob('*.mcap')), outside)
+    entry = str(outside) if entry == 'absolute copy' else entry
+    point_metadata_at(run / 'bag', entry)
+    before = snapshot(run)
+    # With a worker there, as a resume has one: the refusal must come before any wait for it, and before any episode.
+    code, output, took = optimiser('-p', f'resume:={run}')
+    line = judge(code, output, [f'cannot resume {run}', 'metadata.yaml', repr(entry)], lost=snapshot(run) != before,
+                 took=took, within=START_S)
+    assert code == 2 and ('outside the bag folder' in line or 'absolute path' in line), line
+
+
 # ---------------------------------------------------------------- disk faults
 
 @pytest.fixture

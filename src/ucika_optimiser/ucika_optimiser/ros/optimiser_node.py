@@ -30,7 +30,7 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from ucika_msgs.msg import OptimiserProgress, ParetoFront, SwarmState
 from ucika_msgs.srv import RunEpisode, RunEpisodeBatch
-from ucika_sim.bag import BagTruncatedError, BagWriter, drop_topics, read_bag, recover_bag
+from ucika_sim.bag import BagError, BagTruncatedError, BagWriter, drop_topics, read_bag, recover_bag
 from visualization_msgs.msg import MarkerArray
 from ucika_sim.ros import conversions as conv
 from ucika_sim.ros import visual_topics as vt
@@ -352,6 +352,14 @@ class OptimiserNode(Node):
         pareto = loaded if isinstance(loaded, ParetoSettings) else None
         # The episodes' settings (model, motor, episode, rules), shared by both kinds of run.
         self.settings = settings = pareto.run if pareto else loaded
+        try:
+            # Read before any wait for workers: a bag that cannot be resumed is refused at once.
+            episodes = self.recorded_episodes(folder / "bag") if resuming and (folder / "bag").exists() else []
+        except BagError as error:
+            if isinstance(error, OSError):  # a failed write of the recovery: a disk fault, reported as one
+                raise
+            self.get_logger().error(f"cannot resume {folder}: its bag cannot be read: {error}")
+            return 2
         workers = self.wait_for_workers(self.value("worker_wait_s"))
         if not self.running():
             return 0
@@ -365,7 +373,6 @@ class OptimiserNode(Node):
             folder = self.make_folder(folder, loaded)
         self._folder = folder
         bag_folder = folder / "bag"
-        episodes = self.recorded_episodes(bag_folder) if resuming and bag_folder.exists() else []
         events = []
 
         def log_event(event):
