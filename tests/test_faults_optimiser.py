@@ -184,6 +184,83 @@ def test_impossible_episodes_are_evaluated_again_and_the_resumed_run_is_the_true
     assert summary['episodes_evaluated'] == 1 + (failed is not None) and math.isfinite(summary['best_value'])
 
 
+def duplicate_episode(folder: Path, index: int, **fields):
+    """The bag rewritten through BagWriter with a copy of episode ``index`` (1-based) right after it, ``fields`` set in the copy."""
+    import copy
+
+    from ucika_sim.bag import BagWriter, read_bag
+
+    messages = list(read_bag(folder, decode='ros'))
+    shutil.rmtree(folder)
+    seen = 0
+    with BagWriter(folder) as writer:
+        for message in messages:
+            writer.write(message.topic, message.message, message.time_ns)
+            if message.topic == '/optimiser/episodes':
+                seen += 1
+                if seen == index:
+                    forged = copy.deepcopy(message.message)
+                    for name, value in fields.items():
+                        setattr(forged, name, value)
+                    writer.write(message.topic, forged, message.time_ns)
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize('section, name, value', [('pso', 'seed', 7), ('upper', 'fin_span_m', 0.3), ('episode', 'duration_s', 12.0)])
+def test_a_resume_refuses_settings_json_edited_away_from_what_the_bag_records(finished_run, tmp_path, section, name, value):
+    # Before: an edited seed resumed silently: one bag held two runs (exit 0).
+    base, _ = finished_run
+    run = tmp_path / 'run'
+    shutil.copytree(base, run)
+    settings = json.loads((run / 'settings.json').read_text())
+    settings[section][name] = value
+    (run / 'settings.json').write_text(json.dumps(settings, indent=2, sort_keys=True) + '\n')
+    before = snapshot(run)
+    # With a worker there, as a resume has one: the refusal must come before any wait for it, and before any episode.
+    code, output, took = optimiser('-p', f'resume:={run}')
+    line = judge(code, output, [f'cannot resume {run}', f'{section}.{name} = {value}', 'settings.json', 'in the bag'],
+                 lost=snapshot(run) != before, took=took, within=START_S)
+    assert code == 2, line
+
+
+@pytest.mark.timeout(300)
+def test_a_resume_refuses_a_bag_that_records_one_design_with_two_outcomes(finished_run, tmp_path):
+    # Before: the later (forged) record of the design counted, silently.
+    base, episodes = finished_run
+    run = tmp_path / 'run'
+    shutil.copytree(base, run)
+    index, _ = a_counted_episode(episodes)
+    original = episodes[index - 1]
+    duplicate_episode(run / 'bag', index, eta_froude=original.eta_froude * 0.9, objective_value=original.objective_value * 0.9)
+    before = snapshot(run)
+    # With a worker there, as a resume has one: the refusal must come before any wait for it, and before any episode.
+    code, output, took = optimiser('-p', f'resume:={run}')
+    line = judge(code, output, [f'cannot resume {run}', f'episodes {index} and {index + 1}', 'eta_froude recorded'],
+                 lost=snapshot(run) != before, took=took, within=START_S)
+    assert code == 2, line
+
+
+@pytest.mark.timeout(300)
+def test_an_exact_repeat_of_an_episode_is_named_and_used_once_and_the_resumed_run_is_the_true_one(finished_run, tmp_path):
+    # Before: the copy was taken without a word.
+    base, episodes = finished_run
+    run = tmp_path / 'run'
+    shutil.copytree(base, run)
+    index, _ = a_counted_episode(episodes)
+    duplicate_episode(run / 'bag', index)
+    truth = json.loads((base / 'summary.json').read_text())
+    code, output, _ = optimiser('-p', f'resume:={run}')
+    summary = json.loads((run / 'summary.json').read_text()) if code == 0 else {}
+    named = f'episode {index + 1} repeats episode {index}' in output
+    ok = (code == 0 and named and 'Traceback' not in output and summary.get('history') == truth['history']
+          and summary.get('best_value') == truth['best_value'] and summary.get('episodes_evaluated') == 0)
+    judge_recovery(ok)
+    assert code == 0 and 'Traceback' not in output, output
+    assert named, output
+    assert summary['history'] == truth['history'] and summary['best_value'] == truth['best_value']
+    assert summary['episodes_evaluated'] == 0, summary['episodes_evaluated']
+
+
 def point_metadata_at(bag: Path, entry: str) -> None:
     """metadata.yaml of ``bag`` rewritten to list only ``entry`` as the bag's file."""
     import yaml

@@ -13,6 +13,7 @@ evaluates it again. Free of ROS.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 
@@ -187,6 +188,85 @@ def mismatch(recorded: EpisodeRecord, fresh: EpisodeRecord, recorded_objective: 
     return ""
 
 
+def settings_difference(recorded, current, name: str = "") -> str:
+    """The first setting that differs between two settings dictionaries ('' if none): its dotted name and both values."""
+    if isinstance(recorded, dict) and isinstance(current, dict):
+        for key in sorted(set(recorded) | set(current)):
+            field = f"{name}.{key}" if name else str(key)
+            if key not in recorded or key not in current:
+                return f"{field} is {'missing from the bag' if key not in recorded else 'missing from settings.json'}"
+            difference = settings_difference(recorded[key], current[key], field)
+            if difference:
+                return difference
+        return ""
+    if recorded != current:
+        return f"{name} = {json.dumps(current)} in settings.json, {json.dumps(recorded)} in the bag"
+    return ""
+
+
+def check_bag_settings(recorded_texts: list, settings, settings_json: dict, has_episodes: bool) -> None:
+    """Refuse (ResumeRefused) a resume whose settings.json is not what the bag's own settings records say.
+
+    recorded_texts: the JSON of every settings record of the bag (a run writes one, first); settings:
+    the run's settings as read from settings.json, whose dictionary is ``settings_json``. settings.json
+    can be edited after the run: resumed under other settings (a seed, a bound), one bag would hold two runs.
+    Settings are compared as the run sees them (an edit to 7.0 of a 7 is none); the line names the
+    setting as written in the files where they differ there (a seed edited in pso, not the copy the
+    settings pass on to multistart).
+    """
+    if not recorded_texts:
+        if has_episodes:
+            raise ResumeRefused("its bag holds episodes but no settings record: nothing shows they are settings.json's run; start a new run")
+        return
+    current = json.loads(settings.to_json())
+    for text in recorded_texts:
+        try:
+            data = json.loads(text)
+            recorded = json.loads(type(settings).from_dict(data).to_json())
+        except (ValueError, KeyError, TypeError, AttributeError) as error:
+            raise ResumeRefused(f"the bag's settings record is not a run's settings ({type(error).__name__}: {error}); start a new run") from None
+        difference = settings_difference(recorded, current) and (settings_difference(data, settings_json) or settings_difference(recorded, current))
+        if difference:
+            raise ResumeRefused(
+                f"settings.json differs from the settings its bag records: {difference}; resumed, the bag would mix two runs: "
+                "restore settings.json, or start a new run"
+            )
+
+
+def _same_outcome(first: RecordedEpisode, later: RecordedEpisode) -> str:
+    """How two records of one design differ ('' if they agree); the objective value as recorded by each."""
+    return mismatch(first.record, later.record, first.objective_value, later.objective_value)
+
+
+def without_repeats(episodes: list, settings) -> tuple:
+    """(episodes with each design once, [(repeat, first)]) of a bag's RecordedEpisodes, in bag order.
+
+    The evaluation is deterministic: a design recorded twice with different outcomes means the bag was
+    altered, and the resume is refused (ResumeRefused names both episodes), unless the first record cannot
+    be true (:func:`inconsistency`): a resume evaluates such an episode again and records the true one
+    after it, which then counts. An exact repeat is what a run writes when it meets one design twice; it
+    is used once, and returned so that the caller names it.
+    """
+    first_of, unique, repeats = {}, {}, []
+    for episode in episodes:
+        key = design_key(episode.record.design)
+        first = first_of.get(key)
+        if first is None:
+            first_of[key] = unique[key] = episode
+            continue
+        difference = _same_outcome(first, episode)
+        if difference and inconsistency(first, settings):
+            first_of[key] = unique[key] = episode  # the re-evaluation of an impossible record
+            continue
+        if difference:
+            raise ResumeRefused(
+                f"episodes {first.index} and {episode.index} record one design with different outcomes ({difference}); "
+                "an evaluation has one outcome: the bag was altered, start a new run"
+            )
+        repeats.append((episode, first))
+    return sorted(unique.values(), key=lambda episode: episode.index), repeats
+
+
 @dataclass
 class CheckedEpisodes:
     """What a resume may replay, and what the check found."""
@@ -199,7 +279,8 @@ class CheckedEpisodes:
 def check_recorded(episodes: list, settings, evaluate) -> CheckedEpisodes:
     """Check a bag's episodes before a resume trusts them.
 
-    episodes: RecordedEpisodes in bag order (episodes lost to a failed worker left out).
+    episodes: RecordedEpisodes in bag order, each design once (:func:`without_repeats`; episodes lost
+    to a failed worker left out).
     evaluate: the run's evaluator (designs (m, 8) -> m EpisodeRecords).
     Raises ResumeRefused when the recorded best does not reproduce, EvaluationStopped
     when it could not be evaluated (no worker answered).
@@ -216,14 +297,11 @@ def check_recorded(episodes: list, settings, evaluate) -> CheckedEpisodes:
                     f"the bag's best episode {episode.index} does not reproduce: {difference} "
                     f"(tolerance {REPRODUCE_RTOL:g} relative); the bag was altered or the simulator changed: start a new run"
                 )
-    latest = {}
-    for episode in episodes:  # a design recorded twice: the later record counts, as a replay would take it
-        latest[design_key(episode.record.design)] = episode
     recorded, dropped = {}, []
-    for key, episode in latest.items():
+    for episode in episodes:
         reason = inconsistency(episode, settings)
         if reason:
             dropped.append((episode, reason))
         else:
-            recorded[key] = episode.record
+            recorded[design_key(episode.record.design)] = episode.record
     return CheckedEpisodes(recorded=recorded, reproduced=best, dropped=sorted(dropped, key=lambda item: item[0].index))

@@ -48,7 +48,7 @@ from ucika_optimiser.dispatch import WorkerPool
 from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_optimiser.strategies.epsilon_front import EpsilonFrontSettings
 from ucika_optimiser.pareto import DEFAULT_MOPSO, ParetoSettings, is_pareto_settings, knee_index, objective_values, run_pareto
-from ucika_optimiser.resume_check import RecordedEpisode, ResumeRefused, check_recorded
+from ucika_optimiser.resume_check import RecordedEpisode, ResumeRefused, check_bag_settings, check_recorded, without_repeats
 from ucika_optimiser.strategies.multistart import MultiStartSettings
 from ucika_optimiser.run import EpisodeRecord, EvaluationStopped, RunSettings, objective_value, run_optimisation
 
@@ -288,20 +288,47 @@ class OptimiserNode(Node):
         (folder / "settings.json").write_text(settings.to_json() + "\n")
         return folder
 
-    def recorded_episodes(self, bag_folder) -> list:
-        """Episodes a previous run of this folder finished (RecordedEpisodes, in bag order), not yet trusted."""
+    def recorded_run(self, bag_folder) -> tuple:
+        """(settings records, episodes) a previous run of this folder left in its bag, not yet trusted.
+
+        The settings records are their JSON texts; the episodes RecordedEpisodes in bag order.
+        """
+        topics = [rr.SETTINGS_TOPIC, rr.EPISODES_TOPIC]
         try:
-            messages = list(read_bag(bag_folder, topics=[rr.EPISODES_TOPIC], decode="ros"))
+            messages = list(read_bag(bag_folder, topics=topics, decode="ros"))
         except BagTruncatedError:
             result = recover_bag(bag_folder)
             self.get_logger().warn(f"recovered the bag of the killed run: {result.message_count} messages salvaged")
-            messages = list(read_bag(bag_folder, topics=[rr.EPISODES_TOPIC], decode="ros"))
+            messages = list(read_bag(bag_folder, topics=topics, decode="ros"))
+        settings = [message.message.data for message in messages if message.topic == rr.SETTINGS_TOPIC]
+        outcomes = [message.message for message in messages if message.topic == rr.EPISODES_TOPIC]
         episodes = [
-            RecordedEpisode(index, rr.record_from_outcome(message.message), float(message.message.objective_value))
-            for index, message in enumerate(messages, start=1)
+            RecordedEpisode(index, rr.record_from_outcome(outcome), float(outcome.objective_value))
+            for index, outcome in enumerate(outcomes, start=1)
         ]
         # Episodes lost to a failed worker are evaluated again: an uninterrupted run would have had them.
-        return [episode for episode in episodes if episode.record.status != EpisodeStatus.WORKER_FAILED]
+        return settings, [episode for episode in episodes if episode.record.status != EpisodeStatus.WORKER_FAILED]
+
+    def resumable_episodes(self, folder, settings) -> list:
+        """The episodes of the run's bag a resume may check and replay, each design once.
+
+        Raises ResumeRefused when the bag's settings are not settings.json's or it records one design
+        with two outcomes, BagError when it cannot be read.
+        """
+        bag_folder = folder / "bag"
+        if not bag_folder.exists():
+            return []
+        recorded_settings, episodes = self.recorded_run(bag_folder)
+        settings_json = json.loads((folder / "settings.json").read_text())
+        check_bag_settings(recorded_settings, settings, settings_json, has_episodes=bool(episodes))
+        episodes, repeats = without_repeats(episodes, settings)
+        if repeats:
+            listed = "; ".join(f"episode {repeat.index} repeats episode {first.index}" for repeat, first in repeats[:3])
+            self.get_logger().warn(
+                f"{len(repeats)} recorded episode(s) repeat an earlier one exactly (one design, one outcome) and are used once: {listed}"
+                + ("; ..." if len(repeats) > 3 else "")
+            )
+        return episodes
 
     def run(self) -> int:
         """The whole run; returns the exit code (0 done or interrupted, 1 no worker or a disk fault,
@@ -354,7 +381,10 @@ class OptimiserNode(Node):
         self.settings = settings = pareto.run if pareto else loaded
         try:
             # Read before any wait for workers: a bag that cannot be resumed is refused at once.
-            episodes = self.recorded_episodes(folder / "bag") if resuming and (folder / "bag").exists() else []
+            episodes = self.resumable_episodes(folder, loaded) if resuming else []
+        except ResumeRefused as error:
+            self.get_logger().error(f"cannot resume {folder}: {error}")
+            return 2
         except BagError as error:
             if isinstance(error, OSError):  # a failed write of the recovery: a disk fault, reported as one
                 raise
