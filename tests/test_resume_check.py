@@ -1,6 +1,7 @@
 """The resume check, free of ROS: true records pass, forged or impossible ones are caught."""
 
 import copy
+import json
 import math
 
 import numpy as np
@@ -146,3 +147,36 @@ def test_a_physical_record_whose_energy_per_metre_lies_is_named():
     assert inconsistency(ok, PHYSICAL) == ""
     lying = forged(ok, energy_per_metre=ok.record.metrics["energy_per_metre"] * 1.1)
     assert "energy_per_metre" in inconsistency(lying, PHYSICAL) and "mean_electrical_power / mean_speed" in inconsistency(lying, PHYSICAL)
+
+
+def test_the_bags_settings_must_be_settings_json_and_the_line_names_the_edit():
+    from ucika_optimiser.resume_check import check_bag_settings
+
+    recorded = PAPER.to_json()
+    check_bag_settings([recorded], PAPER, json.loads(recorded), has_episodes=True)  # the same run: taken
+    edited = json.loads(recorded)
+    edited["pso"]["seed"] = 7
+    with pytest.raises(ResumeRefused, match=r"pso\.seed = 7 in settings.json, 0 in the bag"):
+        check_bag_settings([recorded], RunSettings.from_dict(edited), edited, has_episodes=True)
+    with pytest.raises(ResumeRefused, match="no settings record"):
+        check_bag_settings([], PAPER, json.loads(recorded), has_episodes=True)
+    with pytest.raises(ResumeRefused, match="not a run's settings"):
+        check_bag_settings(["[1, 2]"], PAPER, json.loads(recorded), has_episodes=True)
+
+
+def test_one_design_with_two_outcomes_is_refused_and_an_exact_repeat_is_used_once(paper_bag):
+    from ucika_optimiser.resume_check import without_repeats
+
+    episodes, _ = paper_bag
+    ok = next(episode for episode in episodes if math.isfinite(episode.objective_value))
+    repeat = RecordedEpisode(len(episodes) + 1, copy.deepcopy(ok.record), ok.objective_value)
+    unique, repeats = without_repeats(episodes + [repeat], PAPER)
+    assert [episode.index for episode in unique] == [episode.index for episode in episodes]
+    assert [(later.index, first.index) for later, first in repeats] == [(repeat.index, ok.index)]
+    other = forged(repeat, eta_froude=ok.record.metrics["eta_froude"] * 0.9)
+    with pytest.raises(ResumeRefused, match=f"episodes {ok.index} and {repeat.index} record one design with different outcomes"):
+        without_repeats(episodes + [other], PAPER)
+    # An impossible record followed by its re-evaluation (what a resume writes): the re-evaluation counts.
+    impossible = forged(ok, eta_froude=5.0)
+    unique, repeats = without_repeats([impossible, repeat], PAPER)
+    assert [episode.index for episode in unique] == [repeat.index] and repeats == []
