@@ -297,6 +297,98 @@ def test_a_diverging_body_is_a_reported_fault_never_data(probe, ros_processes):
 # -- 11, 12. parameters and start-up overrides ---------------------------------------------------------
 
 
+# -- motors physics forbids -------------------------------------------------------------------------
+
+#: Motors an episode request took before, each with status OK: k_e = 0 with R = 1e-300 gave eta_electrical
+#: 3.1e297, the ideal drive (R = k_e = 0, unlimited) gave inf, and k_e < k_t a motor drawing less than it converts.
+IMPOSSIBLE_MOTORS = [
+    ({"back_emf_constant_v_s_per_rad": 0.0, "resistance_ohm": 1e-300}, "back_emf_constant_v_s_per_rad"),
+    ({"back_emf_constant_v_s_per_rad": 0.0, "resistance_ohm": 0.0, "supply_voltage_v": math.inf}, "back_emf_constant_v_s_per_rad"),
+    ({"back_emf_constant_v_s_per_rad": 0.005}, "torque_constant_nm_per_a = 0.011 and back_emf_constant_v_s_per_rad = 0.005"),
+    ({"supply_voltage_v": math.inf, "peak_current_a": math.inf, "continuous_current_a": math.inf}, "supply_voltage_v"),
+]
+
+
+def motor_request_msg(changes):
+    """The stand-in motor as a message with ``changes`` set, unchecked (as a client may send it)."""
+    from ucika_msgs.msg import MotorParameters as MotorParametersMsg
+    from ucika_sim.physics.model_options import STAND_IN_MOTOR
+
+    return MotorParametersMsg(**(STAND_IN_MOTOR.to_dict() | changes))
+
+
+@pytest.mark.timeout(180)
+def test_an_episode_request_for_a_motor_physics_forbids_is_refused_by_name(probe, ros_processes):
+    from ucika_msgs.msg import EpisodeOutcome
+    from ucika_msgs.srv import RunEpisode
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.physics.model_options import PHYSICAL
+    from ucika_sim.ros.conversions import design_to_msg, model_options_msg
+
+    proc = start_simulator(ros_processes, probe)
+    for changes, words in IMPOSSIBLE_MOTORS:
+        request = RunEpisode.Request(design=design_to_msg(TABLE1), duration_s=4.0, steady_start_s=2.0, objective="eta_electrical",
+                                     model=model_options_msg(PHYSICAL), motor=motor_request_msg(changes))
+        outcome = call_case(probe, proc, RunEpisode, "/run_episode", request).outcome
+        clear = outcome.status == EpisodeOutcome.STATUS_INVALID_REQUEST and words in outcome.message and one_line(outcome.message)
+        record(clear and still_serving(probe, proc))
+        assert clear, (changes, outcome.status, outcome.eta_electrical, outcome.message)
+
+
+def motor_cases():
+    """(changes, field) of every motor parameter at its bounds and beyond; k_t and k_e together, as they are one constant."""
+    from ucika_sim.physics.model_options import MOTOR_BOUNDS
+
+    cases = []
+    for name, (low, high) in MOTOR_BOUNDS.items():
+        if name == "back_emf_constant_v_s_per_rad":
+            continue
+        for value in (low, high, low - 0.5 * max(abs(low), 1.0), 2.0 * high + 1.0, math.inf):
+            changes = {name: value}
+            if name == "torque_constant_nm_per_a":
+                changes["back_emf_constant_v_s_per_rad"] = value
+            cases.append((changes, name))
+    return cases
+
+
+@pytest.mark.timeout(300)
+def test_the_episode_request_and_the_parameter_service_accept_the_same_motors(probe, ros_processes):
+    # Before: supply_voltage_v = inf (and the current limits) passed a request, and the parameter service refused it.
+    from rcl_interfaces.srv import SetParametersAtomically
+    from rclpy.parameter import Parameter
+    from ucika_msgs.msg import Design as DesignMsg
+    from ucika_msgs.msg import EpisodeOutcome
+    from ucika_msgs.srv import RunEpisode
+    from ucika_sim.physics.model_options import PHYSICAL, STAND_IN_MOTOR
+    from ucika_sim.ros.conversions import model_options_msg
+
+    proc = start_simulator(ros_processes, probe)
+
+    def set_motor(changes):
+        parameters = [Parameter(name, value=float(value)).to_parameter_msg() for name, value in changes.items()]
+        return call_case(probe, proc, SetParametersAtomically, "/simulator/set_parameters_atomically",
+                         SetParametersAtomically.Request(parameters=parameters)).result
+
+    disagree = []
+    for changes, name in motor_cases():
+        # An all-zero design is refused after the motor is checked: INVALID_DESIGN means the motor was taken, without an episode run.
+        request = RunEpisode.Request(design=DesignMsg(), duration_s=4.0, steady_start_s=2.0, model=model_options_msg(PHYSICAL),
+                                     motor=motor_request_msg(changes))
+        outcome = call_case(probe, proc, RunEpisode, "/run_episode", request).outcome
+        by_request = outcome.status != EpisodeOutcome.STATUS_INVALID_REQUEST
+        result = set_motor(changes)
+        if result.successful:
+            assert set_motor({key: getattr(STAND_IN_MOTOR, key) for key in changes}).successful
+        named = by_request or (name in outcome.message and one_line(outcome.message))
+        same = by_request == result.successful and named
+        record(same)
+        if not same:
+            disagree.append(f"{changes}: request {'took' if by_request else 'refused'} it ({outcome.message!r}), "
+                            f"parameters {'took' if result.successful else 'refused'} it ({result.reason!r})")
+    assert not disagree, "\n".join(disagree)
+    assert still_serving(probe, proc)
+
+
 @pytest.mark.timeout(120)
 def test_bad_parameter_sets_and_tail_frames_are_refused_by_name(probe, ros_processes):
     from diagnostic_msgs.msg import DiagnosticArray

@@ -67,7 +67,7 @@ def declare_optimiser_parameters(node) -> None:
         descriptor("fish-like amplitude limit: tail-tip peak-to-peak excursion [body lengths]; 0 = none", 0.0, 10.0),
     )
     for name in MotorParameters.__dataclass_fields__:
-        low, high, _ = MOTOR_BOUNDS[name]
+        low, high = MOTOR_BOUNDS[name]
         p(name, getattr(STAND_IN_MOTOR, name), descriptor(f"the run's motor: {MOTOR_DESCRIPTIONS[name]}", low, high))
     p(
         "objectives",

@@ -134,30 +134,42 @@ PHYSICAL = ModelOptions(
 PRESETS = {"paper": PAPER, "physical": PHYSICAL}
 
 
-#: Bounds of the motor parameters (inclusive); +inf allowed where marked, for an ideal motor.
+#: Bounds of the motor parameters (inclusive): the one table that the episode request, the
+#: simulator's parameters and a run's settings are checked against. All finite: a real motor has
+#: a supply and a driver with limits (the unlimited drive is :class:`IdealMotor`'s alone).
 MOTOR_BOUNDS = {
-    "resistance_ohm": (0.0, 100.0, False),
-    "torque_constant_nm_per_a": (1e-4, 1.0, False),
-    "back_emf_constant_v_s_per_rad": (0.0, 1.0, False),
-    "no_load_current_a": (0.0, 10.0, False),
-    "friction_speed_rad_s": (0.01, 1000.0, False),
-    "rotor_inertia_kg_m2": (0.0, 1e-2, False),
-    "gearbox_efficiency": (0.0, 1.0, False),
+    "resistance_ohm": (0.0, 100.0),
+    "torque_constant_nm_per_a": (1e-4, 1.0),
+    "back_emf_constant_v_s_per_rad": (1e-4, 1.0),
+    "no_load_current_a": (0.0, 10.0),
+    "friction_speed_rad_s": (0.01, 1000.0),
+    "rotor_inertia_kg_m2": (0.0, 1e-2),
+    "gearbox_efficiency": (0.0, 1.0),
+    "supply_voltage_v": (0.1, 1000.0),
+    "peak_current_a": (0.01, 1000.0),
+    "continuous_current_a": (0.01, 1000.0),
+    "regeneration_efficiency": (0.0, 1.0),
+    "hotel_power_w": (0.0, 1000.0),
+    "servo_bandwidth_ratio": (0.5, 1000.0),
+    "servo_min_bandwidth_hz": (0.1, 1000.0),
+    "servo_damping_ratio": (0.1, 10.0),
+}
+#: The ideal drive's bounds: no back-EMF, and no supply or driver limit (+inf allowed).
+IDEAL_MOTOR_BOUNDS = MOTOR_BOUNDS | {
+    "back_emf_constant_v_s_per_rad": (0.0, 1.0),
     "supply_voltage_v": (0.1, 1000.0, True),
     "peak_current_a": (0.01, 1000.0, True),
     "continuous_current_a": (0.01, 1000.0, True),
-    "regeneration_efficiency": (0.0, 1.0, False),
-    "hotel_power_w": (0.0, 1000.0, False),
-    "servo_bandwidth_ratio": (0.5, 1000.0, False),
-    "servo_min_bandwidth_hz": (0.1, 1000.0, False),
-    "servo_damping_ratio": (0.1, 10.0, False),
 }
+#: k_t and k_e are one constant in SI units (the power k_t i omega the motor converts is the power
+#: k_e omega i it draws for it); a relative difference within this is the rounding of a datasheet.
+TORQUE_BACK_EMF_RTOL = 1e-6
 
 #: Meaning and unit of each motor parameter (ROS parameter descriptors, errors).
 MOTOR_DESCRIPTIONS = {
     "resistance_ohm": "motor armature resistance R [ohm]",
-    "torque_constant_nm_per_a": "motor torque constant k_t [N m/A]",
-    "back_emf_constant_v_s_per_rad": "motor back-EMF constant k_e [V s/rad] (equals k_t in SI for a real motor)",
+    "torque_constant_nm_per_a": "motor torque constant k_t [N m/A]: equals k_e (in SI units they are one constant), so set both at once",
+    "back_emf_constant_v_s_per_rad": "motor back-EMF constant k_e [V s/rad]: equals k_t (in SI units they are one constant), so set both at once",
     "no_load_current_a": "no-load current i0 [A]: friction torque k_t i0 tanh(omega_m / friction_speed_rad_s)",
     "friction_speed_rad_s": "rotor speed scale of the friction torque's tanh [rad/s]",
     "rotor_inertia_kg_m2": "rotor inertia J_m [kg m^2], reflected to the joint as N_g^2 J_m",
@@ -197,7 +209,9 @@ class MotorParameters:
     servo_damping_ratio: float = 0.8
 
     def __post_init__(self):
-        check_fields(self, MOTOR_BOUNDS)
+        check_fields(self, IDEAL_MOTOR_BOUNDS if self.ideal else MOTOR_BOUNDS)
+        if not self.ideal:
+            self._check_real()
         if self.resistance_ohm == 0.0 and (self.back_emf_constant_v_s_per_rad != 0.0 or math.isfinite(self.supply_voltage_v)):
             raise ValueError(
                 "resistance_ohm = 0 is invalid unless back_emf_constant_v_s_per_rad = 0 and supply_voltage_v = inf "
@@ -208,6 +222,24 @@ class MotorParameters:
                 f"continuous_current_a = {self.continuous_current_a!r} is invalid: must not exceed peak_current_a = {self.peak_current_a!r}"
             )
 
+    @property
+    def ideal(self) -> bool:
+        """True only for :class:`IdealMotor`, the test drive no request or parameter can give."""
+        return False
+
+    def _check_real(self) -> None:
+        """What physics asks of a real motor beyond the bounds; ValueError names the fields."""
+        k_t, k_e = self.torque_constant_nm_per_a, self.back_emf_constant_v_s_per_rad
+        if not math.isclose(k_t, k_e, rel_tol=TORQUE_BACK_EMF_RTOL, abs_tol=0.0):
+            # A motor with k_e < k_t would make torque without drawing its power: efficiencies above 1.
+            raise ValueError(
+                f"torque_constant_nm_per_a = {k_t!r} and back_emf_constant_v_s_per_rad = {k_e!r} are invalid: "
+                f"in SI units they are one constant, so they must be equal (within {TORQUE_BACK_EMF_RTOL:g} relative); "
+                "set both at once"
+            )
+        if self.resistance_ohm == 0.0:
+            raise ValueError("resistance_ohm = 0.0 is invalid: a real motor's armature has resistance (must be > 0)")
+
     def replace(self, **changes) -> "MotorParameters":
         return dataclasses.replace(self, **changes)
 
@@ -215,10 +247,25 @@ class MotorParameters:
         return dataclasses.asdict(self)
 
 
+@dataclass(frozen=True)
+class IdealMotor(MotorParameters):
+    """A drive without resistance, back-EMF, friction or limits: the kinematic tail, motor-driven.
+
+    For tests of the motor model only (it must reproduce the imposed tail). Its electrical power is
+    nothing but what it passes on, so its electrical efficiency is undefined; no real motor is like it,
+    and the episode request, the simulator's parameters and a run's settings build only
+    :class:`MotorParameters`, which refuse it.
+    """
+
+    @property
+    def ideal(self) -> bool:
+        return True
+
+
 STAND_IN_MOTOR = MotorParameters()
 
-#: An ideal drive: no resistance, back-EMF or friction, no limits, a very stiff servo.
-IDEAL_MOTOR = MotorParameters(
+#: An ideal drive: no resistance, back-EMF or friction, no limits, a very stiff servo (tests only).
+IDEAL_MOTOR = IdealMotor(
     resistance_ohm=0.0,
     back_emf_constant_v_s_per_rad=0.0,
     no_load_current_a=0.0,

@@ -10,21 +10,16 @@ from rcl_interfaces.msg import ParameterDescriptor
 from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, MAX_STEPS_PER_CYCLE
 from ucika_sim.physics.design import CONSTANT_BOUNDS, DESCRIPTIONS, DESIGN_BOUNDS, DESIGN_FIELDS, TABLE1, FixedConstants
 from ucika_sim.physics.live import DEFAULT_MAX_BODY_SPEED_MPS, TailLimits
-from ucika_sim.physics.model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, TAIL_MODELS, ModelOptions, MotorParameters
+from ucika_sim.physics.model_options import MODEL_OPTION_BOUNDS, MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, TAIL_MODELS, ModelOptions, MotorParameters
 
 from .parameters import float_descriptor, int_descriptor
 
 CONSTANT_FIELDS = tuple(CONSTANT_BOUNDS)
 OPTION_FIELDS = tuple(ModelOptions.__dataclass_fields__)
 MOTOR_FIELDS = tuple(MotorParameters.__dataclass_fields__)
-#: Bounds of the model options as ROS parameters (booleans and the tail model have none).
-OPTION_BOUNDS = {
-    "fin_profile_drag_coefficient": (0.0, 1.0),
-    "fin_crossflow_drag_coefficient": (0.0, 5.0),
-    "peduncle_drag_coefficient": (0.0, 5.0),
-    "peduncle_height_m": (0.001, 0.2),
-    "body_drag_factor": (0.1, 10.0),
-}
+#: Bounds of the model options as ROS parameters (booleans and the tail model have none): the table
+#: the options themselves are checked against, so a parameter and a request accept the same values.
+OPTION_BOUNDS = MODEL_OPTION_BOUNDS
 OPTION_DESCRIPTIONS = {
     "fin_profile_drag_coefficient": "fin profile drag coefficient C_D0 [-]; 0 = off",
     "fin_crossflow_drag_coefficient": "fin cross-flow drag coefficient C_Dn [-]; 0 = off",
@@ -78,7 +73,7 @@ def declare_simulator_parameters(node) -> None:
         else:
             node.declare(name, default, ParameterDescriptor(description=OPTION_DESCRIPTIONS[name]))
     for name in MOTOR_FIELDS:
-        low, high, _ = MOTOR_BOUNDS[name]
+        low, high = MOTOR_BOUNDS[name]
         node.declare(name, getattr(STAND_IN_MOTOR, name), float_descriptor(MOTOR_DESCRIPTIONS[name], low, high))
     node.declare("publish_rate_hz", 50.0, float_descriptor("rate of the state topics [Hz] (of simulated time in simulated mode)", 1.0, 1000.0))
     node.declare("physics_rate_hz", 1000.0, float_descriptor("largest RK4 step is 1/physics_rate_hz [Hz]", 10.0, 100000.0))
