@@ -389,6 +389,37 @@ def test_the_episode_request_and_the_parameter_service_accept_the_same_motors(pr
     assert still_serving(probe, proc)
 
 
+def forged_motor(**fields):
+    """A MotorParameters built past its checks, as no request or parameter can build it any more."""
+    import dataclasses
+
+    from ucika_sim.physics.model_options import STAND_IN_MOTOR, MotorParameters
+
+    motor = object.__new__(MotorParameters)
+    for name, value in (dataclasses.asdict(STAND_IN_MOTOR) | fields).items():
+        object.__setattr__(motor, name, value)
+    return motor
+
+
+def test_physically_impossible_metrics_are_a_status_never_a_result():
+    # Before: eta_electrical 3.1e297 with status OK, taken by an optimiser as its best.
+    from ucika_sim.physics.batch import evaluate_batch
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.physics.episode import EpisodeSettings
+    from ucika_sim.physics.metrics import EpisodeStatus
+    from ucika_sim.physics.model_options import PHYSICAL
+
+    settings = EpisodeSettings(duration_s=4.0, steady_start_s=2.0)
+    batch = evaluate_batch([TABLE1], settings, options=PHYSICAL, motor=forged_motor(back_emf_constant_v_s_per_rad=0.0, resistance_ohm=1e-300))
+    episode = batch.episode(0)
+    clear = (episode.status == EpisodeStatus.UNPHYSICAL.name and "eta_electrical" in episode.message and one_line(episode.message)
+             and math.isnan(episode.eta_electrical) and math.isnan(batch.objective("eta_electrical")[0]))
+    record(clear)
+    assert clear, (episode.status, episode.eta_electrical, episode.message)
+    # A real motor's episode of the same design is untouched.
+    assert evaluate_batch([TABLE1], settings, options=PHYSICAL).episode(0).status == "OK"
+
+
 @pytest.mark.timeout(120)
 def test_bad_parameter_sets_and_tail_frames_are_refused_by_name(probe, ros_processes):
     from diagnostic_msgs.msg import DiagnosticArray

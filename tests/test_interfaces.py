@@ -99,6 +99,9 @@ def test_defaults_and_status_constants():
     assert (EpisodeOutcome.STATUS_OK, EpisodeOutcome.STATUS_INVALID_DESIGN,
             EpisodeOutcome.STATUS_DIVERGED, EpisodeOutcome.STATUS_NON_FINITE,
             EpisodeOutcome.STATUS_WORKER_FAILED) == (0, 1, 2, 3, 4)
+    from ucika_sim.physics.metrics import EpisodeStatus
+    # Every status the physics gives has its constant, of the same value, for every consumer of outcomes.
+    assert all(getattr(EpisodeOutcome, f'STATUS_{status.name}', None) == status.value for status in EpisodeStatus)
     assert EpisodeOutcome().status == EpisodeOutcome.STATUS_OK
 
 

@@ -12,6 +12,9 @@ uint8 STATUS_NON_FINITE=3
 uint8 STATUS_WORKER_FAILED=4
 # The request itself was invalid (duration, steady window, objective, ...); not simulated.
 uint8 STATUS_INVALID_REQUEST=5
+# The episode ran but its metrics are physically impossible (an efficiency above 1, a non-finite
+# electrical power): motor parameters no real motor has. Its metrics are NaN, as for every failure.
+uint8 STATUS_UNPHYSICAL=6
 
 # The design that was simulated.
 Design design

@@ -31,6 +31,9 @@ class EpisodeStatus(enum.IntEnum):
     NON_FINITE = 3
     WORKER_FAILED = 4
     INVALID_REQUEST = 5
+    #: The episode ran, but its metrics are ones physics forbids (an efficiency above 1, a
+    #: non-finite electrical power): parameters that are no real motor's, never a result.
+    UNPHYSICAL = 6
 
 
 #: Metric names, in the column order of :attr:`BatchMetrics.values`.
@@ -321,6 +324,33 @@ def _finish(designs, settings, values, status, messages) -> BatchMetrics:
     return BatchMetrics(values=values, status=status, messages=messages, designs=designs)
 
 
+#: Slack on an efficiency's bound of 1: the rounding of the power integrals, not physics.
+EFFICIENCY_SLACK = 1e-9
+
+
+def flag_unphysical(values: np.ndarray, status: np.ndarray, messages: list) -> None:
+    """Mark the OK episodes of a motor-driven batch whose electrical metrics physics forbids UNPHYSICAL, in place.
+
+    A real motor draws at least the power it passes on to the fin, so its electrical power is finite and
+    eta_electrical at most 1. Numbers beyond that (3e297 and inf were seen, from a motor without
+    back-EMF) come from parameters no real motor has and must never count as a result; the message
+    names the metric. ``values`` is (n, len(METRIC_NAMES)), ``status`` int64 (n,), ``messages`` n strings.
+    """
+    power = values[:, METRIC_NAMES.index("mean_electrical_power")]
+    eta = values[:, METRIC_NAMES.index("eta_electrical")]
+    with np.errstate(invalid="ignore"):
+        bad = (status == EpisodeStatus.OK) & ~(np.isfinite(power) & np.isfinite(eta) & (eta <= 1.0 + EFFICIENCY_SLACK))
+    for row in np.flatnonzero(bad):
+        if not math.isfinite(power[row]):
+            reason = f"mean_electrical_power = {power[row]:.6g} W is not finite"
+        elif not math.isfinite(eta[row]):
+            reason = f"eta_electrical = {eta[row]:.6g} is not finite"
+        else:
+            reason = f"eta_electrical = {eta[row]:.6g} is more than 1"
+        status[row] = EpisodeStatus.UNPHYSICAL
+        messages[row] = f"physically impossible metrics: {reason}; the motor parameters are no real motor's"
+
+
 def whole_cycle_window_start(frequency_hz, settings: ep.EpisodeSettings) -> np.ndarray:
     """Start [s] of the averaging window of the physical model, shape like ``frequency_hz``.
 
@@ -415,6 +445,8 @@ def compute_physical_metrics(
             ],
             axis=1,
         )
+    if motor_driven and not motor.ideal:  # the ideal test drive draws no power of its own: its eta_electrical is undefined
+        flag_unphysical(values, status, messages)
     return _finish(designs, settings, values, status, messages)
 
 
@@ -427,4 +459,5 @@ def default_message(status: EpisodeStatus, settings: ep.EpisodeSettings) -> str:
         EpisodeStatus.NON_FINITE: "the episode produced non-finite values",
         EpisodeStatus.WORKER_FAILED: "the worker evaluating the episode failed",
         EpisodeStatus.INVALID_REQUEST: "invalid episode request",
+        EpisodeStatus.UNPHYSICAL: "the episode's metrics are physically impossible",
     }[status]
