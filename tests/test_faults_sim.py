@@ -340,7 +340,8 @@ def motor_cases():
     from ucika_sim.physics.model_options import MOTOR_BOUNDS
 
     cases = []
-    for name, (low, high) in MOTOR_BOUNDS.items():
+    for name, limits in MOTOR_BOUNDS.items():
+        low, high = limits[:2]
         if name == "back_emf_constant_v_s_per_rad":
             continue
         for value in (low, high, low - 0.5 * max(abs(low), 1.0), 2.0 * high + 1.0, math.inf):
