@@ -560,25 +560,26 @@ def motor_drive(theta, dtheta, theta_cmd, dtheta_cmd, c, modes, switches):
 
 
 @register_jitable(_nrt=False, inline="always")
-def servo_linear_part(c, modes):
+def servo_effective_inertia(c):
+    """J_eff = J + m_a r_f^2 M / (M + m_a) [kg m^2]: the 2-DOF model's inertia against a joint torque."""
+    mass = c[6] + c[5]
+    added_arm = c[5] * c[3]
+    return c[35] - added_arm * added_arm / mass
+
+
+@register_jitable(_nrt=False, inline="always")
+def servo_linear_part(c, modes, effective_inertia):
     """The part of the motor-driven tail's ddtheta2 that is linear in (theta2, dtheta2) under ``modes``.
 
     Returns (stiffness [1/s^2], damping [1/s]): the servo's current (PD on
     the error unsaturated; -k_e N_g dtheta2 / R at a voltage limit; constant
     at a current limit) through the gearbox (eta_g or 1/eta_g) over
-    J_eff = J + m_a r_f^2 M / (M + m_a), the inertia the 2x2 added-mass system
-    of :func:`physical_dynamics` gives a joint torque. ddtheta2 = -stiffness
+    ``effective_inertia`` [kg m^2], the inertia the fluid-loaded system gives a
+    joint torque (:func:`servo_effective_inertia` for the 2-DOF models, the
+    planar model's own). ddtheta2 = -stiffness
     theta2 - damping dtheta2 + terms that vary on the tail's own time scale
     (the command, the fluid loads, the motor friction).
     """
-    mass = c[6] + c[5]
-    added_arm = c[5] * c[3]
-    return servo_linear_part_with(c, modes, c[35] - added_arm * added_arm / mass)
-
-
-@register_jitable(_nrt=False, inline="always")
-def servo_linear_part_with(c, modes, effective_inertia):
-    """:func:`servo_linear_part` over a given effective joint inertia [kg m^2] (the planar model's)."""
     if modes[2] > 0.0 or modes[3] < 0.0:
         return 0.0, 0.0
     if modes[0] > 0.0 or modes[1] < 0.0:

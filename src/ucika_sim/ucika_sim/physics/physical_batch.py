@@ -41,8 +41,8 @@ from . import episode as ep
 from .hermite import hermite_weights
 from .metrics import EpisodeStatus
 from .model import (
-    N_PHYSICAL_COEFFICIENTS, N_SWITCHES, SWITCH_NAMES, consistent_modes, motor_drive, servo_linear_part,
-    servo_linear_part_with,
+    N_PHYSICAL_COEFFICIENTS, N_SWITCHES, SWITCH_NAMES, consistent_modes, motor_drive, servo_effective_inertia,
+    servo_linear_part,
 )
 from .planar import BIAS, EFFECTIVE_INERTIA, PSI, YAW_RATE, planar_derivative, planar_derivative_at
 
@@ -261,9 +261,9 @@ def _linear_part(c, modes):
     """(stiffness, damping) of the tail's linear part: the servo's, none for the kinematic tail."""
     if c[13] <= 0.0:
         return 0.0, 0.0
-    if _is_planar(c):
-        return servo_linear_part_with(c, modes, c[EFFECTIVE_INERTIA])
-    return servo_linear_part(c, modes)
+    # One call site: numba's inliner mis-scopes a function inlined twice into one caller.
+    effective_inertia = c[EFFECTIVE_INERTIA] if _is_planar(c) else servo_effective_inertia(c)
+    return servo_linear_part(c, modes, effective_inertia)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
