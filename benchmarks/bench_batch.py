@@ -188,7 +188,7 @@ def planar_section(designs, args) -> None:
         evaluate_batch(designs, options=PHYSICAL, steps_per_cycle=args.steps_per_cycle)
         physical_times.append(time.perf_counter() - start)
         start = time.perf_counter()
-        metrics, _ = evaluate_planar_batch(designs, steps_per_cycle=args.steps_per_cycle)
+        metrics = evaluate_planar_batch(designs, steps_per_cycle=args.steps_per_cycle)
         planar_times.append(time.perf_counter() - start)
     n = len(designs)
     physical_time, planar_time = min(physical_times), min(planar_times)
@@ -198,7 +198,7 @@ def planar_section(designs, args) -> None:
     subset = [TABLE1] + [Design.from_array(row) for row in designs[: args.planar_designs - 1]]
     truth = [evaluate_planar_reference(design)[0] for design in subset]
     for steps in (128, 512, 1024):
-        batch, _ = evaluate_planar_batch(subset, steps_per_cycle=steps)
+        batch = evaluate_planar_batch(subset, steps_per_cycle=steps)
         errors = {name: [abs(batch[name][k] / getattr(reference, name) - 1.0) for k, reference in enumerate(truth)]
                   for name in ("mean_speed", "mean_electrical_power", "eta_electrical")}
         print(f"  {steps:5d} steps/cycle, {len(subset)} designs (Table 1 first), worst / median relative error: "

@@ -20,29 +20,27 @@ import numpy as np
 from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation, tail_tip_excursion_body_lengths
 from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_sim.physics.design import DESIGN_FIELDS, PAPER_SYMBOLS, TABLE1
-from ucika_sim.physics.planar import PLANAR
 from ucika_sim.physics.planar_batch import evaluate_planar_batch
-from ucika_sim.physics.planar_metrics import PLANAR_METRIC_NAMES
 
 
 def one_run(limit: float, seed: int) -> dict:
-    settings = RunSettings.physical(objective="eta_electrical", pso=PSOSettings(seed=seed),
-                                    max_tail_tip_excursion_body_lengths=limit)
+    settings = RunSettings.planar(objective="eta_electrical", pso=PSOSettings(seed=seed),
+                                  max_tail_tip_excursion_body_lengths=limit)
     started = time.perf_counter()
-    result = run_optimisation(settings, in_process_evaluator(settings, planar=PLANAR))
+    result = run_optimisation(settings, in_process_evaluator(settings))
     return {"value": result.best_value, "design": result.best_design, "episodes": len(result.records),
             "wall_s": time.perf_counter() - started, "settings": settings}
 
 
 def describe(design, settings) -> str:
-    metrics, planar = evaluate_planar_batch([design], settings.episode, steps_per_cycle=1024, motor=settings.motor)
-    episode, extra = metrics.episode(0), dict(zip(PLANAR_METRIC_NAMES, planar[0]))
+    episode = evaluate_planar_batch([design], settings.episode, steps_per_cycle=1024, options=settings.model,
+                                    motor=settings.motor).episode(0)
     symbols = ", ".join(f"{PAPER_SYMBOLS[name]} {value:.4g}" for name, value in zip(DESIGN_FIELDS, design))
     return (f"  design: {symbols}\n"
             f"  at 1024 steps/cycle: {episode.mean_speed:.4f} m/s ({episode.speed_body_lengths:.2f} BL/s) on "
             f"{episode.mean_electrical_power:.3f} W, eta_electrical {100 * episode.eta_electrical:.3f}%, "
-            f"yaw amplitude {extra['yaw_amplitude_rad']:.4f} rad, head excursion {1000 * extra['head_excursion_m']:.1f} mm\n"
-            f"  tail tip: {extra['tail_tip_excursion_body_lengths']:.3f} BL in the water (recoil included), "
+            f"yaw amplitude {episode.yaw_amplitude:.4f} rad, head excursion {1000 * episode.head_excursion:.1f} mm\n"
+            f"  tail tip: {episode.tail_tip_excursion_body_lengths:.3f} BL in the water (recoil included), "
             f"{tail_tip_excursion_body_lengths(np.asarray(design)[None, :])[0]:.3f} BL relative to the body (the limit's measure)")
 
 

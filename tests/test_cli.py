@@ -53,21 +53,24 @@ def test_evaluate_runs_the_physical_model_with_a_gear_ratio():
 def test_evaluate_runs_the_planar_model_and_a_biased_tail_turns():
     from ucika_sim.physics.design import TABLE1
     from ucika_sim.physics.episode import EpisodeSettings
-    from ucika_sim.physics.planar import PlanarOptions
+    from ucika_sim.physics.model_options import PLANAR_MODEL
     from ucika_sim.physics.reference import evaluate_planar_reference
 
     args = ["--model", "planar", "--duration", "6", "--steady-start", "3", "--integrator", "reference"]
     result = run("ucika-evaluate", *args, "--tail-bias", "0.1")
     assert result.returncode == 0, result.stderr
     metrics = json.loads(result.stdout)
-    expected, planar, _ = evaluate_planar_reference(TABLE1, EpisodeSettings(duration_s=6, steady_start_s=3),
-                                                    planar=PlanarOptions(tail_bias_rad=0.1))
+    expected, _ = evaluate_planar_reference(TABLE1, EpisodeSettings(duration_s=6, steady_start_s=3),
+                                            options=PLANAR_MODEL.replace(tail_bias_rad=0.1))
     assert metrics["mean_speed"] == pytest.approx(expected.mean_speed, rel=1e-12)
-    assert metrics["planar"]["turn_rate_rad_s"] == pytest.approx(planar["turn_rate_rad_s"], rel=1e-12)
-    assert metrics["planar"]["turn_rate_rad_s"] < 0 and metrics["planar"]["yaw_amplitude_rad"] > 0
+    assert metrics["turn_rate"] == pytest.approx(expected.turn_rate, rel=1e-12)
+    assert metrics["turn_rate"] < 0 and metrics["yaw_amplitude"] > 0
     fast = json.loads(run("ucika-evaluate", *args[:-2], "--tail-bias", "0.1", "--steps-per-cycle", "1024").stdout)
     assert fast["mean_speed"] == pytest.approx(expected.mean_speed, rel=1e-6)
-    assert fast["planar"]["turn_rate_rad_s"] == pytest.approx(planar["turn_rate_rad_s"], rel=1e-5)
+    assert fast["turn_rate"] == pytest.approx(expected.turn_rate, rel=1e-5)
+    # The 2-DOF models hold the heading: their planar metrics are null.
+    physical = json.loads(run("ucika-evaluate", "--model", "physical", "--duration", "6", "--steady-start", "3").stdout)
+    assert physical["turn_rate"] is None and physical["mean_speed"] > 0
 
 
 @pytest.mark.parametrize(
@@ -82,7 +85,8 @@ def test_evaluate_runs_the_planar_model_and_a_biased_tail_turns():
         (["--steps-per-cycle", "1" + "0" * 30], ["--steps-per-cycle", "4096"]),
         (["--steps-per-cycle", "2"], ["--steps-per-cycle", "[4, 4096]"]),
         (["--tail-bias", "0.1"], ["--tail-bias", "--model planar"]),
-        (["--model", "planar", "--tail-bias", "1"], ["tail_bias_rad", "30 deg"]),
+        (["--model", "planar", "--tail-bias", "1"], ["tail_bias_rad", "0.523599"]),
+        (["--model", "planar", "--tail-bias", "nan"], ["tail_bias_rad", "finite"]),
     ],
 )
 def test_evaluate_rejects_bad_input_clearly(args, words):

@@ -52,10 +52,13 @@ def test_generated_types_import_and_have_the_agreed_fields():
                  'cost_of_transport', 'cost_of_transport_j_per_kg_m', 'energy_per_metre_j_per_m', 'tail_amplitude_rad',
                  'tracking_error_rms_rad', 'tracking_error_ratio', 'voltage_saturation_fraction',
                  'current_saturation_fraction', 'peak_current_a', 'rms_current_a', 'rms_current_ratio',
-                 'strouhal_trailing_edge', 'power_balance_error']:
+                 'strouhal_trailing_edge', 'power_balance_error', 'yaw_amplitude_rad', 'mean_heading_rad',
+                 'turn_rate_rad_s', 'path_speed_mps', 'turning_radius_m', 'head_excursion_m', 'tail_tip_excursion_m',
+                 'tail_tip_excursion_body_lengths']:
         assert outcome[name] == 'double', name
     assert msg.Design().gear_ratio == 30.0  # a design that names no gear ratio gets the default
     assert msg.ModelOptions().tail_model == 'kinematic' and msg.ModelOptions().body_drag_factor == 1.0
+    assert msg.ModelOptions().body_yaw is False and msg.ModelOptions().tail_bias_rad == 0.0
     assert msg.MotorParameters().resistance_ohm == 2.18 and msg.MotorParameters().continuous_current_a == 1.4
     motor_state = msg.MotorState.get_fields_and_field_types()
     assert motor_state['voltage_saturated'] == 'boolean' and motor_state['current_a'] == 'double'
@@ -64,7 +67,7 @@ def test_generated_types_import_and_have_the_agreed_fields():
     traj = msg.EpisodeTrajectory.get_fields_and_field_types()
     assert traj.pop('sample_period_s') == 'double'
     assert traj == {k: 'sequence<double>' for k in [
-        'time_s', 'x_m', 'y_m', 'vx_mps', 'vy_mps', 'tail_angle_rad', 'tail_velocity_rad_s',
+        'time_s', 'x_m', 'y_m', 'vx_mps', 'vy_mps', 'heading_rad', 'tail_angle_rad', 'tail_velocity_rad_s',
         'fin_force_x_n', 'fin_force_y_n', 'joint_torque_nm']}
     progress = msg.OptimiserProgress.get_fields_and_field_types()
     assert progress['best_design'] == 'ucika_msgs/Design'

@@ -13,8 +13,8 @@ from ucika_sim.physics import episode as ep
 from ucika_sim.physics import planar as pl
 from ucika_sim.physics.design import TABLE1, Design
 from ucika_sim.physics.model import N_SWITCHES, consistent_modes, harmonic_tail, physical_coefficients
-from ucika_sim.physics.model_options import PHYSICAL, STAND_IN_MOTOR
-from ucika_sim.physics.planar_metrics import PLANAR_METRIC_NAMES
+from ucika_sim.physics.model_options import PHYSICAL, PLANAR_MODEL, STAND_IN_MOTOR
+from ucika_sim.physics.metrics import METRIC_NAMES, PLANAR_METRIC_NAMES
 from ucika_sim.physics.reference import evaluate_physical_reference, evaluate_planar_reference
 
 KINEMATIC = PHYSICAL.replace(tail_model="kinematic")
@@ -128,7 +128,7 @@ def test_yaw_held_derivative_is_the_two_dof_physical_models(options):
 @pytest.mark.parametrize("options", [KINEMATIC, PHYSICAL], ids=["kinematic", "motor"])
 def test_yaw_held_episode_reproduces_the_two_dof_physical_model(options):
     two_dof = evaluate_physical_reference(TABLE1, SHORT, options=options)
-    planar, extra, _ = evaluate_planar_reference(TABLE1, SHORT, options=options, planar=AS_TWO_DOF)
+    planar, _ = evaluate_planar_reference(TABLE1, SHORT, options=options, planar=AS_TWO_DOF)
     assert planar.ok and two_dof.ok
     # y1 is the integral of a small drift: its tolerance is absolute (1e-9 m against offsets of 0.08 m).
     assert planar.y_offset == pytest.approx(two_dof.y_offset, abs=1e-9)
@@ -139,7 +139,7 @@ def test_yaw_held_episode_reproduces_the_two_dof_physical_model(options):
             assert math.isnan(getattr(planar, name)), name
         else:
             assert getattr(planar, name) == pytest.approx(expected, rel=1e-9, abs=1e-15), name
-    assert extra["yaw_amplitude_rad"] == 0.0 and extra["turn_rate_rad_s"] == 0.0
+    assert planar.yaw_amplitude == 0.0 and planar.turn_rate == 0.0
 
 
 # -- (b) no fluid: momentum conserved ---------------------------------------------------------------
@@ -198,7 +198,7 @@ def test_with_no_fluid_momentum_and_angular_momentum_are_conserved(options, bias
 def test_energy_balance_closes(options):
     settings = ep.EpisodeSettings(duration_s=4.0, steady_start_s=2.0)
     for design in [TABLE1, *_random_designs(2, 7)]:
-        metrics, _, states = evaluate_planar_reference(design, settings, options=options)
+        metrics, states = evaluate_planar_reference(design, settings, options=options)
         assert metrics.ok
         c = pl.planar_coefficients(design.as_array(), options, STAND_IN_MOTOR)
         start = pl.planar_initial_state(settings, c)
@@ -263,25 +263,29 @@ def test_crossflow_strips_integrate_exactly():
 
 def test_a_symmetric_gait_swims_straight_and_a_bias_turns_the_right_way():
     settings = ep.EpisodeSettings(duration_s=12.0, steady_start_s=6.0)
-    straight = evaluate_planar_reference(TABLE1, settings)[1]
-    assert straight["yaw_amplitude_rad"] > 0.005  # the body does yaw, stroke by stroke
+    straight = evaluate_planar_reference(TABLE1, settings)[0]
+    assert straight.yaw_amplitude > 0.005  # the body does yaw, stroke by stroke
     turns = {}
     for bias in (0.15, -0.15):
-        metrics, extra, _ = evaluate_planar_reference(TABLE1, settings, planar=pl.PlanarOptions(tail_bias_rad=bias))
+        metrics, _ = evaluate_planar_reference(TABLE1, settings, options=PLANAR_MODEL.replace(tail_bias_rad=bias))
         assert metrics.ok
-        turns[bias] = extra["turn_rate_rad_s"]
-        assert math.isfinite(extra["turning_radius_m"]) and extra["turning_radius_m"] > 0
+        turns[bias] = metrics.turn_rate
+        assert math.isfinite(metrics.turning_radius) and metrics.turning_radius > 0
     # The tail held to starboard (theta0 > 0: the tip to -Y) turns the body clockwise, and the mirror.
     assert turns[0.15] < 0 < turns[-0.15]
-    assert abs(straight["turn_rate_rad_s"]) < 0.02 * min(abs(turns[0.15]), abs(turns[-0.15]))
+    assert abs(straight.turn_rate) < 0.02 * min(abs(turns[0.15]), abs(turns[-0.15]))
 
 
 def test_planar_metrics_are_named_and_finite_for_a_good_episode():
-    metrics, extra, _ = evaluate_planar_reference(TABLE1, SHORT)
+    metrics, _ = evaluate_planar_reference(TABLE1, SHORT)
     assert metrics.ok
-    assert list(extra) == list(PLANAR_METRIC_NAMES)
-    assert all(math.isfinite(value) for name, value in extra.items() if name != "turning_radius_m")
-    assert extra["tail_tip_excursion_body_lengths"] == pytest.approx(extra["tail_tip_excursion_m"] / 0.26)
+    extra = {name: getattr(metrics, name) for name in PLANAR_METRIC_NAMES}
+    assert METRIC_NAMES[-len(PLANAR_METRIC_NAMES):] == PLANAR_METRIC_NAMES
+    assert all(math.isfinite(value) for name, value in extra.items() if name != "turning_radius")
+    assert extra["tail_tip_excursion_body_lengths"] == pytest.approx(extra["tail_tip_excursion"] / 0.26)
+    # The 2-DOF models hold the heading: their planar columns are NaN, not a straight swim's zeros.
+    two_dof = evaluate_physical_reference(TABLE1, SHORT, options=PHYSICAL)
+    assert two_dof.ok and all(math.isnan(getattr(two_dof, name)) for name in PLANAR_METRIC_NAMES)
 
 
 def test_planar_options_refuse_nonsense():
@@ -299,25 +303,27 @@ def test_batch_with_the_yaw_held_is_the_physical_batch(options):
 
     designs = [TABLE1, *_random_designs(5, 4)]
     physical = evaluate_batch(designs, SHORT, options=options)
-    planar, extra = evaluate_planar_batch(designs, SHORT, options=options, planar=AS_TWO_DOF)
+    planar = evaluate_planar_batch(designs, SHORT, options=options, planar=AS_TWO_DOF)
     assert np.all(planar.status == 0) and np.all(physical.status == 0)
     for name in ("mean_speed", "mean_thrust", "eta_froude", "mean_electrical_power", "eta_electrical", "tail_amplitude"):
         np.testing.assert_allclose(planar[name], physical[name], rtol=1e-9, err_msg=name)
-    assert np.all(extra[:, PLANAR_METRIC_NAMES.index("yaw_amplitude_rad")] == 0.0)
+    assert np.all(planar["yaw_amplitude"] == 0.0) and np.all(np.isnan(physical["yaw_amplitude"]))
 
 
 @pytest.mark.parametrize("options", [KINEMATIC, PHYSICAL], ids=["kinematic", "motor"])
 def test_batch_agrees_with_the_reference(options):
-    from ucika_sim.physics.planar_batch import evaluate_planar_batch
+    from ucika_sim.physics.batch import evaluate_batch
 
     designs = [TABLE1, *_random_designs(3, 1)]
-    bias = pl.PlanarOptions(tail_bias_rad=0.05)
-    batch, extra = evaluate_planar_batch(designs, SHORT, options=options, planar=bias, steps_per_cycle=1024)
+    options = options.replace(body_yaw=True, tail_bias_rad=0.05)
+    batch = evaluate_batch(designs, SHORT, options=options, steps_per_cycle=1024)  # the planar batch, by the options
     for k, design in enumerate(designs):
-        reference, reference_extra, _ = evaluate_planar_reference(design, SHORT, options=options, planar=bias)
+        reference, _ = evaluate_planar_reference(design, SHORT, options=options)
         assert batch.status[k] == 0
         assert batch["mean_speed"][k] == pytest.approx(reference.mean_speed, rel=1e-6)
         if options.motor:
             assert batch["mean_electrical_power"][k] == pytest.approx(reference.mean_electrical_power, rel=1e-6)
-        for name in ("yaw_amplitude_rad", "turn_rate_rad_s"):
-            assert extra[k, PLANAR_METRIC_NAMES.index(name)] == pytest.approx(reference_extra[name], rel=1e-5), name
+        assert batch["yaw_amplitude"][k] == pytest.approx(reference.yaw_amplitude, rel=1e-5)
+        # The turn is a small difference of headings (0.01 rad over the window against a 0.03 rad
+        # stroke): 3e-5 of it is 3e-7 rad of heading.
+        assert batch["turn_rate"][k] == pytest.approx(reference.turn_rate, rel=3e-5)

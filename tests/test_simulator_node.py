@@ -162,6 +162,54 @@ def test_live_mode_agrees_with_episode_mode(probe, ros_processes):
     assert wall < 30.0  # faster than real time
 
 
+@pytest.mark.timeout(240)
+def test_the_planar_model_live_turns_with_a_biased_driver_as_its_episode_does(probe, ros_processes):
+    """model:=planar: the body yaws; a tail_driver with a bias turns it clockwise on /pose, /odom and
+    /tf, along the heading the episode service gives the same model (timed from the driver's start)."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Odometry
+    from ucika_msgs.msg import TailCommand
+    from ucika_msgs.srv import RunEpisode
+    from ucika_sim.physics.model_options import PLANAR_MODEL
+    from ucika_sim.ros import conversions as conv
+
+    bias = "-p", "tail_bias_rad:=0.15"
+    start(
+        ros_processes, probe, "ucika_sim", "simulator", "simulator",
+        "--ros-args", "-p", "model:=planar", *bias, "-p", "tail_model:=kinematic",
+        "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true",
+    )
+    poses = probe.listen(PoseStamped, "/pose", depth=5000)
+    odometry = probe.listen(Odometry, "/odom", depth=5000)
+    commands = probe.listen(TailCommand, "/tail_command", depth=5000)
+    start(ros_processes, probe, "ucika_sim", "tail_driver", "tail_driver", "--ros-args", "-p", "use_sim_time:=true", *bias)
+    probe.spin_until(lambda: commands and poses and stamp_s(poses[-1]) >= stamp_s(commands[0]) + 12.0, 200,
+                     "12 s of simulated time after the driver's first command")
+    origin = stamp_s(commands[0])  # the stroke's t = 0
+
+    def heading(pose):
+        return 2.0 * math.atan2(pose.orientation.z, pose.orientation.w)
+
+    def nearest(box, t):
+        return min(box, key=lambda msg: abs(stamp_s(msg) - t))
+
+    model = conv.model_options_msg(PLANAR_MODEL.replace(tail_model="kinematic", tail_bias_rad=0.15))
+    request = RunEpisode.Request(use_current_parameters=True, duration_s=12.0, steady_start_s=6.0, model=model,
+                                 return_trajectory=True, trajectory_sample_period_s=0.02)
+    reply = probe.call(RunEpisode, "/run_episode", request)
+    assert reply.outcome.status == 0, reply.outcome.message
+    assert reply.outcome.turn_rate_rad_s < 0 and reply.outcome.yaw_amplitude_rad > 0
+    episode_time, episode_heading = np.array(reply.trajectory.time_s), np.array(reply.trajectory.heading_rad)
+    for t in (2.0, 6.0, 12.0):
+        live = nearest(poses, origin + t)
+        # The tail held to starboard turns the body clockwise: -0.38 rad by 12 s, most of it at the start.
+        expected = float(np.interp(stamp_s(live) - origin, episode_time, episode_heading))
+        assert expected < -0.1 and heading(live.pose) == pytest.approx(expected, abs=0.01), t
+    odom = nearest(odometry, origin + 12.0)
+    assert heading(odom.pose.pose) == pytest.approx(heading(nearest(poses, stamp_s(odom)).pose), abs=1e-12)
+    assert odom.twist.twist.angular.z != 0.0 and math.isfinite(odom.twist.twist.angular.z)
+
+
 @pytest.mark.timeout(120)
 def test_started_paused_and_lock_stepped_the_first_step_waits_for_its_tail_sample(probe, ros_processes):
     """The replay starts the tail before it resumes the simulator: the first step is the commanded one,

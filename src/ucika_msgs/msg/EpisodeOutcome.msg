@@ -76,6 +76,23 @@ float64 rms_current_ratio
 float64 strouhal_trailing_edge
 # (mean thrust power - mean drag power) / mean drag power over the window [-].
 float64 power_balance_error
+# The planar model's metrics (NaN where the model holds the heading), over the averaging window:
+# sqrt(2) RMS of the heading about its mean [rad].
+float64 yaw_amplitude_rad
+# Mean heading [rad].
+float64 mean_heading_rad
+# Change of heading over the window's length [rad/s]; > 0 counter-clockwise.
+float64 turn_rate_rad_s
+# Mean speed along the path, turning or not [m/s].
+float64 path_speed_mps
+# path_speed_mps / |turn_rate_rad_s| [m]; inf for no turn.
+float64 turning_radius_m
+# Peak-to-peak lateral excursion of the head, 2 sqrt(2) RMS of its Y [m].
+float64 head_excursion_m
+# The same for the fin's trailing edge, the recoil included [m].
+float64 tail_tip_excursion_m
+# tail_tip_excursion_m over the body length (swimming fish: about 0.2) [-].
+float64 tail_tip_excursion_body_lengths
 # Value of the requested objective in its own sense (cost_of_transport: smaller is better); NaN when status != STATUS_OK.
 float64 objective_value
 

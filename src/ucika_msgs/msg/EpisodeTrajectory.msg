@@ -12,6 +12,8 @@ float64[] y_m
 # Body velocity in the world frame [m/s].
 float64[] vx_mps
 float64[] vy_mps
+# Body heading psi [rad], counter-clockwise from the world X axis: 0 unless the model is planar.
+float64[] heading_rad
 # Tail joint angle theta2 [rad] and its rate [rad/s].
 float64[] tail_angle_rad
 float64[] tail_velocity_rad_s

@@ -6,7 +6,9 @@
    criterion, its eq. 20 efficiency counted at the battery (eta_electrical),
    maximised by the multi-start SQP search, which stops once it has
    converged; ``--paper``: the paper's model, fitness and PSO of 5 particles
-   x 40 iterations; ``--pareto``: the Pareto front of speed against
+   x 40 iterations; ``--model planar``: the physical model with the body's
+   yaw, the tail-tip rule off (``--tail-bias`` and ``--max-turning-radius``
+   ask for a robot that turns); ``--pareto``: the Pareto front of speed against
    eta_electrical, its ends searched alone and its inside by the
    epsilon-constraint method), which leaves a run folder with its bag,
    summary and plots;
@@ -43,7 +45,20 @@ def main(argv=None) -> int:
 def _main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="ucika-main", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--workers", type=int, default=1, help="simulator workers to start (default 1)")
-    parser.add_argument("--paper", action="store_true", help="the paper's setup: its model, eta_froude maximised")
+    parser.add_argument("--paper", action="store_true", help="the paper's setup: its model, eta_froude maximised (= --model paper)")
+    parser.add_argument(
+        "--model", choices=("paper", "physical", "planar"), default=None,
+        help="physical (default: losses, motor-driven tail), planar (physical, the body yaws; no tail-tip rule) "
+        "or paper (as --paper)",
+    )
+    parser.add_argument(
+        "--tail-bias", type=float, default=0.0, metavar="RAD",
+        help="planar model: the tail's bias theta0 [rad] (theta2 = theta0 - A sin(2 pi f t), > 0 turns clockwise)",
+    )
+    parser.add_argument(
+        "--max-turning-radius", type=float, default=0.0, metavar="M",
+        help="planar model with --tail-bias: only designs that turn within this radius [m] count",
+    )
     parser.add_argument(
         "--objective",
         default=None,
@@ -92,7 +107,12 @@ def _main(argv=None) -> int:
         args.iterations = 25 if args.pareto else 40
     objectives = (args.objectives or ["speed", "eta_electrical"]) if args.pareto else []
 
-    model = "paper" if args.paper else "physical"
+    if args.paper and args.model not in (None, "paper"):
+        parser.error(f"--paper and --model {args.model} disagree")
+    args.paper = args.paper or args.model == "paper"
+    model = "paper" if args.paper else (args.model or "physical")
+    if (args.tail_bias != 0.0 or args.max_turning_radius != 0.0) and model != "planar":
+        parser.error("--tail-bias and --max-turning-radius need --model planar (the only model whose body turns)")
     objective = args.objective or ("eta_froude" if args.paper else "eta_electrical")
     strategy = args.strategy or ("pso" if args.paper else "multistart")
     try:
@@ -137,6 +157,8 @@ def _main(argv=None) -> int:
             *(["-p", f"objectives:=[{', '.join(objectives)}]"] if objectives else []),
             *(["-p", f"front_strategy:={args.front_strategy}"] if args.front_strategy else []),
             "-p", f"strategy:={strategy}",
+            *(["-p", f"tail_bias_rad:={args.tail_bias!r}"] if args.tail_bias else []),
+            *(["-p", f"max_turning_radius_m:={args.max_turning_radius!r}"] if args.max_turning_radius else []),
             *(["-p", f"lower_bounds:={lower}", "-p", f"upper_bounds:={upper}"] if args.fix else []),
             "-p", f"n_particles:={args.particles}",
             "-p", f"n_iterations:={args.iterations}",

@@ -14,7 +14,7 @@ from typing import Optional
 
 import numpy as np
 from ucika_sim.physics.design import DESIGN_FIELDS, PAPER_SYMBOLS
-from ucika_sim.physics.metrics import METRIC_NAMES, OBJECTIVES
+from ucika_sim.physics.metrics import METRIC_NAMES, OBJECTIVES, PLANAR_METRIC_NAMES
 
 from .run import GEAR, EpisodeRecord, RunResult, binding_limit, binding_limits
 
@@ -41,7 +41,7 @@ def _write_summary(folder, result, table1: EpisodeRecord, run_settings, seed: in
     """summary.json and summary.md of either kind of run: what both record (Table 1, history, counts,
     settings, ``extra``) and the kind's ``own`` entries; ``markdown(summary)`` writes the Markdown."""
     summary = {
-        "model": "paper" if run_settings.model.is_paper else "physical",
+        "model": run_settings.model.family,
         **own,
         "table1_design": _design_dict(table1.design),
         "table1_metrics": table1.metrics,
@@ -133,7 +133,8 @@ def summary_markdown(summary: dict) -> str:
         lines.append(f"| {PAPER_SYMBOLS[name]} `{name}` | {_fmt(best_design.get(name))} | {_fmt(summary['table1_design'][name])} |")
     lines += ["", "| metric | best | Table 1 |", "|---|---|---|"]
     best_metrics = summary["best_metrics"] or {}
-    for name in METRIC_NAMES:
+    planar = summary.get("model") == "planar"
+    for name in METRIC_NAMES if planar else METRIC_NAMES[: -len(PLANAR_METRIC_NAMES)]:
         lines.append(f"| {name} | {_fmt(best_metrics.get(name))} | {_fmt(summary['table1_metrics'].get(name))} |")
     lines += ["", "Settings:", "", "```json", json.dumps(summary["settings"], indent=2), "```", ""]
     return "\n".join(lines)
@@ -154,6 +155,14 @@ HEADLINE = (
     ("tracking error", "tracking_error_ratio", "% of the amplitude", 100.0),
     ("RMS current", "rms_current_ratio", "% of the continuous rating", 100.0),
 )
+#: The planar model's lines of the designer's view.
+PLANAR_HEADLINE = (
+    ("yaw amplitude", "yaw_amplitude", "deg", 180.0 / math.pi),
+    ("head's lateral excursion, peak to peak", "head_excursion", "mm", 1000.0),
+    ("tail tip's excursion in the water, peak to peak", "tail_tip_excursion_body_lengths", "body lengths", 1.0),
+    ("turn rate", "turn_rate", "deg/s", 180.0 / math.pi),
+    ("turning radius", "turning_radius", "m", 1.0),
+)
 
 
 def _gear(design) -> str:
@@ -165,7 +174,7 @@ def headline(summary: dict) -> list:
     best = summary["best_metrics"] or {}
     table1 = summary["table1_metrics"] or {}
     lines = ["| | best | Table 1 |", "|---|---|---|"]
-    for label, name, unit, scale in HEADLINE:
+    for label, name, unit, scale in HEADLINE + (PLANAR_HEADLINE if summary.get("model") == "planar" else ()):
         def cell(metrics):
             value = metrics.get(name)
             return "n/a" if value is None else f"{value * scale:.4g}"

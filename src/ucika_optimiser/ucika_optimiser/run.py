@@ -22,7 +22,9 @@ from ucika_sim.physics.design import DEFAULT_GEAR_RATIO, DESIGN_BOUNDS, DESIGN_F
 from ucika_sim.physics.episode import EpisodeSettings
 from ucika_sim.physics.fields import checked_number
 from ucika_sim.physics.metrics import METRIC_NAMES, MOTOR_OBJECTIVES, OBJECTIVE_DIRECTIONS, OBJECTIVES, EpisodeStatus
-from ucika_sim.physics.model_options import GEAR_RATIOS, PAPER, PHYSICAL, PRESETS, STAND_IN_MOTOR, ModelOptions, MotorParameters, nearest_gear_ratio
+from ucika_sim.physics.model_options import (
+    GEAR_RATIOS, PAPER, PHYSICAL, PLANAR_MODEL, PRESETS, STAND_IN_MOTOR, ModelOptions, MotorParameters, nearest_gear_ratio,
+)
 
 from ucika_optimiser.strategies.cmaes import check_settings as check_cma_settings
 from ucika_optimiser.strategies.multistart import MultiStartSettings
@@ -62,6 +64,8 @@ class RunSettings:
     max_tail_tip_excursion_body_lengths: the fish-like amplitude limit, the
         tail tip's peak-to-peak excursion 2 (l2 + 2 CC) sin A in body lengths
         (about 0.2 in swimming fish); 0 = none. A constraint of the search.
+    max_turning_radius_m: the planar model with a tail bias: only episodes whose mean turning
+        radius is within this count (a robot that turns within a radius); 0 = none.
     strategy: "pso" (the paper's), "cma" (CMA-ES, ucika_optimiser.strategies.cmaes:
         population n_particles, generations n_iterations, the seed of pso) or
         "multistart" (ucika_optimiser.strategies.multistart, settings ``multistart``, the
@@ -84,6 +88,7 @@ class RunSettings:
     max_rms_current_ratio: float = 1.0
     max_tracking_error_ratio: float = 0.1
     max_tail_tip_excursion_body_lengths: float = 0.0
+    max_turning_radius_m: float = 0.0
     strategy: str = "pso"
     multistart: MultiStartSettings = MultiStartSettings()
 
@@ -125,8 +130,10 @@ class RunSettings:
         if not np.any(lower < upper):
             raise ValueError("lower and upper fix every design field: nothing to search")
         for name in ("min_mean_speed_mps", "max_power_balance_error", "max_rms_current_ratio", "max_tracking_error_ratio",
-                     "max_tail_tip_excursion_body_lengths"):
+                     "max_tail_tip_excursion_body_lengths", "max_turning_radius_m"):
             checked_number(name, getattr(self, name), -math.inf if name == "min_mean_speed_mps" else 0.0)
+        if self.max_turning_radius_m > 0 and not self.model.body_yaw:
+            raise ValueError(f"max_turning_radius_m = {self.max_turning_radius_m!r} needs the planar model (its body turns)")
         object.__setattr__(self, "lower", tuple(float(v) for v in lower))
         object.__setattr__(self, "upper", tuple(float(v) for v in upper))
 
@@ -149,6 +156,20 @@ class RunSettings:
         )
         defaults.update(changes)
         return cls(**defaults)
+
+    @classmethod
+    def planar(cls, **changes) -> "RunSettings":
+        """The planar model's setup: the physical one's, the body yawing, and no tail-tip rule: the
+        recoil the yaw brings, not a rule, is what limits the tail (the limit stays an option)."""
+        return cls.physical(**({"model": PLANAR_MODEL, "max_tail_tip_excursion_body_lengths": 0.0} | changes))
+
+    @classmethod
+    def preset(cls, model: str, **changes) -> "RunSettings":
+        """The setup of a model of ucika_sim.physics.model_options.PRESETS by name (paper, physical, planar)."""
+        builders = {"paper": cls, "physical": cls.physical, "planar": cls.planar}
+        if model not in builders:
+            raise ValueError(f"model = {model!r} is invalid: choose one of {', '.join(builders)}")
+        return builders[model](**changes)
 
     @property
     def free(self) -> np.ndarray:
@@ -209,6 +230,7 @@ class RunSettings:
             "max_rms_current_ratio": self.max_rms_current_ratio,
             "max_tracking_error_ratio": self.max_tracking_error_ratio,
             "max_tail_tip_excursion_body_lengths": self.max_tail_tip_excursion_body_lengths,
+            "max_turning_radius_m": self.max_turning_radius_m,
             "strategy": self.strategy,
             "multistart": dataclasses.asdict(self.multistart),
         }
@@ -234,6 +256,7 @@ class RunSettings:
             max_rms_current_ratio=data.get("max_rms_current_ratio", 1.0),
             max_tracking_error_ratio=data.get("max_tracking_error_ratio", 0.1),
             max_tail_tip_excursion_body_lengths=data.get("max_tail_tip_excursion_body_lengths", 0.0),
+            max_turning_radius_m=data.get("max_turning_radius_m", 0.0),
             strategy=data.get("strategy", "pso"),
             multistart=MultiStartSettings(**data.get("multistart", {})),
         )
@@ -308,6 +331,8 @@ def episode_margins(record: "EpisodeRecord", settings: RunSettings) -> np.ndarra
     if settings.model.motor:
         margins.append(1.0 - metrics["rms_current_ratio"] / max(settings.max_rms_current_ratio, 1e-6))
         margins.append(1.0 - metrics["tracking_error_ratio"] / max(settings.max_tracking_error_ratio, 1e-6))
+    if settings.max_turning_radius_m > 0:
+        margins.append(1.0 - metrics["turning_radius"] / settings.max_turning_radius_m)
     margins = np.array(margins, dtype=float)
     return margins if record.ok else np.full(margins.shape, np.nan)
 
@@ -371,6 +396,8 @@ def eligibility_violation(record: EpisodeRecord, settings: RunSettings) -> float
         if settings.model.motor:
             shortfalls.append(metrics["rms_current_ratio"] - settings.max_rms_current_ratio)
             shortfalls.append(metrics["tracking_error_ratio"] - settings.max_tracking_error_ratio)
+        if settings.max_turning_radius_m > 0:
+            shortfalls.append((metrics["turning_radius"] - settings.max_turning_radius_m) / settings.max_turning_radius_m)
     # A rule whose metric is undefined (NaN) counts as broken by one unit.
     return float(sum(1.0 if not math.isfinite(value) else max(value, 0.0) for value in shortfalls))
 
@@ -395,6 +422,9 @@ def ineligibility(record: EpisodeRecord, settings: RunSettings) -> str:
     limit = settings.max_tail_tip_excursion_body_lengths
     if limit > 0 and tail_tip_excursion_body_lengths(record.design)[0] > limit:
         return f"tail-tip excursion beyond {limit:g} body lengths"
+    radius = settings.max_turning_radius_m
+    if radius > 0 and not metrics["turning_radius"] <= radius:
+        return f"turning radius {metrics['turning_radius']:.3g} m beyond {radius:g} m"
     return ""
 
 
@@ -458,6 +488,9 @@ def binding_limits(record: EpisodeRecord, settings: RunSettings) -> list:
     if settings.require_steady and not settings.model.is_paper and settings.max_power_balance_error > 0:
         if abs(metrics["power_balance_error"]) >= near * settings.max_power_balance_error:
             lines.append(f"power balance at its limit, {100 * metrics['power_balance_error']:+.2f}%")
+    radius = settings.max_turning_radius_m
+    if radius > 0 and metrics["turning_radius"] >= near * radius:
+        lines.append(f"turning radius at its limit, {metrics['turning_radius']:.3g} m")
     return lines
 
 
@@ -652,20 +685,14 @@ def _full_snapshot(snapshot: dict, settings: RunSettings) -> dict:
     return snapshot
 
 
-def in_process_evaluator(settings: RunSettings, steps_per_cycle: Optional[int] = None, planar=None) -> Evaluator:
-    """Evaluate designs with the batch evaluator in this process (no ROS); ``planar``
-    (:class:`ucika_sim.physics.planar.PlanarOptions`): the planar model on ``settings.model``'s options."""
+def in_process_evaluator(settings: RunSettings, steps_per_cycle: Optional[int] = None) -> Evaluator:
+    """Evaluate designs with the batch evaluator in this process (no ROS), in ``settings.model``."""
     from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, evaluate_batch
-    from ucika_sim.physics.planar_batch import evaluate_planar_batch
 
     steps = steps_per_cycle or DEFAULT_STEPS_PER_CYCLE
 
     def evaluate(designs):
-        if planar is None:
-            batch = evaluate_batch(designs, settings.episode, steps_per_cycle=steps, options=settings.model, motor=settings.motor)
-        else:
-            batch, _ = evaluate_planar_batch(designs, settings.episode, steps_per_cycle=steps, options=settings.model,
-                                             motor=settings.motor, planar=planar)
+        batch = evaluate_batch(designs, settings.episode, steps_per_cycle=steps, options=settings.model, motor=settings.motor)
         return [
             EpisodeRecord(
                 design=batch.designs[row].copy(),

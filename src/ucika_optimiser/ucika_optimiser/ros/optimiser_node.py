@@ -167,8 +167,10 @@ class OptimiserNode(Node):
             seed=self.value("seed"),
             maximize=True,
         )
-        physical = self.value("model") == "physical"
-        preset = RunSettings.physical() if physical else RunSettings()
+        preset = RunSettings.preset(self.value("model"))
+        model = preset.model
+        if self.value("tail_bias_rad") != 0.0:
+            model = model.replace(tail_bias_rad=self.value("tail_bias_rad"))  # ValueError unless the body yaws
         return RunSettings(
             objective=self.value("objective") or preset.objective,
             direction=self.value("direction"),
@@ -178,12 +180,13 @@ class OptimiserNode(Node):
             episode=EpisodeSettings(duration_s=self.value("duration_s"), steady_start_s=self.value("steady_start_s")),
             require_steady=self.value("require_steady"),
             min_mean_speed_mps=self.value("min_mean_speed_mps"),
-            model=preset.model,
+            model=model,
             motor=MotorParameters(**{name: self.value(name) for name in MotorParameters.__dataclass_fields__}),
             max_power_balance_error=self.value("max_power_balance_error"),
             max_rms_current_ratio=self.value("max_rms_current_ratio"),
             max_tracking_error_ratio=self.value("max_tracking_error_ratio"),
             max_tail_tip_excursion_body_lengths=self.value("max_tail_tip_excursion_body_lengths"),
+            max_turning_radius_m=self.value("max_turning_radius_m"),
             strategy=self.value("strategy") or preset.strategy,
             multistart=MultiStartSettings(
                 screen_size=self.value("multistart_screen_size"),

@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from ucika_sim.physics.design import DESIGN_FIELDS
 from ucika_sim.physics.metrics import OBJECTIVES
 from ucika_sim.ros.parameters import descriptor
-from ucika_sim.physics.model_options import MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, MotorParameters
+from ucika_sim.physics.model_options import MODEL_OPTION_BOUNDS, MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, MotorParameters
 
 from ucika_optimiser.pareto import DEFAULT_MOPSO, FRONT_STRATEGIES
 from ucika_optimiser.run import STRATEGIES, RunSettings
@@ -23,9 +23,11 @@ def declare_optimiser_parameters(node) -> None:
     """Declares every parameter of the optimiser node on ``node``, each with its descriptor (range, meaning)."""
     pso = PSOSettings()
     p = node.declare_parameter
-    p("model", "paper", descriptor(f"{' or '.join(PRESETS)}: the paper's model, or the physical one (losses, motor-driven tail)", read_only=True))
-    physical = node.get_parameter("model").value == "physical"
-    preset = RunSettings.physical() if physical else RunSettings()
+    p("model", "paper", descriptor(
+        f"{' or '.join(PRESETS)}: the paper's model, the physical one (losses, motor-driven tail), or the planar one "
+        "(physical, the body yaws; no tail-tip rule by default)", read_only=True))
+    model = node.get_parameter("model").value
+    preset = RunSettings.preset(model if model in PRESETS else "paper")
     p("objective", "", descriptor(f"{', '.join(OBJECTIVES)}; empty: {preset.objective} for this model"))
     p("direction", "", descriptor("maximise or minimise; empty: the objective's own (cost_of_transport and energy_per_metre are minimised)"))
     p(
@@ -66,6 +68,9 @@ def declare_optimiser_parameters(node) -> None:
         preset.max_tail_tip_excursion_body_lengths,
         descriptor("fish-like amplitude limit: tail-tip peak-to-peak excursion [body lengths]; 0 = none", 0.0, 10.0),
     )
+    p("max_turning_radius_m", 0.0, descriptor("planar model with a tail bias: only episodes turning within this radius count [m]; 0 = none", 0.0, 1000.0))
+    low, high = MODEL_OPTION_BOUNDS["tail_bias_rad"]
+    p("tail_bias_rad", 0.0, descriptor("planar model: the tail's bias theta0 [rad], theta2 = theta0 - A sin(2 pi f t); > 0 turns clockwise", low, high))
     for name in MotorParameters.__dataclass_fields__:
         low, high = MOTOR_BOUNDS[name]
         p(name, getattr(STAND_IN_MOTOR, name), descriptor(f"the run's motor: {MOTOR_DESCRIPTIONS[name]}", low, high))

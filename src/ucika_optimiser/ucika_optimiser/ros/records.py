@@ -135,21 +135,39 @@ def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", j
     if design is not None:
         names = LinkNames(odom=odom_frame, base=base_frame, tail_joint=joint_name)
         visuals = dict(trajectory_visuals(trajectory, design, options or ModelOptions(), names))
+    heading = trajectory_heading(trajectory)
+    velocity = body_frame(heading, trajectory.vx_mps, trajectory.vy_mps)
+    fin_force = body_frame(heading, trajectory.fin_force_x_n, trajectory.fin_force_y_n)
     for k, t in enumerate(trajectory.time_s):
         stamp = conv.seconds_to_time(t)
         pose = PoseStamped()
         pose.header.stamp, pose.header.frame_id = stamp, odom_frame
         pose.pose.position.x, pose.pose.position.y = trajectory.x_m[k], trajectory.y_m[k]
+        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.5 * heading[k]), math.cos(0.5 * heading[k])
         twist = TwistStamped()
         twist.header.stamp, twist.header.frame_id = stamp, base_frame
-        twist.twist.linear.x, twist.twist.linear.y = trajectory.vx_mps[k], trajectory.vy_mps[k]
+        twist.twist.linear.x, twist.twist.linear.y = velocity[k]
         joint = JointState(name=[joint_name], position=[trajectory.tail_angle_rad[k]], velocity=[trajectory.tail_velocity_rad_s[k]])
         joint.effort = [trajectory.joint_torque_nm[k]]
         joint.header.stamp = stamp
         wrench = WrenchStamped()
         wrench.header.stamp, wrench.header.frame_id = stamp, base_frame
-        wrench.wrench.force.x, wrench.wrench.force.y = trajectory.fin_force_x_n[k], trajectory.fin_force_y_n[k]
+        wrench.wrench.force.x, wrench.wrench.force.y = fin_force[k]
         yield t, [(BEST_POSE_TOPIC, pose), (BEST_TWIST_TOPIC, twist), (BEST_JOINT_TOPIC, joint), (BEST_WRENCH_TOPIC, wrench)] + visuals.get(k, [])
+
+
+def trajectory_heading(trajectory) -> np.ndarray:
+    """The heading [rad] of an EpisodeTrajectory, shape (m,): zeros for one of a model that holds it, or
+    of a bag recorded before the field existed."""
+    heading = np.asarray(getattr(trajectory, "heading_rad", []), dtype=float)
+    return heading if len(heading) == len(trajectory.time_s) else np.zeros(len(trajectory.time_s))
+
+
+def body_frame(heading, x, y) -> np.ndarray:
+    """World-frame vectors (x, y), each (m,), in the body frame of the heading (m,) [rad]: shape (m, 2)."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    cos_psi, sin_psi = np.cos(heading), np.sin(heading)
+    return np.stack([cos_psi * x + sin_psi * y, -sin_psi * x + cos_psi * y], axis=-1)
 
 
 def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(), names: LinkNames = LinkNames()):
@@ -159,8 +177,9 @@ def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(
     time_s = np.asarray(trajectory.time_s, dtype=float)
     x, y = np.asarray(trajectory.x_m, dtype=float), np.asarray(trajectory.y_m, dtype=float)
     theta = np.asarray(trajectory.tail_angle_rad, dtype=float)
-    force = np.stack([np.asarray(trajectory.fin_force_x_n, dtype=float), np.asarray(trajectory.fin_force_y_n, dtype=float)], axis=-1)
-    tips = fin_trailing_edge_xy(geometry, x, y, theta)
+    heading = trajectory_heading(trajectory)
+    force = body_frame(heading, trajectory.fin_force_x_n, trajectory.fin_force_y_n)  # the arrow is drawn in base_link
+    tips = fin_trailing_edge_xy(geometry, x, y, theta, heading)
     period = time_s[1] - time_s[0] if len(time_s) > 1 else BEST_TRAIL_SAMPLE_PERIOD_S
     trail_stride = max(1, int(round(BEST_TRAIL_SAMPLE_PERIOD_S / period)))
     next_marker_s = -np.inf
@@ -169,7 +188,7 @@ def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(
         messages = []
         if k == 0:
             messages += [(TF_STATIC_TOPIC, static_transforms(geometry, names, stamp)), (BEST_DESCRIPTION_TOPIC, String(data=robot_urdf(geometry, names)))]
-        messages.append((TF_TOPIC, MovingTransforms(geometry, names).update(stamp, x[k], y[k], theta[k])))
+        messages.append((TF_TOPIC, MovingTransforms(geometry, names).update(stamp, x[k], y[k], theta[k], heading[k])))
         if t >= next_marker_s - 1e-9:
             next_marker_s = t + BEST_MARKER_PERIOD_S
             recent = np.flatnonzero((time_s >= t - BEST_TRAIL_S) & (time_s <= t))[::-1][::trail_stride][::-1]

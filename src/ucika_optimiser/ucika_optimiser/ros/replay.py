@@ -352,7 +352,9 @@ def replay(
         recorder.set_parameters(executor, "simulator", design_parameters(design) + model_parameters(summary["settings"]), deadline, running)
         recorder.set_parameters(
             executor, "tail_driver",
-            [Parameter("amplitude_rad", value=float(design["amplitude_rad"])), Parameter("frequency_hz", value=float(design["frequency_hz"]))],
+            [Parameter("amplitude_rad", value=float(design["amplitude_rad"])), Parameter("frequency_hz", value=float(design["frequency_hz"])),
+             # The planar model's bias is the command's: the driver sends it, as it would to a real motor.
+             Parameter("tail_bias_rad", value=float(summary["settings"].get("model", {}).get("tail_bias_rad", 0.0)))],
             deadline, running,
         )
         # Subscribed once the design is set: the latched drawing is the design's, not the start-up one's.

@@ -422,7 +422,7 @@ def simulate_model(context: SwimContext, estimate_: analysis.SwimEstimate, model
             values[name] = math.sqrt(analysis.window_mean(trajectory.time_s, trajectory.forces.fin_force_y_n**2, start, end))
         else:
             values[name] = float(getattr(metrics, source))
-    return ModelComparison(values, trajectory, "paper" if options.is_paper else "physical")
+    return ModelComparison(values, trajectory, options.family)
 
 
 def _number(value: float) -> str:

@@ -10,8 +10,6 @@ Example::
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import sys
 
 from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, MAX_STEPS_PER_CYCLE, evaluate_batch
@@ -19,13 +17,10 @@ from ucika_sim.physics.design import DesignError
 from .design_arguments import add_design_arguments, design_from_arguments
 from ucika_sim.physics.episode import EpisodeSettings
 from ucika_sim.physics.model_options import PRESETS
-from ucika_sim.physics.planar import PlanarOptions
-from ucika_sim.physics.planar_batch import evaluate_planar_batch
-from ucika_sim.physics.planar_metrics import PLANAR_METRIC_NAMES
 from ucika_sim.physics.reference import evaluate_physical_reference, evaluate_planar_reference, evaluate_reference
 
 #: The models: the paper's, the physical one, and the planar one (the physical model with the body's yaw).
-MODELS = (*PRESETS, "planar")
+MODELS = tuple(PRESETS)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,26 +61,21 @@ def main(argv=None) -> int:
         settings = EpisodeSettings(duration_s=args.duration, steady_start_s=args.steady_start)
         if not 4 <= args.steps_per_cycle <= MAX_STEPS_PER_CYCLE:
             raise ValueError(f"--steps-per-cycle = {args.steps_per_cycle} is invalid: must be in [4, {MAX_STEPS_PER_CYCLE}]")
-        if args.model == "planar":
-            planar = PlanarOptions(tail_bias_rad=args.tail_bias)
-        elif args.tail_bias != 0.0:
-            raise ValueError("--tail-bias needs --model planar")
+        options = PRESETS[args.model]
+        if args.tail_bias != 0.0:
+            if not options.body_yaw:
+                raise ValueError("--tail-bias needs --model planar")
+            options = options.replace(tail_bias_rad=args.tail_bias)
     except (DesignError, ValueError) as error:
         print(f"ucika-evaluate: error: {error}", file=sys.stderr)
         return 2
-    if args.model == "planar":
-        if args.integrator == "reference":
-            metrics, planar_values, _ = evaluate_planar_reference(design, settings, planar=planar)
-        else:
-            batch, values = evaluate_planar_batch([design], settings, steps_per_cycle=args.steps_per_cycle, planar=planar)
-            metrics, planar_values = batch.episode(0), dict(zip(PLANAR_METRIC_NAMES, values[0].tolist()))
-        output = json.loads(metrics.to_json())
-        output["planar"] = {name: (value if math.isfinite(value) else None) for name, value in planar_values.items()}
-        print(json.dumps(output))
-        return 0 if metrics.ok else 1
-    options = PRESETS[args.model]
     if args.integrator == "reference":
-        metrics = evaluate_reference(design, settings) if options.is_paper else evaluate_physical_reference(design, settings, options=options)
+        if options.is_paper:
+            metrics = evaluate_reference(design, settings)
+        elif options.body_yaw:
+            metrics = evaluate_planar_reference(design, settings, options=options, planar=options.planar)[0]
+        else:
+            metrics = evaluate_physical_reference(design, settings, options=options)
     else:
         metrics = evaluate_batch([design], settings, steps_per_cycle=args.steps_per_cycle, options=options).episode(0)
     print(metrics.to_json())

@@ -233,7 +233,8 @@ def evaluate_batch(
     options : ModelOptions
         The model: :data:`ucika_sim.physics.model_options.PAPER` (default) runs the
         paper's equations; anything else the physical model
-        (:mod:`ucika_sim.physics.physical_batch`), averaged over whole tail cycles.
+        (:mod:`ucika_sim.physics.physical_batch`), averaged over whole tail cycles;
+        with ``options.body_yaw`` the planar model (:mod:`ucika_sim.physics.planar_batch`).
     motor : MotorParameters
         The tail's motor (used when ``options.tail_model == "motor"``).
 
@@ -278,6 +279,17 @@ class Trajectory:
     vx_mps = property(lambda self: self.states[:, ep.VX], doc="dx1 [m/s], shape (m,)")
     vy_mps = property(lambda self: self.states[:, ep.VY], doc="dy1 [m/s], shape (m,)")
 
+    @property
+    def heading_rad(self) -> np.ndarray:
+        """psi [rad], shape (m,): the planar model's heading, zeros where the model holds it.
+
+        In the planar model vx_mps and vy_mps are the body-frame velocities (u, v)."""
+        from .planar import PLANAR_STATE_SIZE, PSI
+
+        if self.states.shape[1] == PLANAR_STATE_SIZE:
+            return self.states[:, PSI]
+        return np.zeros(len(self.time_s))
+
 
 def simulate_trajectory(
     design: Design,
@@ -291,7 +303,8 @@ def simulate_trajectory(
     """Sample one episode every ``sample_period_s`` from 0 to the duration, with telemetry.
 
     With the physical model the states have :data:`ucika_sim.physics.episode.PHYSICAL_STATE_NAMES`
-    columns (the first four are the body's, as in the paper's), ``tail`` is
+    columns (the first four are the body's, as in the paper's; the planar model's
+    :data:`ucika_sim.physics.planar.PLANAR_STATE_NAMES`, velocities in the body frame), ``tail`` is
     the achieved motion of a motor-driven tail and ``forces.fin_force_*`` the
     whole tail's force on the body.
     """
@@ -330,8 +343,15 @@ def _simulate_physical_trajectory(design, settings, times, constants, steps_per_
     from .model import physical_coefficients, physical_instant_forces
     from .physical_batch import N_EXTRAS, integrate_physical_one, physical_steps_per_cycle
 
-    coefficients = physical_coefficients(design.as_array(), options, motor, constants)
-    samples = np.full((len(times), ep.PHYSICAL_STATE_SIZE), np.nan)
+    if options.body_yaw:
+        from .planar import PLANAR_STATE_SIZE, planar_coefficients
+
+        coefficients = planar_coefficients(design.as_array()[None, :], options, motor, options.planar, constants)[0]
+        n_state = PLANAR_STATE_SIZE
+    else:
+        coefficients = physical_coefficients(design.as_array(), options, motor, constants)
+        n_state = ep.PHYSICAL_STATE_SIZE
+    samples = np.full((len(times), n_state), np.nan)
     status = integrate_physical_one(
         coefficients,
         settings.duration_s,
@@ -342,8 +362,8 @@ def _simulate_physical_trajectory(design, settings, times, constants, steps_per_
         times,
         samples,
         np.full(cycle_x_length(design.frequency_hz, settings.duration_s), np.nan),
-        np.empty(ep.PHYSICAL_STATE_SIZE),
-        np.empty(ep.PHYSICAL_STATE_SIZE),
+        np.empty(n_state),
+        np.empty(n_state),
         np.empty(N_EXTRAS),
     )
     if options.motor:

@@ -24,6 +24,7 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
+from . import episode as ep
 from .design import Design, FixedConstants
 from .model import (
     N_SWITCHES,
@@ -38,6 +39,7 @@ from .model import (
     tail_loads,
 )
 from .model_options import PAPER, STAND_IN_MOTOR, ModelOptions, MotorParameters
+from .planar import PLANAR_STATE_SIZE, PSI, SYSTEM_SIZE, YAW_RATE, planar_coefficients, planar_derivative_at
 
 X, Y, VX, VY = range(4)
 
@@ -162,6 +164,63 @@ def advance_physical(state, t0, dt, n_steps, c, tail):
     return True
 
 
+@register_jitable
+def _planar_derivative(t, state, c, tail, modes, out, switches, system):
+    """The planar model's d(state)/dt (PLANAR_STATE_SIZE,); the tail command follows ``tail``."""
+    command, command_rate, command_acceleration = tail_at(t, tail)
+    theta = state[ep.P_THETA] if c[13] > 0.0 else command
+    planar_derivative_at(
+        command, command_rate, command_acceleration, math.cos(theta), math.sin(theta), state, c, modes, out, switches, system
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def advance_planar(state, t0, dt, n_steps, c, tail):
+    """RK4 of the planar model over n_steps of dt [s], in place on state (PLANAR_STATE_SIZE,); False if
+    non-finite. The motor's modes are held through each step, as in :func:`advance_physical`."""
+    n = state.shape[0]
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    stage = np.empty(n)
+    switches = np.empty(N_SWITCHES)
+    system = np.empty(SYSTEM_SIZE)
+    modes = np.ones(N_SWITCHES)
+    for i in range(n_steps):
+        t = t0 + i * dt
+        if c[13] > 0.0:
+            command, command_rate, _ = tail_at(t, tail)
+            consistent_modes(state[ep.P_THETA], state[ep.P_DTHETA], command, command_rate, c, modes)
+        _planar_derivative(t, state, c, tail, modes, k1, switches, system)
+        for q in range(n):
+            stage[q] = state[q] + 0.5 * dt * k1[q]
+        _planar_derivative(t + 0.5 * dt, stage, c, tail, modes, k2, switches, system)
+        for q in range(n):
+            stage[q] = state[q] + 0.5 * dt * k2[q]
+        _planar_derivative(t + 0.5 * dt, stage, c, tail, modes, k3, switches, system)
+        for q in range(n):
+            stage[q] = state[q] + dt * k3[q]
+        _planar_derivative(t + dt, stage, c, tail, modes, k4, switches, system)
+        for q in range(n):
+            state[q] += dt / 6.0 * (k1[q] + 2.0 * (k2[q] + k3[q]) + k4[q])
+            if not math.isfinite(state[q]):
+                return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def planar_rates(state, c, command):
+    """d(state)/dt of the planar model now for a tail command (theta, dtheta, ddtheta) (telemetry)."""
+    modes = np.ones(N_SWITCHES)
+    if c[13] > 0.0:
+        consistent_modes(state[ep.P_THETA], state[ep.P_DTHETA], command[0], command[1], c, modes)
+    out = np.empty(state.shape[0])
+    tail = np.array([0.0, command[0], command[1], command[2]])
+    _planar_derivative(0.0, state, c, tail, modes, out, np.empty(N_SWITCHES), np.empty(SYSTEM_SIZE))
+    return out
+
+
 #: Body speed [m/s] beyond which the live state counts as diverged. UC-Ika 1
 #: swims at about 0.1 m/s and the fastest design of the bounds at under 7; 10 m/s
 #: is out of the model's reach, not a fast fish.
@@ -215,14 +274,29 @@ class LiveSimulation:
         self.initial_speed_mps = float(initial_speed_mps)
         self.options = options
         self.motor = motor
-        self.set_model(design, constants)
         self.time_s = float(start_time_s)
-        self.state = np.zeros(6)
+        self.state = np.zeros(0)
+        self.set_model(design, constants)
         self.reset()
 
     @property
     def physical(self) -> bool:
         return not self.options.is_paper
+
+    @property
+    def planar(self) -> bool:
+        """The planar model: the body yaws; the state is :data:`ucika_sim.physics.planar.PLANAR_STATE_NAMES`
+        (x, y, then the body-frame velocities u, v, ...), the heading and yaw rate in it."""
+        return self.options.body_yaw
+
+    @property
+    def heading_rad(self) -> float:
+        """psi [rad], counter-clockwise from the world X axis (0 where the model holds it)."""
+        return float(self.state[PSI]) if self.planar else 0.0
+
+    @property
+    def yaw_rate_rad_s(self) -> float:
+        return float(self.state[YAW_RATE]) if self.planar else 0.0
 
     def set_model(self, design: Design, constants: FixedConstants = FixedConstants(), options=None, motor=None) -> None:
         """Change the design, constants, model options or motor; the body state carries over."""
@@ -231,12 +305,27 @@ class LiveSimulation:
         self.options = options if options is not None else self.options
         self.motor = motor if motor is not None else self.motor
         self.coefficients = model_coefficients(design.as_array(), constants)
-        self.physical_coefficients = physical_coefficients(design.as_array(), self.options, self.motor, constants)
+        if self.planar:
+            # The planar row starts with the physical one: the telemetry below reads its first columns.
+            self.physical_coefficients = planar_coefficients(design.as_array()[None, :], self.options, self.motor,
+                                                             self.options.planar, constants)[0]
+        else:
+            self.physical_coefficients = physical_coefficients(design.as_array(), self.options, self.motor, constants)
+        size = PLANAR_STATE_SIZE if self.planar else 6
+        if len(self.state) != size:  # another model's state: the body carries over, the rest starts at rest
+            state = np.zeros(size)
+            state[:4] = self.state[:4] if len(self.state) else (0.0, 0.0, self.initial_speed_mps, 0.0)
+            self.state = state
 
     def reset(self) -> None:
-        """Back to the initial state (x1 = y1 = dy1 = 0, dx1 = initial speed, the tail at rest); time runs on."""
+        """Back to the initial state (x1 = y1 = dy1 = 0, dx1 = initial speed, the tail at rest); time runs on.
+
+        A motor-driven planar tail rests at the model's bias, as its episodes start (the tail
+        driver's command starts there too)."""
         self.state[:] = 0.0
         self.state[VX] = self.initial_speed_mps
+        if self.planar and self.options.motor:
+            self.state[ep.P_THETA] = self.options.tail_bias_rad
 
     def advance_to(self, time_s: float, tail) -> None:
         """Integrate up to ``time_s`` with the tail sample ``tail`` = (t0, theta, dtheta, ddtheta).
@@ -250,7 +339,9 @@ class LiveSimulation:
         n_steps = max(1, math.ceil(span * self.physics_rate_hz - 1e-9))
         state = self.state.copy()
         tail = np.asarray(tail, dtype=float)
-        if self.physical:
+        if self.planar:
+            advanced = advance_planar(state, self.time_s, span / n_steps, n_steps, self.physical_coefficients, tail)
+        elif self.physical:
             advanced = advance_physical(state, self.time_s, span / n_steps, n_steps, self.physical_coefficients, tail)
         else:
             advanced = advance_body(state[:4], self.time_s, span / n_steps, n_steps, self.coefficients, tail)
@@ -271,6 +362,9 @@ class LiveSimulation:
         if not self.options.motor:
             return command
         c = self.physical_coefficients
+        if self.planar:
+            rates = planar_rates(self.state, c, np.asarray(command, dtype=float))
+            return float(self.state[4]), float(self.state[5]), float(rates[5])
         reading = reading or self.motor_reading(command)
         ddtheta = physical_dynamics(
             self.state[VX], self.state[VY], self.state[4], self.state[5], reading.joint_torque_nm, c
@@ -301,6 +395,8 @@ class LiveSimulation:
         For the physical model ``motion`` is the tail's actual motion (:meth:`tail_motion`)
         and, motor-driven, ``command`` the tail command the servo follows;
         fin_force_* is then the whole tail's force and joint_torque_nm the joint torque.
+        In the planar model they are in the body frame and leave out the yaw rate's share of the
+        flow (telemetry; the integration has it).
         """
         if not self.physical:
             return instant_forces(self.time_s, self.state[VX], self.state[VY], self.coefficients, tail=motion)

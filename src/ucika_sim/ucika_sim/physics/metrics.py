@@ -36,6 +36,18 @@ class EpisodeStatus(enum.IntEnum):
     UNPHYSICAL = 6
 
 
+#: The planar model's metrics, the last columns of :data:`METRIC_NAMES`.
+PLANAR_METRIC_NAMES = (
+    "yaw_amplitude",  # rad, sqrt(2) RMS of the heading about its mean over the window
+    "mean_heading",  # rad, mean heading over the window
+    "turn_rate",  # rad/s, change of heading over the window / its length; > 0 counter-clockwise
+    "path_speed",  # m/s, mean of sqrt(u^2 + v^2): the speed along the path, turning or not
+    "turning_radius",  # m, path_speed / |turn_rate| (inf for no turn)
+    "head_excursion",  # m, 2 sqrt(2) RMS of the head's Y about its mean: peak to peak for a harmonic
+    "tail_tip_excursion",  # m, the same for the fin's trailing edge, recoil included
+    "tail_tip_excursion_body_lengths",  # tail_tip_excursion over the body length (fish: about 0.2)
+)
+
 #: Metric names, in the column order of :attr:`BatchMetrics.values`.
 METRIC_NAMES = (
     "mean_speed",  # m/s, mean dx1 over the steady window
@@ -65,6 +77,8 @@ METRIC_NAMES = (
     "rms_current_ratio",  # rms_current / continuous rating
     "strouhal_trailing_edge",  # 2 f h_TE / U, h_TE = (l2 + 2 CC) sin(achieved amplitude)
     "power_balance_error",  # (mean thrust power - mean drag power) / mean drag power over the window
+    # The planar model's metrics (NaN where the heading is held), :mod:`ucika_sim.physics.planar_metrics`:
+    *PLANAR_METRIC_NAMES,
 )
 
 #: The objectives an optimiser may use: the metric and the direction it is
@@ -115,6 +129,14 @@ class EpisodeMetrics:
     rms_current_ratio: float = math.nan
     strouhal_trailing_edge: float = math.nan
     power_balance_error: float = math.nan
+    yaw_amplitude: float = math.nan
+    mean_heading: float = math.nan
+    turn_rate: float = math.nan
+    path_speed: float = math.nan
+    turning_radius: float = math.nan
+    head_excursion: float = math.nan
+    tail_tip_excursion: float = math.nan
+    tail_tip_excursion_body_lengths: float = math.nan
     status: str = "OK"
     message: str = ""
     design: dict = field(default_factory=dict)
@@ -310,6 +332,8 @@ def _columns_without_motor(tail_amplitude: np.ndarray) -> list:
 
 
 def _finish(designs, settings, values, status, messages) -> BatchMetrics:
+    if values.shape[1] < len(METRIC_NAMES):  # the planar columns, NaN until the planar model fills them
+        values = np.hstack([values, np.full((len(values), len(METRIC_NAMES) - values.shape[1]), np.nan)])
     # An integration that looked fine can still yield non-finite means (for
     # example a zero motor power); only the efficiencies may legitimately be
     # undefined, so check the quantities every episode must have.

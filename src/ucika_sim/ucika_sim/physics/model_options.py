@@ -4,7 +4,8 @@ driven by a brushed DC gearmotor (shared ``MODEL.md``, "The physical model").
 :class:`ModelOptions` names each option (every one is off in :data:`PAPER`,
 which is the paper's model bit for bit); :class:`MotorParameters` holds the
 motor, its driver and its servo. :data:`PHYSICAL` turns every option on.
-The equations that use them are in :mod:`ucika_sim.physics.model`.
+The equations that use them are in :mod:`ucika_sim.physics.model`;
+:data:`PLANAR_MODEL` adds the body's yaw (:mod:`ucika_sim.physics.planar`).
 
 Sources of the coefficients (MODEL.md):
 
@@ -66,6 +67,7 @@ MODEL_OPTION_BOUNDS = {name: (low, high) for name, low, high in (
     ("peduncle_drag_coefficient", 0.0, 5.0),
     ("peduncle_height_m", 0.001, 0.2),
     ("body_drag_factor", 0.1, 10.0),
+    ("tail_bias_rad", -math.radians(30.0), math.radians(30.0)),
 )}
 
 
@@ -92,15 +94,23 @@ class ModelOptions:
     body_drag_factor: float = 1.0
     #: "kinematic": theta2(t) imposed (the paper); "motor": driven by the DC gearmotor.
     tail_model: str = "kinematic"
+    #: The planar model (MODEL.md, "The planar model"): the body yaws, with Lamb's added mass of
+    #: the body and the tail rod's own inertia (:mod:`ucika_sim.physics.planar`).
+    body_yaw: bool = False
+    #: theta0, the tail's bias [rad] (planar model): theta_cmd = theta0 - A sin(2 pi f t); > 0 turns clockwise.
+    tail_bias_rad: float = 0.0
 
     def __post_init__(self):
         check_fields(self, MODEL_OPTION_BOUNDS)
-        for name in ("helmbold_lift_slope", "fin_force_at_mid_chord"):
+        for name in ("helmbold_lift_slope", "fin_force_at_mid_chord", "body_yaw"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} = {getattr(self, name)!r} is invalid: must be true or false")
             object.__setattr__(self, name, bool(getattr(self, name)))
         if self.tail_model not in TAIL_MODELS:
             raise ValueError(f"tail_model = {self.tail_model!r} is invalid: choose one of {', '.join(TAIL_MODELS)}")
+        if self.tail_bias_rad != 0.0 and not self.body_yaw:
+            # Both 2-DOF models hold the heading: a bias would only bend their straight swim.
+            raise ValueError(f"tail_bias_rad = {self.tail_bias_rad!r} is invalid without body_yaw = true (the planar model)")
 
     @property
     def is_paper(self) -> bool:
@@ -110,6 +120,20 @@ class ModelOptions:
     @property
     def motor(self) -> bool:
         return self.tail_model == "motor"
+
+    @property
+    def family(self) -> str:
+        """Which model this is: "paper" (every option off), "planar" (the body yaws) or "physical"."""
+        return "paper" if self.is_paper else "planar" if self.body_yaw else "physical"
+
+    @property
+    def planar(self):
+        """The planar model's own options (:class:`ucika_sim.physics.planar.PlanarOptions`), None if the heading is held."""
+        if not self.body_yaw:
+            return None
+        from .planar import PlanarOptions
+
+        return PlanarOptions(tail_bias_rad=self.tail_bias_rad)
 
     def replace(self, **changes) -> "ModelOptions":
         return dataclasses.replace(self, **changes)
@@ -131,7 +155,9 @@ PHYSICAL = ModelOptions(
     body_drag_factor=1.0,
     tail_model="motor",
 )
-PRESETS = {"paper": PAPER, "physical": PHYSICAL}
+#: The planar model: the physical model, and the body yaws.
+PLANAR_MODEL = PHYSICAL.replace(body_yaw=True)
+PRESETS = {"paper": PAPER, "physical": PHYSICAL, "planar": PLANAR_MODEL}
 
 
 #: Bounds of the motor parameters (inclusive): the one table that the episode request, the

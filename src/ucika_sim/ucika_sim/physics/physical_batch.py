@@ -960,6 +960,10 @@ def physical_steps_per_cycle(coefficients, motor, steps_per_cycle: int) -> np.nd
 
 def evaluate_physical_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor):
     """:func:`ucika_sim.physics.batch.evaluate_batch` for a model with options: the same contract."""
+    if options.body_yaw:
+        from .planar_batch import evaluate_planar_batch
+
+        return evaluate_planar_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor)
     from .design import as_design_array, validate_design_array
     from .metrics import compute_physical_metrics, cycle_x_length, whole_cycle_window_start
     from .model import physical_coefficients

@@ -13,28 +13,29 @@ from __future__ import annotations
 import numpy as np
 
 from . import episode as ep
-from .metrics import BatchMetrics, EpisodeStatus
+from .metrics import METRIC_NAMES, PLANAR_METRIC_NAMES, BatchMetrics, EpisodeStatus
 from .planar import PLANAR, PLANAR_STATE_SIZE, PlanarOptions, planar_coefficients
 
 
 def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None, steps_per_cycle: int = 128,
-                          speed_limit_mps=None, options=None, motor=None,
-                          planar: PlanarOptions = PLANAR) -> tuple[BatchMetrics, np.ndarray]:
-    """Planar-model episodes of n designs.
+                          speed_limit_mps=None, options=None, motor=None, planar: PlanarOptions | None = None) -> BatchMetrics:
+    """Planar-model episodes of n designs, as :func:`ucika_sim.physics.batch.evaluate_batch`.
 
-    Returns the metrics (as :func:`ucika_sim.physics.batch.evaluate_batch`; the speed is X's
-    mean rate) and the planar metrics, shape (n, len(PLANAR_METRIC_NAMES)), NaN where an
-    episode failed.
+    ``options`` default to :data:`ucika_sim.physics.model_options.PLANAR_MODEL`; ``planar`` (the
+    planar model's own options) to ``options.planar``, or :data:`ucika_sim.physics.planar.PLANAR`
+    for options that hold the heading. The speed is X's mean rate; the planar columns
+    (:data:`ucika_sim.physics.metrics.PLANAR_METRIC_NAMES`) are filled, NaN where an episode failed.
     """
     from .batch import DEFAULT_SPEED_LIMIT_MPS
     from .design import FixedConstants, as_design_array, validate_design_array
     from .metrics import compute_physical_metrics, cycle_x_length, whole_cycle_window_start
-    from .model_options import PHYSICAL, STAND_IN_MOTOR
+    from .model_options import PLANAR_MODEL, STAND_IN_MOTOR
     from .physical_batch import N_EXTRAS, integrate_physical_batch, physical_steps_per_cycle
-    from .planar_metrics import PLANAR_METRIC_NAMES, planar_metrics
+    from .planar_metrics import planar_metrics, planar_power_balance
 
     constants = FixedConstants() if constants is None else constants
-    options = PHYSICAL if options is None else options
+    options = PLANAR_MODEL if options is None else options
+    planar = (options.planar or PLANAR) if planar is None else planar
     motor = STAND_IN_MOTOR if motor is None else motor
     speed_limit_mps = DEFAULT_SPEED_LIMIT_MPS if speed_limit_mps is None else speed_limit_mps
     designs = as_design_array(designs)
@@ -64,7 +65,8 @@ def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None
         designs, settings, window_start, window_state[:, : ep.PHYSICAL_STATE_SIZE], end_state[:, : ep.PHYSICAL_STATE_SIZE],
         cycle_x, status, extras, options, motor, messages, constants,
     )
-    planar_values = planar_metrics(window_state, end_state, window_start, settings.duration_s, constants.body_length_m)
-    planar_values[metrics.status != EpisodeStatus.OK] = np.nan
-    assert planar_values.shape[1] == len(PLANAR_METRIC_NAMES)
-    return metrics, planar_values
+    columns = slice(len(METRIC_NAMES) - len(PLANAR_METRIC_NAMES), None)
+    metrics.values[:, columns] = planar_metrics(window_state, end_state, window_start, settings.duration_s, constants.body_length_m)
+    metrics.values[:, METRIC_NAMES.index("power_balance_error")] = planar_power_balance(window_state, end_state)
+    metrics.values[metrics.status != EpisodeStatus.OK] = np.nan
+    return metrics

@@ -9,19 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import episode as ep
 from . import planar as pl
-
-#: Planar metrics, in the column order of :func:`planar_metrics`.
-PLANAR_METRIC_NAMES = (
-    "yaw_amplitude_rad",  # sqrt(2) RMS of the heading about its mean over the window
-    "mean_heading_rad",  # mean heading over the window
-    "turn_rate_rad_s",  # change of heading over the window / its length; > 0 counter-clockwise
-    "path_speed_mps",  # mean of sqrt(u^2 + v^2): the speed along the path, turning or not
-    "turning_radius_m",  # path_speed / |turn_rate| (inf for no turn)
-    "head_excursion_m",  # 2 sqrt(2) RMS of the head's Y about its mean: peak to peak for a harmonic
-    "tail_tip_excursion_m",  # the same for the fin's trailing edge, recoil included
-    "tail_tip_excursion_body_lengths",  # tail_tip_excursion over the body length (fish: about 0.2)
-)
+from .metrics import PLANAR_METRIC_NAMES
 
 
 def _amplitude(integral, squared, duration):
@@ -30,7 +20,7 @@ def _amplitude(integral, squared, duration):
 
 
 def planar_metrics(window_state, end_state, window_start_s, duration_s, body_length_m) -> np.ndarray:
-    """The planar metrics of n episodes, shape (n, len(PLANAR_METRIC_NAMES)).
+    """The planar metrics of n episodes, shape (n, len(PLANAR_METRIC_NAMES)), in that order.
 
     window_state, end_state : ndarray, shape (n, PLANAR_STATE_SIZE), the states at the window's
         start and at the episode's end; window_start_s : shape (n,) [s]; duration_s [s].
@@ -47,7 +37,7 @@ def planar_metrics(window_state, end_state, window_start_s, duration_s, body_len
         path_speed = difference[:, pl.PATH_LENGTH] / length
         radius = np.where(turn_rate != 0.0, path_speed / np.abs(turn_rate), np.inf)
         tip = 2.0 * np.sqrt(2.0) * tip_rms
-        return np.stack(
+        values = np.stack(
             [
                 np.sqrt(2.0) * heading_rms,
                 mean_heading,
@@ -60,3 +50,21 @@ def planar_metrics(window_state, end_state, window_start_s, duration_s, body_len
             ],
             axis=1,
         )
+    assert values.shape[1] == len(PLANAR_METRIC_NAMES)
+    return values
+
+
+def planar_power_balance(window_state, end_state) -> np.ndarray:
+    """The planar model's power balance error over the window, shape (n,): the kinetic energy's change
+    as a share of the power the fluid dissipates, (W_joint + W_fluid) / -W_fluid over the window.
+
+    The 2-DOF models compare thrust and drag power along X; a body that turns has no fixed
+    thrust axis, but its energy balance (MODEL.md's check (c)) holds on any path: steady,
+    the joint's power and the fluid's (its added mass aside) cancel.
+    """
+    start = np.asarray(window_state, dtype=float)
+    end = np.asarray(end_state, dtype=float)
+    joint = end[:, ep.P_JOINT_WORK] - start[:, ep.P_JOINT_WORK]
+    fluid = end[:, pl.FLUID_WORK] - start[:, pl.FLUID_WORK]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (joint + fluid) / -fluid

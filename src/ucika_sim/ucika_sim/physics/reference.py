@@ -306,17 +306,17 @@ def evaluate_planar_reference(
 ):
     """One planar-model episode with DOP853 (as :func:`evaluate_physical_reference`).
 
-    Returns (metrics, planar metrics by :data:`ucika_sim.physics.planar_metrics.PLANAR_METRIC_NAMES`,
-    the states {"window", "end"}). The metrics' speed is X's (the start heading's) mean rate.
+    Returns (metrics, the planar columns filled; the states {"window", "end"}). The metrics' speed
+    is X's (the start heading's) mean rate.
     """
-    from .metrics import compute_physical_metrics
-    from .model_options import PHYSICAL, STAND_IN_MOTOR
+    from .metrics import METRIC_NAMES, PLANAR_METRIC_NAMES, compute_physical_metrics
+    from .model_options import PLANAR_MODEL, STAND_IN_MOTOR
     from .planar import PLANAR, PLANAR_STATE_SIZE, BIAS, planar_coefficients, planar_initial_state
-    from .planar_metrics import PLANAR_METRIC_NAMES, planar_metrics
+    from .planar_metrics import planar_metrics, planar_power_balance
 
-    options = PHYSICAL if options is None else options
+    options = PLANAR_MODEL if options is None else options
     motor = STAND_IN_MOTOR if motor is None else motor
-    planar = PLANAR if planar is None else planar
+    planar = (options.planar or PLANAR) if planar is None else planar
     design_row = design.as_array()
     c = planar_coefficients(design_row, options, motor, planar, constants)
     status, states, cycle_x, peak, window_start = integrate_switched_episode(
@@ -333,8 +333,10 @@ def evaluate_planar_reference(
         window[None, : ep.PHYSICAL_STATE_SIZE], end[None, : ep.PHYSICAL_STATE_SIZE], cycle_x[None, :],
         [int(status)], np.array([[peak, np.nan, np.nan]]), options, motor, constants=constants,
     )
-    extra = planar_metrics(window[None, :], end[None, :], np.array([window_start]), settings.duration_s,
-                           constants.body_length_m)[0]
-    if not batch.episode(0).ok:
-        extra[:] = np.nan
-    return batch.episode(0), dict(zip(PLANAR_METRIC_NAMES, extra.tolist())), {"window": window, "end": end}
+    columns = slice(len(METRIC_NAMES) - len(PLANAR_METRIC_NAMES), None)
+    batch.values[0, columns] = planar_metrics(window[None, :], end[None, :], np.array([window_start]), settings.duration_s,
+                                              constants.body_length_m)[0]
+    batch.values[0, METRIC_NAMES.index("power_balance_error")] = planar_power_balance(window[None, :], end[None, :])[0]
+    if batch.status[0] != EpisodeStatus.OK:
+        batch.values[0] = np.nan
+    return batch.episode(0), {"window": window, "end": end}

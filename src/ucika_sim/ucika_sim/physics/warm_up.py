@@ -18,17 +18,20 @@ from .batch import evaluate_batch, simulate_trajectory
 from .design import TABLE1, Design, FixedConstants
 from .episode import EpisodeSettings
 from .live import LiveSimulation
-from .model_options import PHYSICAL, ModelOptions
+from .model_options import PHYSICAL, PLANAR_MODEL, ModelOptions
 
 
 def warm_kernels(design: Design = TABLE1, constants: FixedConstants = FixedConstants()) -> float:
     """Run each kernel once on a 1 s episode of ``design`` in every model variant; returns the wall time [s]."""
     started = time.monotonic()
     short = EpisodeSettings(duration_s=1.0, steady_start_s=0.5)
-    for options in (ModelOptions(), PHYSICAL, PHYSICAL.replace(tail_model="kinematic")):
+    variants = (ModelOptions(), PHYSICAL, PHYSICAL.replace(tail_model="kinematic"), PLANAR_MODEL, PLANAR_MODEL.replace(tail_model="kinematic"))
+    for options in variants:
         evaluate_batch([design], short, constants, options=options)
         simulate_trajectory(design, short, 0.5, constants, options=options)
-        LiveSimulation(design, constants, options=options).advance_to(0.01, (0.0, 0.0, 0.0, 0.0))
+        live = LiveSimulation(design, constants, options=options)
+        live.advance_to(0.01, (0.0, 0.0, 0.0, 0.0))
+        live.tail_motion((0.0, 0.0, 0.0))
     return time.monotonic() - started
 
 

@@ -47,6 +47,14 @@ OUTCOME_FIELDS = {
     "rms_current_ratio": "rms_current_ratio",
     "strouhal_trailing_edge": "strouhal_trailing_edge",
     "power_balance_error": "power_balance_error",
+    "yaw_amplitude": "yaw_amplitude_rad",
+    "mean_heading": "mean_heading_rad",
+    "turn_rate": "turn_rate_rad_s",
+    "path_speed": "path_speed_mps",
+    "turning_radius": "turning_radius_m",
+    "head_excursion": "head_excursion_m",
+    "tail_tip_excursion": "tail_tip_excursion_m",
+    "tail_tip_excursion_body_lengths": "tail_tip_excursion_body_lengths",
 }
 
 
@@ -55,8 +63,10 @@ def model_options_msg(options: ModelOptions) -> ModelOptionsMsg:
 
 
 def model_options_from_msg(msg: ModelOptionsMsg) -> ModelOptions:
-    """The request's model; ValueError names a bad field."""
-    return ModelOptions(**{field: getattr(msg, field) for field in ModelOptions.__dataclass_fields__})
+    """The request's model; ValueError names a bad field. A message of an older definition (a bag's)
+    lacks the newer fields: they take their defaults, which are what that definition meant."""
+    defaults = ModelOptions()
+    return ModelOptions(**{field: getattr(msg, field, getattr(defaults, field)) for field in ModelOptions.__dataclass_fields__})
 
 
 def motor_msg(motor: MotorParameters) -> MotorParametersMsg:
@@ -126,16 +136,26 @@ def check_objective(objective: str) -> None:
 
 def trajectory_msg(trajectory: Trajectory, sample_period_s: float) -> EpisodeTrajectory:
     forces = trajectory.forces
+    heading = trajectory.heading_rad
+    cos_psi, sin_psi = np.cos(heading), np.sin(heading)
+
+    def world(x, y):  # the planar model's body-frame vectors in the world frame (a held heading: unchanged)
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        return (cos_psi * x - sin_psi * y).tolist(), (sin_psi * x + cos_psi * y).tolist()
+
+    vx, vy = world(trajectory.vx_mps, trajectory.vy_mps)
+    force_x, force_y = world(forces.fin_force_x_n, forces.fin_force_y_n)
     return EpisodeTrajectory(
         sample_period_s=float(sample_period_s),
         time_s=trajectory.time_s.tolist(),
         x_m=trajectory.x_m.tolist(),
         y_m=trajectory.y_m.tolist(),
-        vx_mps=trajectory.vx_mps.tolist(),
-        vy_mps=trajectory.vy_mps.tolist(),
+        vx_mps=vx,
+        vy_mps=vy,
+        heading_rad=heading.tolist(),
         tail_angle_rad=np.asarray(trajectory.tail[0], dtype=float).tolist(),
         tail_velocity_rad_s=np.asarray(trajectory.tail[1], dtype=float).tolist(),
-        fin_force_x_n=np.asarray(forces.fin_force_x_n, dtype=float).tolist(),
-        fin_force_y_n=np.asarray(forces.fin_force_y_n, dtype=float).tolist(),
+        fin_force_x_n=force_x,
+        fin_force_y_n=force_y,
         joint_torque_nm=np.asarray(forces.joint_torque_nm, dtype=float).tolist(),
     )

@@ -166,7 +166,7 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady_clock)
         rate = self.get_parameter("publish_rate_hz").value
         self.get_logger().info(
-            f"simulating UC-Ika 1 ({'paper' if self.options.is_paper else 'physical'} model, "
+            f"simulating UC-Ika 1 ({self.options.family} model, "
             f"{self._live_options().tail_model} tail) on {self.clock_mode.replace('_', ' ')} at {rate:g} Hz, tail from "
             f"{'tail_command' if self.tail_source == 'command' else 'measured_joint_states'}"
         )
@@ -490,17 +490,17 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
         if self.publish_tf:
             self.tf_static_pub.publish(static_transforms(geometry, self.frames, conv.seconds_to_time(self._now())))
 
-    def _publish_visuals(self, now_s: float, stamp, x: float, y: float, theta: float, force_xy):
+    def _publish_visuals(self, now_s: float, stamp, x: float, y: float, theta: float, force_xy, heading: float = 0.0):
         """/tf every tick; markers at marker_rate_hz, with the fin tip's trail sampled at TRAIL_SAMPLE_RATE_HZ."""
         if self.publish_tf:
-            self.tf_pub.publish(self.moving_transforms.update(stamp, x, y, theta))
+            self.tf_pub.publish(self.moving_transforms.update(stamp, x, y, theta, heading))
         rate = self.get_parameter("marker_rate_hz").value
         if rate <= 0:
             return
         trail_s = self.get_parameter("trail_duration_s").value
         trail = self.trail
         if trail_s > 0 and (not trail or now_s >= trail[-1][0] + 1.0 / TRAIL_SAMPLE_RATE_HZ - 1e-9):
-            trail.append((now_s, trail_point(*fin_trailing_edge_xy(self.geometry, x, y, theta))))
+            trail.append((now_s, trail_point(*fin_trailing_edge_xy(self.geometry, x, y, theta, heading))))
         while trail and (trail[0][0] < now_s - trail_s or trail[0][0] > now_s):  # too old, or time went back (a reset clock)
             trail.popleft()
         # Due on a grid of simulated/ROS time; a clock that jumped back starts the grid again.
@@ -518,7 +518,9 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
         motion = self.sim.tail_motion(command, reading)
         forces = self.sim.forces(motion, command, reading)
         theta, dtheta, _ = motion
+        # vx, vy: the body-frame velocity (in the 2-DOF models the world's too, the heading held at 0).
         x, y, vx, vy = (float(value) for value in self.sim.state[:4])
+        heading = self.sim.heading_rad
 
         pose, twist, odom, wrench = self.pose_msg, self.twist_msg, self.odom_msg, self.wrench_msg
         pose.header.stamp = twist.header.stamp = odom.header.stamp = wrench.header.stamp = stamp
@@ -526,6 +528,10 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
         pose.pose.position.y = odom.pose.pose.position.y = y
         twist.twist.linear.x = odom.twist.twist.linear.x = vx
         twist.twist.linear.y = odom.twist.twist.linear.y = vy
+        twist.twist.angular.z = odom.twist.twist.angular.z = self.sim.yaw_rate_rad_s
+        orientation_z, orientation_w = math.sin(0.5 * heading), math.cos(0.5 * heading)
+        pose.pose.orientation.z = odom.pose.pose.orientation.z = orientation_z
+        pose.pose.orientation.w = odom.pose.pose.orientation.w = orientation_w
         self.pose_pub.publish(pose)
         self.twist_pub.publish(twist)
         self.odom_pub.publish(odom)
@@ -537,7 +543,7 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
         lever_y = -self.design.peduncle_length_m * math.sin(theta)
         wrench.wrench.torque.z = lever_x * force_y - lever_y * force_x
         self.wrench_pub.publish(wrench)
-        self._publish_visuals(now_s, stamp, x, y, float(theta), (force_x, force_y))
+        self._publish_visuals(now_s, stamp, x, y, float(theta), (force_x, force_y), heading)
 
         if self.joint_pub is not None:
             joint = self.joint_msg

@@ -29,6 +29,8 @@ OPTION_DESCRIPTIONS = {
     "fin_force_at_mid_chord": "fin forces at mid-chord l2 + CC instead of at l2",
     "body_drag_factor": "factor k_B on the body's X drag [-]",
     "tail_model": f"{' or '.join(TAIL_MODELS)}: the tail follows its command, or is driven by the DC gearmotor's servo",
+    "body_yaw": "the planar model: the body yaws (Lamb's body added mass, the tail rod's inertia)",
+    "tail_bias_rad": "tail bias theta0 [rad], planar model only: theta_cmd = theta0 - A sin(2 pi f t); > 0 turns clockwise",
 }
 
 #: Default limits on the work one episode request may ask for. A trajectory

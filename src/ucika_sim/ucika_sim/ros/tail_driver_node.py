@@ -29,6 +29,7 @@ from ucika_msgs.msg import TailCommand
 
 from ucika_sim.physics.design import DESCRIPTIONS, DESIGN_BOUNDS, TABLE1
 from ucika_sim.physics.model import harmonic_tail
+from ucika_sim.physics.model_options import MODEL_OPTION_BOUNDS
 from .node_runner import NodeStartupError, events_executor, quiet_at_shutdown, run_node
 from .parameters import StrictParameters, float_descriptor
 from .stamp_grid import StampGrid
@@ -50,6 +51,12 @@ class TailDriverNode(StrictParameters, Node):
         for name in ("amplitude_rad", "frequency_hz"):
             low, high = DESIGN_BOUNDS[name]
             self.declare(name, getattr(TABLE1, name), float_descriptor(DESCRIPTIONS[name], low, high))
+        low, high = MODEL_OPTION_BOUNDS["tail_bias_rad"]
+        self.declare(
+            "tail_bias_rad",
+            0.0,
+            float_descriptor("tail bias theta0 [rad]: theta2 = theta0 - A sin(2 pi f t); a yawing body (the planar model) turns, > 0 clockwise", low, high),
+        )
         self.declare("publish_rate_hz", 100.0, float_descriptor("command rate [Hz]", 1.0, 1000.0))
         self.declare("autostart", True, ParameterDescriptor(description="start commanding at once"))
         self.declare(
@@ -79,6 +86,7 @@ class TailDriverNode(StrictParameters, Node):
                 "lookahead_s > 0 needs forward_position_controller:=false: a forward_position_controller applies each command as it arrives",
             )
         self.amplitude_rad = self.get_parameter("amplitude_rad").value
+        self.tail_bias_rad = self.get_parameter("tail_bias_rad").value
         self.omega_rad_s = 2 * math.pi * self.get_parameter("frequency_hz").value
         self.phase_origin_s = 0.0  # t0 of theta2 = -A sin(omega (t - t0))
         self.running = False
@@ -111,7 +119,7 @@ class TailDriverNode(StrictParameters, Node):
         self.command_grid.restart(self.phase_origin_s)
         self.running = True
         self.get_logger().info(
-            f"commanding theta2 = -{self.amplitude_rad:.4f} sin(2 pi {self.omega_rad_s / (2 * math.pi):.4f} t) "
+            f"commanding theta2 = {self.tail_bias_rad:.4f} - {self.amplitude_rad:.4f} sin(2 pi {self.omega_rad_s / (2 * math.pi):.4f} t) "
             f"at {self.get_parameter('publish_rate_hz').value:g} Hz"
         )
         self._tick()
@@ -131,7 +139,7 @@ class TailDriverNode(StrictParameters, Node):
         now = self._now()
         if self.lookahead_s > 0 and self.command_grid.next_s is not None:
             now = max(now, self.command_grid.next_s)  # after the commands already sent ahead, or it would be out of order
-        theta, _, _ = harmonic_tail(now - self.phase_origin_s, self.amplitude_rad, self.omega_rad_s)
+        theta, _, _ = self._command(now)
         self.running = False
         self._publish(now, float(theta), 0.0, 0.0)  # hold where the tail is
         response.success, response.message = True, f"stopped, holding {theta:.4f} rad"
@@ -148,6 +156,8 @@ class TailDriverNode(StrictParameters, Node):
         for parameter in parameters:
             if parameter.name == "amplitude_rad":
                 self.amplitude_rad = parameter.value
+            elif parameter.name == "tail_bias_rad":
+                self.tail_bias_rad = parameter.value
             elif parameter.name == "frequency_hz":
                 # Keep the phase continuous across a frequency change, from the first command not yet sent.
                 now = self._now()
@@ -173,8 +183,13 @@ class TailDriverNode(StrictParameters, Node):
         now = self._now()
         period = 1.0 / self.get_parameter("publish_rate_hz").value
         for stamp in self.command_grid.due(now + self.lookahead_s, period):
-            theta, dtheta, ddtheta = harmonic_tail(stamp - self.phase_origin_s, self.amplitude_rad, self.omega_rad_s)
+            theta, dtheta, ddtheta = self._command(stamp)
             self._publish(stamp, float(theta), float(dtheta), float(ddtheta))
+
+    def _command(self, stamp_s: float):
+        """(theta2, dtheta2, ddtheta2) commanded for ``stamp_s``: the harmonic about the bias."""
+        theta, dtheta, ddtheta = harmonic_tail(stamp_s - self.phase_origin_s, self.amplitude_rad, self.omega_rad_s)
+        return theta + self.tail_bias_rad, dtheta, ddtheta
 
     def _publish(self, now_s, theta, dtheta, ddtheta):
         msg = TailCommand(angle_rad=theta, velocity_rad_s=dtheta, acceleration_rad_s2=ddtheta)

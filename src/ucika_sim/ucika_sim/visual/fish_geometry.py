@@ -88,22 +88,25 @@ def yaw_of_quaternion(quaternion):
     return 2.0 * np.arctan2(q[..., 2], q[..., 3])
 
 
-def tail_point_xy(geometry: FishGeometry, x, y, theta, distance_m):
+def tail_point_xy(geometry: FishGeometry, x, y, theta, distance_m, heading=0.0):
     """Where the point ``distance_m`` behind the tail joint along the peduncle is, in ``odom`` [m].
 
     ``x``, ``y``: the body's centre (x1, y1) [m]; ``theta``: tail angle theta2
-    [rad]; broadcast together. Returns shape (..., 2). ``distance_m`` = l2 is
+    [rad]; ``heading``: the body's yaw psi [rad] (the planar model; 0 where the
+    heading is held); broadcast together. Returns shape (..., 2). ``distance_m`` = l2 is
     point 2 (eq. 2), l2 + 2 CC the fin's trailing edge.
     """
-    x, y, theta = np.broadcast_arrays(*(np.asarray(value, dtype=float) for value in (x, y, theta)))
-    px = x + geometry.tail_joint_xyz[0] - distance_m * np.cos(theta)
-    py = y - distance_m * np.sin(theta)
-    return np.stack([px, py], axis=-1)
+    x, y, theta, heading = np.broadcast_arrays(*(np.asarray(value, dtype=float) for value in (x, y, theta, heading)))
+    # In the body frame first, then turned by the heading.
+    bx = geometry.tail_joint_xyz[0] - distance_m * np.cos(theta)
+    by = -distance_m * np.sin(theta)
+    cos_psi, sin_psi = np.cos(heading), np.sin(heading)
+    return np.stack([x + cos_psi * bx - sin_psi * by, y + sin_psi * bx + cos_psi * by], axis=-1)
 
 
-def fin_trailing_edge_xy(geometry: FishGeometry, x, y, theta):
+def fin_trailing_edge_xy(geometry: FishGeometry, x, y, theta, heading=0.0):
     """The fin's trailing edge (the tip that draws the wake) in ``odom`` [m], shape (..., 2)."""
-    return tail_point_xy(geometry, x, y, theta, geometry.peduncle_length_m + geometry.fin_chord_m)
+    return tail_point_xy(geometry, x, y, theta, geometry.peduncle_length_m + geometry.fin_chord_m, heading)
 
 
 def fin_force_origin_xy(geometry: FishGeometry, theta, at_mid_chord: bool = False):

@@ -59,11 +59,14 @@ class MovingTransforms:
             ]
         )
 
-    def update(self, stamp: Time, x_m: float, y_m: float, tail_angle_rad: float) -> TFMessage:
+    def update(self, stamp: Time, x_m: float, y_m: float, tail_angle_rad: float, heading_rad: float = 0.0) -> TFMessage:
+        """The transforms at ``stamp`` (``heading_rad``: the body's yaw psi, the planar model's)."""
         body, tail = self.message.transforms
         body.header.stamp = tail.header.stamp = stamp
         body.transform.translation.x, body.transform.translation.y = float(x_m), float(y_m)
         # A scalar per tick: math, not numpy's yaw_quaternion, which costs more than the rest of the update.
+        half = 0.5 * float(heading_rad)
+        body.transform.rotation.z, body.transform.rotation.w = math.sin(half), math.cos(half)
         half = 0.5 * float(tail_angle_rad)
         tail.transform.rotation.z, tail.transform.rotation.w = math.sin(half), math.cos(half)
         return self.message
