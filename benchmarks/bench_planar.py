@@ -17,7 +17,8 @@ import time
 
 import numpy as np
 
-from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation, tail_tip_excursion_body_lengths
+from ucika_optimiser.rules import tail_tip_excursion_body_lengths
+from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation
 from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_sim.physics.design import DESIGN_FIELDS, PAPER_SYMBOLS, TABLE1
 from ucika_sim.physics.planar_batch import evaluate_planar_batch

@@ -121,8 +121,9 @@ def test_every_bounded_field_refuses_the_same_bad_values_in_one_line_naming_it(k
         assert str(error.value).startswith(f"{name} = {bad!r} is invalid: must be "), str(error.value)
         assert "\n" not in str(error.value) and error.value.field == name
     if kind is not MotorParameters:  # the motor has rules across fields on top
-        assert getattr(kind(**{name: np.int64(round(low)) if low == round(low) else low}), name) == low
-        assert type(getattr(kind(**{name: high}), name)) is float
+        extra = {"body_yaw": True} if name == "tail_bias_rad" else {}  # a bias needs the yawing body
+        assert getattr(kind(**{name: np.int64(round(low)) if low == round(low) else low}, **extra), name) == low
+        assert type(getattr(kind(**{name: high}, **extra), name)) is float
 
 
 @pytest.mark.parametrize(

@@ -292,27 +292,28 @@ def test_a_pareto_run_through_ros_publishes_and_records_its_front(probe, ros_pro
     # last one (with a volatile front and a faster physical batch, CI's probe once matched too late).
     published = probe.listen(ParetoFront, "/optimiser/front", qos=LATCHED_QOS)
     run = tmp_path / "run"
-    # Long enough (about 3 s) that the probe's subscription is matched before the optimiser exits.
-    budget = ("-p", "n_particles:=10", "-p", "n_iterations:=45", "-p", "seed:=2")
+    # Long enough (about 6 s) that the probe's subscription is matched before the optimiser exits
+    # (45 iterations, 3 s, lost the race twice on a loaded machine).
+    budget = ("-p", "n_particles:=10", "-p", "n_iterations:=90", "-p", "seed:=2")
     optimiser = ros_processes.run("ucika_optimiser", "optimiser", *optimiser_args(run, *PARETO_ARGS, *budget))
     assert wait_exit(optimiser, 150) == 0, process_log(optimiser)
     for name in ("front.png", "front.csv", "summary.md", "summary.json", "settings.json"):
         assert (run / name).stat().st_size > 200, name
-    expected = in_process_front(10, 45, seed=2)
+    expected = in_process_front(10, 90, seed=2)
     front = front_of_csv(run / "front.csv")
     assert len(front) >= 3 and np.array_equal(front, expected.front_values)  # the same run as in-process
     recorded = [m.message for m in read_bag(run / "bag", topics=["/optimiser/front"], decode="ros")]
-    assert [m.iteration for m in recorded] == list(range(1, 46))
+    assert [m.iteration for m in recorded] == list(range(1, 91))
     assert recorded[-1].objective_names == ["speed", "cost_of_transport"] and recorded[-1].directions == ["maximise", "minimise"]
     designs, values = front_from_msg(recorded[-1])
     assert np.array_equal(designs, expected.front_designs) and np.array_equal(values, expected.front_values)
     # Discovery may match the subscription after the first iterations on a loaded machine:
     # what arrives must be the run's fronts in order, ending with the last one.
-    probe.spin_until(lambda: published and published[-1].iteration == 45, 20, "the last front published")
+    probe.spin_until(lambda: published and published[-1].iteration == 90, 20, "the last front published")
     iterations = [m.iteration for m in published]
-    assert iterations == sorted(set(iterations)) and set(iterations) <= set(range(1, 46))
+    assert iterations == sorted(set(iterations)) and set(iterations) <= set(range(1, 91))
     assert published[-1].rows == len(front)
-    assert len(episodes_in(run / "bag")) == 450
+    assert len(episodes_in(run / "bag")) == 900
     summary = json.loads((run / "summary.json").read_text())
     assert summary["kind"] == "pareto" and summary["best_design"] == summary["front"][summary["knee_index"]]["design"]
 

@@ -127,8 +127,11 @@ def test_yaw_held_derivative_is_the_two_dof_physical_models(options):
 
 @pytest.mark.parametrize("options", [KINEMATIC, PHYSICAL], ids=["kinematic", "motor"])
 def test_yaw_held_episode_reproduces_the_two_dof_physical_model(options):
-    two_dof = evaluate_physical_reference(TABLE1, SHORT, options=options)
-    planar, _ = evaluate_planar_reference(TABLE1, SHORT, options=options, planar=AS_TWO_DOF)
+    # Tighter than the references' default: the planar state's extra integrals steer DOP853's steps
+    # otherwise (the y1 offset then differs by 1.1e-9 m).
+    tight = dict(rtol=1e-13, atol=1e-15)
+    two_dof = evaluate_physical_reference(TABLE1, SHORT, options=options, **tight)
+    planar, _ = evaluate_planar_reference(TABLE1, SHORT, options=options, planar=AS_TWO_DOF, **tight)
     assert planar.ok and two_dof.ok
     # y1 is the integral of a small drift: its tolerance is absolute (1e-9 m against offsets of 0.08 m).
     assert planar.y_offset == pytest.approx(two_dof.y_offset, abs=1e-9)

@@ -122,7 +122,8 @@ def test_the_live_loop_follows_the_planar_episode(tail_model):
 
 
 def test_run_settings_of_the_planar_model():
-    from ucika_optimiser.run import EpisodeRecord, RunSettings, binding_limits, ineligibility
+    from ucika_optimiser.rules import binding_limits, ineligibility
+    from ucika_optimiser.run import EpisodeRecord, RunSettings
 
     settings = RunSettings.preset("planar")
     assert settings.model == PLANAR_MODEL and settings.max_tail_tip_excursion_body_lengths == 0.0

@@ -7,18 +7,8 @@ import pytest
 
 from design_helpers import EASY_TAIL, UNDRIVABLE_TAIL
 from ucika_optimiser.strategies.pso import PSOSettings
-from ucika_optimiser.run import (
-    EpisodeRecord,
-    EvaluationStopped,
-    RunSettings,
-    design_key,
-    eligibility_violation,
-    in_process_evaluator,
-    ineligibility,
-    objective_value,
-    run_optimisation,
-    span_chord_violation,
-)
+from ucika_optimiser.rules import design_key, eligibility_violation, ineligibility, objective_value, span_chord_violation
+from ucika_optimiser.run import EpisodeRecord, EvaluationStopped, RunSettings, in_process_evaluator, run_optimisation
 from ucika_sim.physics.batch import evaluate_batch
 from ucika_sim.physics.design import DESIGN_FIELDS, TABLE1
 from ucika_sim.physics.metrics import EpisodeStatus

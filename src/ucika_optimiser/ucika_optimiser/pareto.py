@@ -25,17 +25,8 @@ from ucika_sim.physics.metrics import MOTOR_OBJECTIVES, OBJECTIVE_DIRECTIONS, OB
 
 from ucika_optimiser.strategies.epsilon_front import EpsilonConstraintFront, EpsilonFrontSettings
 from ucika_optimiser.strategies.mopso import MOPSOSettings, MultiObjectiveSwarm
-from .run import (
-    DIRECTIONS,
-    ConstraintViolation,
-    EpisodeRecord,
-    Evaluator,
-    GenerationEvaluator,
-    RunSettings,
-    design_key,
-    episode_margins,
-    ineligibility,
-)
+from .rules import ConstraintViolation, design_key, episode_margins, ineligibility
+from .run import DIRECTIONS, EpisodeRecord, Evaluator, GenerationEvaluator, RunSettings
 
 #: Searches of a front: the epsilon-constraint method (ucika_optimiser.strategies.epsilon_front, the default for
 #: two objectives) or the multi-objective swarm (ucika_optimiser.strategies.mopso, the only one for three).

@@ -16,7 +16,8 @@ import numpy as np
 from ucika_sim.physics.design import DESIGN_FIELDS, PAPER_SYMBOLS
 from ucika_sim.physics.metrics import METRIC_NAMES, OBJECTIVES, PLANAR_METRIC_NAMES
 
-from .run import GEAR, EpisodeRecord, RunResult, binding_limit, binding_limits
+from .rules import binding_limit, binding_limits
+from .run import GEAR, EpisodeRecord, RunResult
 
 
 def _clean(value):

@@ -20,10 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 from ucika_sim.physics.batch import DEFAULT_SPEED_LIMIT_MPS
 from ucika_sim.physics.design import FixedConstants, design_error
-from ucika_sim.physics.metrics import GRAVITY_MPS2, METRIC_NAMES, EpisodeStatus
+from ucika_sim.physics.metrics import GRAVITY_MPS2, METRIC_NAMES, PLANAR_METRIC_NAMES, EpisodeStatus
 
 from .pareto import ParetoSettings, objective_values
-from .run import EpisodeRecord, EvaluationStopped, RunSettings, design_key, objective_value
+from .rules import design_key, objective_value
+from .run import EpisodeRecord, EvaluationStopped, RunSettings
 
 #: A re-evaluated episode reproduces its record when every metric is within this relative
 #: tolerance (or REPRODUCE_ATOL). The evaluation is deterministic: on the same machine the
@@ -64,7 +65,16 @@ METRIC_RANGES = {
     "rms_current_ratio": (0.0, None),
     # An episode faster than the speed limit ends as DIVERGED, not OK.
     "mean_speed": (-DEFAULT_SPEED_LIMIT_MPS, DEFAULT_SPEED_LIMIT_MPS),
+    "yaw_amplitude": (0.0, None),
+    "mean_heading": (-math.pi * 1e6, math.pi * 1e6),
+    "path_speed": (0.0, DEFAULT_SPEED_LIMIT_MPS),
+    "turning_radius": (0.0, math.inf),
+    "head_excursion": (0.0, None),
+    "tail_tip_excursion": (0.0, None),
+    "tail_tip_excursion_body_lengths": (0.0, None),
 }
+#: Metrics that may be +inf in a good episode: a swim that does not turn at all has no radius.
+MAY_BE_INFINITE = ("turning_radius",)
 
 
 #: Shares of power: within [0, 1] in steady swimming only; before it, a decelerating body's
@@ -134,7 +144,11 @@ def inconsistency(episode: RecordedEpisode, settings) -> str:
                 if not math.isnan(value):
                     return f"{name} = {value:.6g} in a model without a motor (must be NaN)"
                 continue
-            if not math.isfinite(value):
+            if name in PLANAR_METRIC_NAMES and not run.model.body_yaw:
+                if not math.isnan(value):
+                    return f"{name} = {value:.6g} in a model that holds the heading (must be NaN)"
+                continue
+            if not (math.isfinite(value) or (value == math.inf and name in MAY_BE_INFINITE)):
                 return f"{name} = {value} with status OK"
             low, high = METRIC_RANGES.get(name, (None, None))
             if name in EFFICIENCIES and not steady:
@@ -150,6 +164,13 @@ def inconsistency(episode: RecordedEpisode, settings) -> str:
             return f"cost_of_transport_j_per_kg_m = {metrics['cost_of_transport_j_per_kg_m']:.6g} is not cost_of_transport g"
         if run.model.motor and _differ(metrics["energy_per_metre"] * metrics["mean_speed"], metrics["mean_electrical_power"], rtol=1e-6):
             return f"energy_per_metre = {metrics['energy_per_metre']:.6g} J/m is not mean_electrical_power / mean_speed"
+        if run.model.body_yaw:
+            if _differ(metrics["tail_tip_excursion_body_lengths"], metrics["tail_tip_excursion"] / body_length, rtol=1e-6):
+                return f"tail_tip_excursion_body_lengths = {metrics['tail_tip_excursion_body_lengths']:.6g} is not tail_tip_excursion / {body_length:g} m"
+            turn = abs(metrics["turn_rate"])
+            radius = metrics["path_speed"] / turn if turn > 0 else math.inf
+            if radius != metrics["turning_radius"] and _differ(metrics["turning_radius"], radius, rtol=1e-6):
+                return f"turning_radius = {metrics['turning_radius']:.6g} m is not path_speed / |turn_rate|"
     recomputed = _values(record, settings)[0]
     if _differ(episode.objective_value, recomputed, rtol=1e-12, atol=0.0):
         return f"objective_value = {episode.objective_value:.6g}, its metrics give {recomputed:.6g}"

@@ -23,6 +23,7 @@ import numba
 import numpy as np
 
 from . import episode as ep
+from .episode import DEFAULT_SPEED_LIMIT_MPS
 from .design import Design, DesignError, FixedConstants, as_design_array, validate_design_array
 from .hermite import _hermite
 from .metrics import BatchMetrics, EpisodeStatus, compute_metrics, cycle_x_length
@@ -36,8 +37,6 @@ DEFAULT_STEPS_PER_CYCLE = 128
 #: where round-off stops the error falling; beyond, an episode's work (and a
 #: hang, or an integer overflow in the kernel) is all it would buy.
 MAX_STEPS_PER_CYCLE = 4096
-#: A body speed above this [m/s] means the episode diverged.
-DEFAULT_SPEED_LIMIT_MPS = 100.0
 
 _OK = int(EpisodeStatus.OK)
 _DIVERGED = int(EpisodeStatus.DIVERGED)
@@ -242,6 +241,10 @@ def evaluate_batch(
     -------
     BatchMetrics with n rows, in the order of ``designs``.
     """
+    if options.body_yaw:
+        from .planar_batch import evaluate_planar_batch
+
+        return evaluate_planar_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor)
     if not options.is_paper:
         from .physical_batch import evaluate_physical_batch
 

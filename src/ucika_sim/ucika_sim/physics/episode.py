@@ -42,6 +42,10 @@ STATE_SIZE = 11
 MAX_DURATION_S = 3600.0
 
 
+#: A body speed above this [m/s] means the episode diverged.
+DEFAULT_SPEED_LIMIT_MPS = 100.0
+
+
 @dataclass(frozen=True)
 class EpisodeSettings:
     """Timing and initial state of an episode (defaults: the paper's section 5).

@@ -72,6 +72,32 @@ MODEL_OPTION_BOUNDS = {name: (low, high) for name, low, high in (
 
 
 @dataclass(frozen=True)
+class PlanarOptions:
+    """What the planar model adds to the physical model's options (defaults: the planar model)."""
+
+    #: Lamb's added mass of the ellipsoidal body (surge, sway, yaw) in Kirchhoff's form.
+    body_added_mass: bool = True
+    #: The tail rod's mass at its own centre; False lumps it as the 2-DOF models do (check (a)).
+    rigid_tail_rod: bool = True
+    #: False holds the heading at 0: the 2-DOF models' body.
+    yaw_free: bool = True
+    #: theta0 [rad], the tail's bias: theta_cmd = theta0 - A sin(2 pi f t); positive turns clockwise.
+    tail_bias_rad: float = 0.0
+
+    def __post_init__(self):
+        for name in ("body_added_mass", "rigid_tail_rod", "yaw_free"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} = {getattr(self, name)!r} is invalid: must be true or false")
+        bias = self.tail_bias_rad
+        if isinstance(bias, bool) or not isinstance(bias, (int, float, np.floating, np.integer)) or not math.isfinite(bias):
+            raise ValueError(f"tail_bias_rad = {bias!r} is invalid: must be a finite real number")
+        if abs(bias) > math.radians(30.0):
+            raise ValueError(f"tail_bias_rad = {bias!r} is invalid: must be within +/-30 deg (0.5236 rad)")
+        object.__setattr__(self, "tail_bias_rad", float(bias))
+
+
+
+@dataclass(frozen=True)
 class ModelOptions:
     """Which physics beyond the paper an episode includes (defaults: the paper's model).
 
@@ -128,11 +154,9 @@ class ModelOptions:
 
     @property
     def planar(self):
-        """The planar model's own options (:class:`ucika_sim.physics.planar.PlanarOptions`), None if the heading is held."""
+        """The planar model's own options (:class:`PlanarOptions`), None if the heading is held."""
         if not self.body_yaw:
             return None
-        from .planar import PlanarOptions
-
         return PlanarOptions(tail_bias_rad=self.tail_bias_rad)
 
     def replace(self, **changes) -> "ModelOptions":

@@ -44,7 +44,7 @@ from .model import (
     N_PHYSICAL_COEFFICIENTS, N_SWITCHES, SWITCH_NAMES, consistent_modes, motor_drive, servo_effective_inertia,
     servo_linear_part,
 )
-from .planar import BIAS, EFFECTIVE_INERTIA, PSI, YAW_RATE, planar_derivative, planar_derivative_at
+from .planar import BIAS, EFFECTIVE_INERTIA, PSI, SURGE_DISTANCE, YAW_FREE, YAW_RATE, planar_derivative, planar_derivative_at
 
 _OK = int(EpisodeStatus.OK)
 _DIVERGED = int(EpisodeStatus.DIVERGED)
@@ -787,7 +787,9 @@ def integrate_physical_one(
     tail = _tail_trig(s0[ep.P_THETA])
     current_start = _derivative(command[0], command[1], command[2], c, work, S0, K1, switch_work, SWITCHES_START, tail)[0]
     peak = abs(current_start)
-    cycle_x[0] = s0[ep.P_X]
+    # The way swum at whole cycles: X, or a yawing body's surge distance (it need not keep to X).
+    progress = SURGE_DISTANCE if _is_planar(c) and c[YAW_FREE] > 0.0 else ep.P_X
+    cycle_x[0] = s0[progress]
     window_done = window_start <= 0.0
     if window_done:
         window_state[:] = s0
@@ -881,7 +883,7 @@ def integrate_physical_one(
             if piece == pieces - 1 and cycle_end and not (last and (i + 1) * dt > duration * (1.0 + 1e-12)):
                 cycle = (i + 1) // steps_per_cycle
                 if cycle < cycle_x.shape[0]:
-                    cycle_x[cycle] = s1[ep.P_X]
+                    cycle_x[cycle] = s1[progress]
             # Modes that flipped exactly at the step's end (or unlocated ones) take effect now.
             if _unlocated_switches(switches_end, modes):
                 if c[13] > 0.0:
@@ -960,10 +962,6 @@ def physical_steps_per_cycle(coefficients, motor, steps_per_cycle: int) -> np.nd
 
 def evaluate_physical_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor):
     """:func:`ucika_sim.physics.batch.evaluate_batch` for a model with options: the same contract."""
-    if options.body_yaw:
-        from .planar_batch import evaluate_planar_batch
-
-        return evaluate_planar_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor)
     from .design import as_design_array, validate_design_array
     from .metrics import compute_physical_metrics, cycle_x_length, whole_cycle_window_start
     from .model import physical_coefficients

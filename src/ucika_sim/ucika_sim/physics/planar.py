@@ -29,7 +29,6 @@ place of dx1, dy1; :data:`PLANAR_STATE_NAMES`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -37,6 +36,7 @@ from numba.extending import register_jitable
 
 from . import episode as ep
 from .design import FixedConstants, as_full_designs, body_mass_kg, tail_mass_kg
+from .model_options import PlanarOptions
 from .model import (
     N_PHYSICAL_COEFFICIENTS,
     PHYSICAL_COEFFICIENT_NAMES,
@@ -78,39 +78,15 @@ PLANAR_STATE_NAMES = ep.PHYSICAL_STATE_NAMES + (
     "tip_y_squared_m2_s",  # int Y_tip^2 dt
     "path_length_m",  # int sqrt(u^2 + v^2) dt
     "fluid_work_j",  # int of the power of every fluid force but the added masses' (energy balance)
+    "surge_distance_m",  # int u dt: the way swum along the body's own axis, turning or not
 )
 PLANAR_STATE_SIZE = len(PLANAR_STATE_NAMES)
 (
     PSI, YAW_RATE, PSI_INTEGRAL, PSI_SQUARED, HEAD_Y_INTEGRAL, HEAD_Y_SQUARED, TIP_Y_INTEGRAL, TIP_Y_SQUARED,
-    PATH_LENGTH, FLUID_WORK,
+    PATH_LENGTH, FLUID_WORK, SURGE_DISTANCE,
 ) = range(ep.PHYSICAL_STATE_SIZE, PLANAR_STATE_SIZE)
 #: The generalized speeds' rows in the 4x4 system.
 U, V, R, W = range(4)
-
-
-@dataclass(frozen=True)
-class PlanarOptions:
-    """What the planar model adds to the physical model's options (defaults: the planar model)."""
-
-    #: Lamb's added mass of the ellipsoidal body (surge, sway, yaw) in Kirchhoff's form.
-    body_added_mass: bool = True
-    #: The tail rod's mass at its own centre; False lumps it as the 2-DOF models do (check (a)).
-    rigid_tail_rod: bool = True
-    #: False holds the heading at 0: the 2-DOF models' body.
-    yaw_free: bool = True
-    #: theta0 [rad], the tail's bias: theta_cmd = theta0 - A sin(2 pi f t); positive turns clockwise.
-    tail_bias_rad: float = 0.0
-
-    def __post_init__(self):
-        for name in ("body_added_mass", "rigid_tail_rod", "yaw_free"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"{name} = {getattr(self, name)!r} is invalid: must be true or false")
-        bias = self.tail_bias_rad
-        if isinstance(bias, bool) or not isinstance(bias, (int, float, np.floating, np.integer)) or not math.isfinite(bias):
-            raise ValueError(f"tail_bias_rad = {bias!r} is invalid: must be a finite real number")
-        if abs(bias) > math.radians(30.0):
-            raise ValueError(f"tail_bias_rad = {bias!r} is invalid: must be within +/-30 deg (0.5236 rad)")
-        object.__setattr__(self, "tail_bias_rad", float(bias))
 
 
 PLANAR = PlanarOptions()
@@ -483,6 +459,7 @@ def planar_derivative_at(theta_cmd, dtheta_cmd, ddtheta_cmd, cos_t, sin_t, state
     out[TIP_Y_INTEGRAL] = tip_y
     out[TIP_Y_SQUARED] = tip_y * tip_y
     out[PATH_LENGTH] = math.sqrt(u * u + v * v)
+    out[SURGE_DISTANCE] = u
     # The power of the fluid forces that are not added mass: the fin's N_known + m_a dtheta2 v_t
     # (lift and cross-flow) on v_n, its profile drag on v_t, the peduncle's strips, the body's drags.
     lift_crossflow = n_known + c[5] * omega * v_t

@@ -23,21 +23,21 @@ def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None
 
     ``options`` default to :data:`ucika_sim.physics.model_options.PLANAR_MODEL`; ``planar`` (the
     planar model's own options) to ``options.planar``, or :data:`ucika_sim.physics.planar.PLANAR`
-    for options that hold the heading. The speed is X's mean rate; the planar columns
+    for options that hold the heading. With the yaw free the speed is the mean surge speed and the
+    swim's power the surge drag's (:func:`ucika_sim.physics.planar_metrics.physical_view`); the planar columns
     (:data:`ucika_sim.physics.metrics.PLANAR_METRIC_NAMES`) are filled, NaN where an episode failed.
     """
-    from .batch import DEFAULT_SPEED_LIMIT_MPS
     from .design import FixedConstants, as_design_array, validate_design_array
     from .metrics import compute_physical_metrics, cycle_x_length, whole_cycle_window_start
     from .model_options import PLANAR_MODEL, STAND_IN_MOTOR
     from .physical_batch import N_EXTRAS, integrate_physical_batch, physical_steps_per_cycle
-    from .planar_metrics import planar_metrics, planar_power_balance
+    from .planar_metrics import physical_view, planar_metrics, planar_power_balance
 
     constants = FixedConstants() if constants is None else constants
     options = PLANAR_MODEL if options is None else options
     planar = (options.planar or PLANAR) if planar is None else planar
     motor = STAND_IN_MOTOR if motor is None else motor
-    speed_limit_mps = DEFAULT_SPEED_LIMIT_MPS if speed_limit_mps is None else speed_limit_mps
+    speed_limit_mps = ep.DEFAULT_SPEED_LIMIT_MPS if speed_limit_mps is None else speed_limit_mps
     designs = as_design_array(designs)
     errors = validate_design_array(designs)
     rows = np.array([index for index, error in enumerate(errors) if error is None], dtype=int)
@@ -62,7 +62,7 @@ def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None
         cycle_x[rows] = sub["cycles"]
     messages = [str(error) if error is not None else "" for error in errors]
     metrics = compute_physical_metrics(
-        designs, settings, window_start, window_state[:, : ep.PHYSICAL_STATE_SIZE], end_state[:, : ep.PHYSICAL_STATE_SIZE],
+        designs, settings, window_start, physical_view(window_state, planar.yaw_free), physical_view(end_state, planar.yaw_free),
         cycle_x, status, extras, options, motor, messages, constants,
     )
     columns = slice(len(METRIC_NAMES) - len(PLANAR_METRIC_NAMES), None)

@@ -68,3 +68,19 @@ def planar_power_balance(window_state, end_state) -> np.ndarray:
     fluid = end[:, pl.FLUID_WORK] - start[:, pl.FLUID_WORK]
     with np.errstate(divide="ignore", invalid="ignore"):
         return (joint + fluid) / -fluid
+
+
+def physical_view(states, yaw_free: bool) -> np.ndarray:
+    """Planar states (n, PLANAR_STATE_SIZE) as the physical metrics read them, shape (n, PHYSICAL_STATE_SIZE).
+
+    A yawing body need not swim along X (a biased tail turns it), so its speed is its mean surge
+    speed u (the column of X becomes the surge distance) and the power its swim is worth the
+    surge drag's D(u) u (the column of thrust work becomes the drag work): the recoil's sway and
+    yaw losses stay losses. Within 1% of X's rate and of the thrust's power along X for a straight
+    swim; with the heading held (``yaw_free`` False) the columns are the 2-DOF models' own.
+    """
+    view = np.array(states, dtype=float)[:, : ep.PHYSICAL_STATE_SIZE]
+    if yaw_free:
+        view[:, ep.P_X] = np.asarray(states, dtype=float)[:, pl.SURGE_DISTANCE]
+        view[:, ep.P_THRUST_WORK] = view[:, ep.P_DRAG_WORK]
+    return view

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import episode as ep
-from .batch import DEFAULT_SPEED_LIMIT_MPS
+from .episode import DEFAULT_SPEED_LIMIT_MPS
 from .design import Design, FixedConstants
 from .metrics import EpisodeMetrics, EpisodeStatus, compute_metrics, cycle_x_length
 from .model import N_SWITCHES, harmonic_tail, model_coefficients, motor_drive
@@ -153,7 +153,7 @@ def _command(t, c, tail_bias_rad):
 
 def integrate_switched_episode(
     derivative_function, initial_state, c, frequency, settings, regeneration_efficiency,
-    rtol, atol, speed_limit_mps, tail_bias_rad=0.0, electrical_grid_s=2e-5,
+    rtol, atol, speed_limit_mps, tail_bias_rad=0.0, electrical_grid_s=2e-5, progress_index=ep.P_X,
 ):
     """Integrate one episode of a model with the motor's switches (physical or planar) by DOP853.
 
@@ -238,7 +238,7 @@ def integrate_switched_episode(
                 pieces.append((max(t, window_start), t_end, solution.sol, modes.copy()))
             inside = (cycle_times >= t) & (cycle_times <= t_end)
             if inside.any():
-                cycle_x[inside] = solution.sol(cycle_times[inside])[ep.P_X]
+                cycle_x[inside] = solution.sol(cycle_times[inside])[progress_index]
             for t_step, y in zip(solution.t, solution.y.T):
                 peak = max(peak, abs(evaluate(t_step, y)[2]))
             state = solution.y[:, -1].copy()
@@ -306,13 +306,14 @@ def evaluate_planar_reference(
 ):
     """One planar-model episode with DOP853 (as :func:`evaluate_physical_reference`).
 
-    Returns (metrics, the planar columns filled; the states {"window", "end"}). The metrics' speed
-    is X's (the start heading's) mean rate.
+    Returns (metrics, the planar columns filled; the states {"window", "end"}). With the yaw free the
+    speed is the mean surge speed and the swim's power the surge drag's
+    (:func:`ucika_sim.physics.planar_metrics.physical_view`).
     """
     from .metrics import METRIC_NAMES, PLANAR_METRIC_NAMES, compute_physical_metrics
     from .model_options import PLANAR_MODEL, STAND_IN_MOTOR
-    from .planar import PLANAR, PLANAR_STATE_SIZE, BIAS, planar_coefficients, planar_initial_state
-    from .planar_metrics import planar_metrics, planar_power_balance
+    from .planar import PLANAR, PLANAR_STATE_SIZE, SURGE_DISTANCE, BIAS, planar_coefficients, planar_initial_state
+    from .planar_metrics import physical_view, planar_metrics, planar_power_balance
 
     options = PLANAR_MODEL if options is None else options
     motor = STAND_IN_MOTOR if motor is None else motor
@@ -322,6 +323,7 @@ def evaluate_planar_reference(
     status, states, cycle_x, peak, window_start = integrate_switched_episode(
         compiled_planar_derivative, planar_initial_state(settings, c), c, design.frequency_hz, settings,
         motor.regeneration_efficiency, rtol, atol, speed_limit_mps, tail_bias_rad=float(c[BIAS]),
+        progress_index=SURGE_DISTANCE if planar.yaw_free else ep.P_X,
         # The negative electrical power's grid: at the physical reference's 20 us its trapezoids were
         # 2e-6 of the power on a 4.3 Hz design at 114:1 (the batch, converged, agrees to 2e-9 at 2.5 us).
         electrical_grid_s=2.5e-6,
@@ -330,7 +332,7 @@ def evaluate_planar_reference(
     window, end = states.get("window", nan_state), states.get("end", nan_state)
     batch = compute_physical_metrics(
         design_row[None, :], settings, np.array([window_start]),
-        window[None, : ep.PHYSICAL_STATE_SIZE], end[None, : ep.PHYSICAL_STATE_SIZE], cycle_x[None, :],
+        physical_view(window[None, :], planar.yaw_free), physical_view(end[None, :], planar.yaw_free), cycle_x[None, :],
         [int(status)], np.array([[peak, np.nan, np.nan]]), options, motor, constants=constants,
     )
     columns = slice(len(METRIC_NAMES) - len(PLANAR_METRIC_NAMES), None)
