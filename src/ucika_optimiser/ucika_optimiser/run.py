@@ -162,7 +162,12 @@ class RunSettings:
     def planar(cls, **changes) -> "RunSettings":
         """The planar model's setup: the physical one's, the body yawing, and no tail-tip rule: the
         recoil the yaw brings, not a rule, is what limits the tail (the limit stays an option)."""
-        return cls.physical(**({"model": PLANAR_MODEL, "max_tail_tip_excursion_body_lengths": 0.0} | changes))
+        defaults = {"model": PLANAR_MODEL, "max_tail_tip_excursion_body_lengths": 0.0,
+                    # Two basins at least (a wide body, a tall one with a short fin): two searches
+                    # agreeing on the wide one ended 2 of 5 seeds there, 3.4% below the other;
+                    # 8 starts still did; 16 bring all five to the tall one.
+                    "multistart": MultiStartSettings(min_starts=16, max_starts=32)}
+        return cls.physical(**(defaults | changes))
 
     @classmethod
     def preset(cls, model: str, **changes) -> "RunSettings":

@@ -191,6 +191,7 @@ class OptimiserNode(Node):
             multistart=MultiStartSettings(
                 screen_size=self.value("multistart_screen_size"),
                 max_starts=self.value("multistart_max_starts"),
+                min_starts=self.value("multistart_min_starts"),
                 max_evaluations=self.value("multistart_max_evaluations"),
             ),
         )

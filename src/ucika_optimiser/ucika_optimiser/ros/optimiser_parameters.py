@@ -15,7 +15,6 @@ from ucika_sim.physics.model_options import MODEL_OPTION_BOUNDS, MOTOR_BOUNDS, M
 from ucika_optimiser.pareto import DEFAULT_MOPSO, FRONT_STRATEGIES
 from ucika_optimiser.run import STRATEGIES, RunSettings
 from ucika_optimiser.strategies.epsilon_front import EpsilonFrontSettings
-from ucika_optimiser.strategies.multistart import MultiStartSettings
 from ucika_optimiser.strategies.pso import BOUNDARY_MODES, PSOSettings
 
 
@@ -40,9 +39,10 @@ def declare_optimiser_parameters(node) -> None:
     )
     p("n_particles", pso.n_particles, descriptor("pso/cma: swarm size (paper: 5)", 1, 100000, integer=True))
     p("n_iterations", pso.n_iterations, descriptor("pso/cma: iterations (paper: 40)", 1, 1000000, integer=True))
-    multistart = MultiStartSettings()
+    multistart = preset.multistart
     p("multistart_screen_size", multistart.screen_size, descriptor("multistart: quasi-random designs screened first", 1, 100000, integer=True))
     p("multistart_max_starts", multistart.max_starts, descriptor("multistart: most local searches before rounding (fewer once two agree)", 1, 1000, integer=True))
+    p("multistart_min_starts", multistart.min_starts, descriptor("multistart: fewest local searches before two that agree end the search", 1, 1000, integer=True))
     p("multistart_max_evaluations", multistart.max_evaluations, descriptor("multistart: the run's episode cap", 1, 10000000, integer=True))
     p("seed", pso.seed, descriptor("random seed; the same seed gives the same run", 0, 2**31 - 1, integer=True))
     p("topology", pso.topology, descriptor("gbest (the paper's) or lbest (ring)"))

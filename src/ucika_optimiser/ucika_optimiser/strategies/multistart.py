@@ -7,7 +7,7 @@ most of its budget creeping towards the boundary. A gradient method with the con
 linearised (SLSQP, Kraft 1988, through scipy) walks onto them in a few dozen iterations. Global
 reach comes from many starts (Rinnooy Kan and Timmer's multi-start, 1987): a scrambled Sobol screen
 (scipy.stats.qmc), local searches from its best points that lie apart from each other, in rounds,
-until two searches agree on the best value (within ``agreement``) or ``max_starts`` is spent (a
+until two searches agree on the best value (within ``agreement``; not before ``min_starts``) or ``max_starts`` is spent (a
 share of the budget kept for the rounding). The
 number of searches that agree is the answer's reproducibility.
 
@@ -55,6 +55,8 @@ class MultiStartSettings:
     screen_size: Sobol points evaluated first (they keep the known constraints).
     starts_per_round: local searches started together.
     max_starts: most local searches of the first stage in all.
+    min_starts: fewest local searches of the first stage before two that agree end it (a landscape
+        with a wide basin beside a better narrow one needs more than the first two).
     agreement: searches whose best is within this share of the best agree on it.
     rounding_share: relaxed optima within this share of the best are rounded.
     max_evaluations: the run's cap.
@@ -68,6 +70,7 @@ class MultiStartSettings:
     screen_size: int = 256
     starts_per_round: int = 2
     max_starts: int = 16
+    min_starts: int = 2
     agreement: float = 0.01
     rounding_share: float = 0.05
     max_evaluations: int = 20000
@@ -79,10 +82,13 @@ class MultiStartSettings:
     maximize: bool = True
 
     def __post_init__(self):
-        for name in ("screen_size", "starts_per_round", "max_starts", "max_evaluations", "search_evaluations", "search_iterations"):
+        for name in ("screen_size", "starts_per_round", "max_starts", "min_starts", "max_evaluations", "search_evaluations",
+                     "search_iterations"):
             value = getattr(self, name)
             if not is_int(value) or value < 1:
                 raise ValueError(f"MultiStartSettings.{name} = {value!r} is invalid: must be an integer >= 1")
+        if self.min_starts > self.max_starts:
+            raise ValueError(f"MultiStartSettings.min_starts = {self.min_starts!r} is invalid: must not exceed max_starts = {self.max_starts!r}")
         if not is_int(self.seed) or self.seed < 0:
             raise ValueError(f"MultiStartSettings.seed = {self.seed!r} is invalid: must be an integer >= 0")
         for name, low, high in (("agreement", 0.0, 1.0), ("rounding_share", 0.0, 1.0), ("fd_step", 1e-12, 0.1), ("ftol", 0.0, 1.0)):
@@ -256,7 +262,7 @@ class MultiStartSQP(BestSoFar):
             return self._start_round(stage)
         if self._phase == stage:
             started = sum(1 for p, _ in self._searches if p == stage)
-            agreed = len(self._agreeing(stage)) >= 2
+            agreed = len(self._agreeing(stage)) >= 2 and started >= s.min_starts
             # The rounding searches keep a share of the budget: a relaxed optimum is no answer.
             affordable = self._n_evaluations + (s.starts_per_round + ROUNDING_RESERVE) * s.search_evaluations <= s.max_evaluations
             if not agreed and started < s.max_starts and (affordable or stage == "local"):
