@@ -143,3 +143,15 @@ def test_run_settings_of_the_planar_model():
     loose = dataclasses.replace(turning, max_turning_radius_m=radius * 1.005)
     assert ineligibility(record, loose) == ""
     assert any(line.startswith("turning radius at its limit") for line in binding_limits(record, loose))
+
+
+def test_a_turn_is_no_yaw_and_has_no_lateral_excursion():
+    settings = EpisodeSettings()
+    straight, turning = (evaluate_batch([TABLE1], settings, options=TURNING.replace(tail_bias_rad=bias)).episode(0)
+                         for bias in (0.0, 0.4))
+    assert abs(turning.turn_rate) * 15.0 > 0.05 and abs(straight.turn_rate) * 15.0 < 0.05
+    # The heading's ramp is the turn, not the stroke's yaw: the amplitude is taken about its trend.
+    ramp_only = abs(turning.turn_rate) * 15.0 / math.sqrt(12.0) * math.sqrt(2.0)
+    assert turning.yaw_amplitude < ramp_only and turning.yaw_amplitude == pytest.approx(straight.yaw_amplitude, rel=0.3)
+    assert math.isfinite(straight.head_excursion) and straight.head_excursion > 0
+    assert math.isnan(turning.head_excursion) and math.isnan(turning.tail_tip_excursion_body_lengths)

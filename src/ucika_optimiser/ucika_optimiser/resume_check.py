@@ -21,6 +21,7 @@ import numpy as np
 from ucika_sim.physics.batch import DEFAULT_SPEED_LIMIT_MPS
 from ucika_sim.physics.design import FixedConstants, design_error
 from ucika_sim.physics.metrics import GRAVITY_MPS2, METRIC_NAMES, PLANAR_METRIC_NAMES, EpisodeStatus
+from ucika_sim.physics.planar_metrics import TURNING_HEADING_CHANGE_RAD
 
 from .pareto import ParetoSettings, objective_values
 from .rules import design_key, objective_value
@@ -75,6 +76,15 @@ METRIC_RANGES = {
 }
 #: Metrics that may be +inf in a good episode: a swim that does not turn at all has no radius.
 MAY_BE_INFINITE = ("turning_radius",)
+#: Metrics in world Y, NaN for a swim that turns (ucika_sim.physics.planar_metrics).
+LATERAL_EXCURSIONS = ("head_excursion", "tail_tip_excursion", "tail_tip_excursion_body_lengths")
+
+
+def turned(metrics: dict, run) -> bool:
+    """Whether an episode's heading may have changed by TURNING_HEADING_CHANGE_RAD over its window (the
+    window is the steady window's whole cycles, so half the threshold over the steady window's length)."""
+    window = run.episode.duration_s - run.episode.steady_start_s
+    return abs(metrics["turn_rate"]) * window > 0.5 * TURNING_HEADING_CHANGE_RAD
 
 
 #: Shares of power: within [0, 1] in steady swimming only; before it, a decelerating body's
@@ -147,6 +157,8 @@ def inconsistency(episode: RecordedEpisode, settings) -> str:
             if name in PLANAR_METRIC_NAMES and not run.model.body_yaw:
                 if not math.isnan(value):
                     return f"{name} = {value:.6g} in a model that holds the heading (must be NaN)"
+                continue
+            if name in LATERAL_EXCURSIONS and math.isnan(value) and turned(metrics, run):
                 continue
             if not (math.isfinite(value) or (value == math.inf and name in MAY_BE_INFINITE)):
                 return f"{name} = {value} with status OK"

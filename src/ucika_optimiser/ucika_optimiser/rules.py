@@ -195,6 +195,9 @@ def binding_limits(record, settings) -> list:
             at_high = high - design[k] <= BINDING_SHARE * (abs(high) or high - low)
         if at_low or at_high:
             lines.append(f"{label} at its {'lower' if at_low else 'upper'} bound, {value}")
+    span, half_chord = design[DESIGN_FIELDS.index("fin_span_m")], design[DESIGN_FIELDS.index("fin_half_chord_m")]
+    if span - 2.0 * half_chord <= BINDING_SHARE * span:
+        lines.append(f"fin span at the span > chord rule, {span:.4g} m against a chord of {2.0 * half_chord:.4g} m")
     if not record.ok:
         return lines
     metrics = record.metrics

@@ -14,6 +14,22 @@ from . import planar as pl
 from .metrics import PLANAR_METRIC_NAMES
 
 
+#: A heading change over the window beyond this [rad] makes a swim a turn: the lateral
+#: excursions (world Y) are NaN for it.
+TURNING_HEADING_CHANGE_RAD = 0.05
+
+
+def _about_trend(start, end, t0, t1, mean, rms):
+    """The heading's RMS about its least-squares line over [t0, t1] (a steady turn is a ramp, not a yaw),
+    from the RMS about its mean and int t psi dt = [t Psi] - int Psi dt, Psi = int psi dt."""
+    length = t1 - t0
+    psi_integral = end[:, pl.PSI_INTEGRAL] - start[:, pl.PSI_INTEGRAL]
+    t_psi = t1 * end[:, pl.PSI_INTEGRAL] - t0 * start[:, pl.PSI_INTEGRAL] - (end[:, pl.PSI_DOUBLE_INTEGRAL] - start[:, pl.PSI_DOUBLE_INTEGRAL])
+    mean_t = 0.5 * (t0 + t1)
+    covariance = t_psi / length - mean_t * psi_integral / length
+    return np.sqrt(np.maximum(rms * rms - covariance * covariance / (length * length / 12.0), 0.0))
+
+
 def _amplitude(integral, squared, duration):
     mean = integral / duration
     return mean, np.sqrt(np.maximum(squared / duration - mean * mean, 0.0))
@@ -31,12 +47,17 @@ def planar_metrics(window_state, end_state, window_start_s, duration_s, body_len
     with np.errstate(divide="ignore", invalid="ignore"):
         difference = end - start
         mean_heading, heading_rms = _amplitude(difference[:, pl.PSI_INTEGRAL], difference[:, pl.PSI_SQUARED], length)
+        heading_rms = _about_trend(start, end, np.asarray(window_start_s, dtype=float), duration_s, mean_heading, heading_rms)
         _, head_rms = _amplitude(difference[:, pl.HEAD_Y_INTEGRAL], difference[:, pl.HEAD_Y_SQUARED], length)
         _, tip_rms = _amplitude(difference[:, pl.TIP_Y_INTEGRAL], difference[:, pl.TIP_Y_SQUARED], length)
         turn_rate = difference[:, pl.PSI] / length
         path_speed = difference[:, pl.PATH_LENGTH] / length
         radius = np.where(turn_rate != 0.0, path_speed / np.abs(turn_rate), np.inf)
         tip = 2.0 * np.sqrt(2.0) * tip_rms
+        # Y is the world's: in a turn the head and the tip follow the arc, which no excursion measures.
+        turning = np.abs(difference[:, pl.PSI]) > TURNING_HEADING_CHANGE_RAD
+        head_rms = np.where(turning, np.nan, head_rms)
+        tip = np.where(turning, np.nan, tip)
         values = np.stack(
             [
                 np.sqrt(2.0) * heading_rms,
