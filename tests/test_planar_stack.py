@@ -150,8 +150,14 @@ def test_a_turn_is_no_yaw_and_has_no_lateral_excursion():
     straight, turning = (evaluate_batch([TABLE1], settings, options=TURNING.replace(tail_bias_rad=bias)).episode(0)
                          for bias in (0.0, 0.4))
     assert abs(turning.turn_rate) * 15.0 > 0.05 and abs(straight.turn_rate) * 15.0 < 0.05
-    # The heading's ramp is the turn, not the stroke's yaw: the amplitude is taken about its trend.
+    # The heading's ramp is the turn, not the stroke's yaw: the amplitude comes from the yaw rate.
     ramp_only = abs(turning.turn_rate) * 15.0 / math.sqrt(12.0) * math.sqrt(2.0)
     assert turning.yaw_amplitude < ramp_only and turning.yaw_amplitude == pytest.approx(straight.yaw_amplitude, rel=0.3)
+    # Straight, it is about the heading's own swing, sqrt(2) RMS about its mean from the samples (which
+    # also holds the slow drift and the stroke's harmonics: within 10%).
+    trajectory = simulate_trajectory(TABLE1, settings, 0.001, options=TURNING.replace(tail_bias_rad=0.0))
+    window = trajectory.heading_rad[trajectory.time_s >= 30.0 - 22 / TABLE1.frequency_hz]
+    assert straight.yaw_amplitude == pytest.approx(math.sqrt(2.0) * window.std(), rel=0.1)
+    assert straight.yaw_amplitude > 0.01
     assert math.isfinite(straight.head_excursion) and straight.head_excursion > 0
     assert math.isnan(turning.head_excursion) and math.isnan(turning.tail_tip_excursion_body_lengths)

@@ -77,7 +77,7 @@ float64 strouhal_trailing_edge
 # (mean thrust power - mean drag power) / mean drag power over the window [-].
 float64 power_balance_error
 # The planar model's metrics (NaN where the model holds the heading), over the averaging window:
-# sqrt(2) RMS of the heading about its mean [rad].
+# The stroke's yaw: sqrt(2) RMS of the yaw rate about its mean over 2 pi f (a steady turn aside) [rad].
 float64 yaw_amplitude_rad
 # Mean heading [rad].
 float64 mean_heading_rad

@@ -38,7 +38,7 @@ class EpisodeStatus(enum.IntEnum):
 
 #: The planar model's metrics, the last columns of :data:`METRIC_NAMES`.
 PLANAR_METRIC_NAMES = (
-    "yaw_amplitude",  # rad, sqrt(2) RMS of the heading about its mean over the window
+    "yaw_amplitude",  # rad, sqrt(2) RMS of the yaw rate about its mean / (2 pi f): the stroke's swing, a turn aside
     "mean_heading",  # rad, mean heading over the window
     "turn_rate",  # rad/s, change of heading over the window / its length; > 0 counter-clockwise
     "path_speed",  # m/s, mean of sqrt(u^2 + v^2): the speed along the path, turning or not

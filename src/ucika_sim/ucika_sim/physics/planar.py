@@ -79,12 +79,12 @@ PLANAR_STATE_NAMES = ep.PHYSICAL_STATE_NAMES + (
     "path_length_m",  # int sqrt(u^2 + v^2) dt
     "fluid_work_j",  # int of the power of every fluid force but the added masses' (energy balance)
     "surge_distance_m",  # int u dt: the way swum along the body's own axis, turning or not
-    "heading_double_integral_rad_s2",  # int (int psi dt) dt: with it, int t psi dt (the heading's trend)
+    "yaw_rate_squared_rad2_s",  # int r^2 dt: the stroke's yaw, free of a steady turn
 )
 PLANAR_STATE_SIZE = len(PLANAR_STATE_NAMES)
 (
     PSI, YAW_RATE, PSI_INTEGRAL, PSI_SQUARED, HEAD_Y_INTEGRAL, HEAD_Y_SQUARED, TIP_Y_INTEGRAL, TIP_Y_SQUARED,
-    PATH_LENGTH, FLUID_WORK, SURGE_DISTANCE, PSI_DOUBLE_INTEGRAL,
+    PATH_LENGTH, FLUID_WORK, SURGE_DISTANCE, YAW_RATE_SQUARED,
 ) = range(ep.PHYSICAL_STATE_SIZE, PLANAR_STATE_SIZE)
 #: The generalized speeds' rows in the 4x4 system.
 U, V, R, W = range(4)
@@ -461,7 +461,7 @@ def planar_derivative_at(theta_cmd, dtheta_cmd, ddtheta_cmd, cos_t, sin_t, state
     out[TIP_Y_SQUARED] = tip_y * tip_y
     out[PATH_LENGTH] = math.sqrt(u * u + v * v)
     out[SURGE_DISTANCE] = u
-    out[PSI_DOUBLE_INTEGRAL] = state[PSI_INTEGRAL]
+    out[YAW_RATE_SQUARED] = r * r
     # The power of the fluid forces that are not added mass: the fin's N_known + m_a dtheta2 v_t
     # (lift and cross-flow) on v_n, its profile drag on v_t, the peduncle's strips, the body's drags.
     lift_crossflow = n_known + c[5] * omega * v_t

@@ -66,7 +66,8 @@ def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None
         cycle_x, status, extras, options, motor, messages, constants,
     )
     columns = slice(len(METRIC_NAMES) - len(PLANAR_METRIC_NAMES), None)
-    metrics.values[:, columns] = planar_metrics(window_state, end_state, window_start, settings.duration_s, constants.body_length_m)
+    metrics.values[:, columns] = planar_metrics(
+        window_state, end_state, window_start, settings.duration_s, constants.body_length_m, designs[:, 1])
     metrics.values[:, METRIC_NAMES.index("power_balance_error")] = planar_power_balance(window_state, end_state)
     metrics.values[metrics.status != EpisodeStatus.OK] = np.nan
     return metrics

@@ -19,35 +19,28 @@ from .metrics import PLANAR_METRIC_NAMES
 TURNING_HEADING_CHANGE_RAD = 0.05
 
 
-def _about_trend(start, end, t0, t1, mean, rms):
-    """The heading's RMS about its least-squares line over [t0, t1] (a steady turn is a ramp, not a yaw),
-    from the RMS about its mean and int t psi dt = [t Psi] - int Psi dt, Psi = int psi dt."""
-    length = t1 - t0
-    psi_integral = end[:, pl.PSI_INTEGRAL] - start[:, pl.PSI_INTEGRAL]
-    t_psi = t1 * end[:, pl.PSI_INTEGRAL] - t0 * start[:, pl.PSI_INTEGRAL] - (end[:, pl.PSI_DOUBLE_INTEGRAL] - start[:, pl.PSI_DOUBLE_INTEGRAL])
-    mean_t = 0.5 * (t0 + t1)
-    covariance = t_psi / length - mean_t * psi_integral / length
-    return np.sqrt(np.maximum(rms * rms - covariance * covariance / (length * length / 12.0), 0.0))
-
-
 def _amplitude(integral, squared, duration):
     mean = integral / duration
     return mean, np.sqrt(np.maximum(squared / duration - mean * mean, 0.0))
 
 
-def planar_metrics(window_state, end_state, window_start_s, duration_s, body_length_m) -> np.ndarray:
+def planar_metrics(window_state, end_state, window_start_s, duration_s, body_length_m, frequency_hz) -> np.ndarray:
     """The planar metrics of n episodes, shape (n, len(PLANAR_METRIC_NAMES)), in that order.
 
     window_state, end_state : ndarray, shape (n, PLANAR_STATE_SIZE), the states at the window's
-        start and at the episode's end; window_start_s : shape (n,) [s]; duration_s [s].
+        start and at the episode's end; window_start_s : shape (n,) [s]; duration_s [s];
+        frequency_hz : shape (n,), the tail's.
     """
     start = np.asarray(window_state, dtype=float)
     end = np.asarray(end_state, dtype=float)
     length = duration_s - np.asarray(window_start_s, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         difference = end - start
-        mean_heading, heading_rms = _amplitude(difference[:, pl.PSI_INTEGRAL], difference[:, pl.PSI_SQUARED], length)
-        heading_rms = _about_trend(start, end, np.asarray(window_start_s, dtype=float), duration_s, mean_heading, heading_rms)
+        mean_heading, _ = _amplitude(difference[:, pl.PSI_INTEGRAL], difference[:, pl.PSI_SQUARED], length)
+        # The stroke's yaw from the yaw rate's RMS about its mean: a steady turn (a constant rate)
+        # leaves it alone, where it would be most of the heading's RMS; for a harmonic yaw the two agree.
+        _, rate_rms = _amplitude(difference[:, pl.PSI], difference[:, pl.YAW_RATE_SQUARED], length)
+        yaw_amplitude = np.sqrt(2.0) * rate_rms / (2.0 * np.pi * np.asarray(frequency_hz, dtype=float))
         _, head_rms = _amplitude(difference[:, pl.HEAD_Y_INTEGRAL], difference[:, pl.HEAD_Y_SQUARED], length)
         _, tip_rms = _amplitude(difference[:, pl.TIP_Y_INTEGRAL], difference[:, pl.TIP_Y_SQUARED], length)
         turn_rate = difference[:, pl.PSI] / length
@@ -60,7 +53,7 @@ def planar_metrics(window_state, end_state, window_start_s, duration_s, body_len
         tip = np.where(turning, np.nan, tip)
         values = np.stack(
             [
-                np.sqrt(2.0) * heading_rms,
+                yaw_amplitude,
                 mean_heading,
                 turn_rate,
                 path_speed,

@@ -337,7 +337,7 @@ def evaluate_planar_reference(
     )
     columns = slice(len(METRIC_NAMES) - len(PLANAR_METRIC_NAMES), None)
     batch.values[0, columns] = planar_metrics(window[None, :], end[None, :], np.array([window_start]), settings.duration_s,
-                                              constants.body_length_m)[0]
+                                              constants.body_length_m, np.array([design.frequency_hz]))[0]
     batch.values[0, METRIC_NAMES.index("power_balance_error")] = planar_power_balance(window[None, :], end[None, :])[0]
     if batch.status[0] != EpisodeStatus.OK:
         batch.values[0] = np.nan
