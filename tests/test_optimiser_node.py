@@ -164,7 +164,9 @@ def test_a_worker_killed_mid_run_loses_no_episode(probe, ros_processes, tmp_path
     progress = probe.listen(OptimiserProgress, "/optimiser/progress")
     run = tmp_path / "run"
     # A call this slow has failed; 10 s leaves a busy machine's first calls (kernels loading) their time.
-    budget = ("-p", "n_particles:=10", "-p", "n_iterations:=150", "-p", "chunk_size:=2", "-p", "call_timeout_s:=10.0")
+    # Both workers from the start: on a loaded machine /w2 once joined so late that it served nothing before the kill.
+    budget = ("-p", "n_particles:=10", "-p", "n_iterations:=150", "-p", "chunk_size:=2", "-p", "call_timeout_s:=10.0",
+              "-p", "min_workers:=2")
     optimiser = ros_processes.run("ucika_optimiser", "optimiser", *optimiser_args(run, *budget))
     probe.spin_until(lambda: progress and progress[-1].iteration >= 20, 120, "20 iterations")
     doomed.send_signal(signal.SIGKILL)
