@@ -24,9 +24,9 @@ def test_motor_driven_tail_live_reports_the_motor_and_agrees_with_its_episode(pr
         "--ros-args", "-p", "model:=physical", "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0",
         "-p", "lockstep:=true", "-p", "publish_rate_hz:=200.0",
     )
-    poses = probe.listen(PoseStamped, "/pose", depth=10000)
-    joints = probe.listen(JointState, "/joint_states", depth=10000)
-    motor = probe.listen(MotorState, "/motor_state", depth=10000)
+    poses = probe.listen(PoseStamped, "/pose", depth=10000, matched_timeout=30)
+    joints = probe.listen(JointState, "/joint_states", depth=10000, matched_timeout=30)
+    motor = probe.listen(MotorState, "/motor_state", depth=10000, matched_timeout=30)
     commands = probe.listen(TailCommand, "/tail_command", depth=10000)
     start(
         ros_processes, probe, "ucika_sim", "tail_driver", "tail_driver",

@@ -33,11 +33,17 @@ class Probe:
         executor.add_node(node)
         self.inbox = {}
 
-    def listen(self, msg_type, topic, depth=1000, qos=None):
+    def listen(self, msg_type, topic, depth=1000, qos=None, matched_timeout=None):
+        """Keep every message of ``topic``; with ``matched_timeout`` [s], wait until a publisher is matched
+        (a lock-stepped simulator runs as fast as it can: an unmatched probe misses its start)."""
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         box = self.inbox.setdefault(topic, [])
-        self.node.create_subscription(msg_type, topic, box.append, qos or QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE))
+        subscription = self.node.create_subscription(
+            msg_type, topic, box.append, qos or QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        )
+        if matched_timeout is not None:
+            self.spin_until(lambda: subscription.get_publisher_count() > 0, matched_timeout, f"a publisher of {topic} matched")
         return box
 
     def spin_for(self, seconds):
@@ -143,7 +149,7 @@ def test_live_mode_agrees_with_episode_mode(probe, ros_processes):
         ros_processes, probe, "ucika_sim", "simulator", "simulator",
         "--ros-args", "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true",
     )
-    poses = probe.listen(PoseStamped, "/pose", depth=5000)
+    poses = probe.listen(PoseStamped, "/pose", depth=5000, matched_timeout=30)
     start(ros_processes, probe, "ucika_sim", "tail_driver", "tail_driver", "--ros-args", "-p", "use_sim_time:=true")
     started = time.monotonic()
     probe.spin_until(lambda: poses and stamp_s(poses[-1]) >= 30.0, 150, "30 s of simulated time")
@@ -179,8 +185,8 @@ def test_the_planar_model_live_turns_with_a_biased_driver_as_its_episode_does(pr
         "--ros-args", "-p", "model:=planar", *bias, "-p", "tail_model:=kinematic",
         "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true",
     )
-    poses = probe.listen(PoseStamped, "/pose", depth=5000)
-    odometry = probe.listen(Odometry, "/odom", depth=5000)
+    poses = probe.listen(PoseStamped, "/pose", depth=5000, matched_timeout=30)
+    odometry = probe.listen(Odometry, "/odom", depth=5000, matched_timeout=30)
     commands = probe.listen(TailCommand, "/tail_command", depth=5000)
     start(ros_processes, probe, "ucika_sim", "tail_driver", "tail_driver", "--ros-args", "-p", "use_sim_time:=true", *bias)
     probe.spin_until(lambda: commands and poses and stamp_s(poses[-1]) >= stamp_s(commands[0]) + 12.0, 200,
@@ -487,7 +493,9 @@ def test_a_long_batch_does_not_stop_live_publishing(probe, ros_processes):
     from ucika_sim.physics.episode import EpisodeSettings
     from ucika_sim.physics.model_options import PHYSICAL
 
-    start(ros_processes, probe, "ucika_sim", "simulator", "simulator")
+    # Work for seconds whatever the machine: 300 physical episodes of 600 s, over the default limit on a
+    # request's episode-seconds (120 of them took 1.86 s once, too little to tell a blocked loop).
+    start(ros_processes, probe, "ucika_sim", "simulator", "simulator", "--ros-args", "-p", "max_batch_episode_seconds:=200000.0")
     arrivals = []
     probe.node.create_subscription(
         PoseStamped, "/pose", lambda msg: arrivals.append(time.monotonic()), QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -495,7 +503,7 @@ def test_a_long_batch_does_not_stop_live_publishing(probe, ros_processes):
     probe.spin_until(lambda: len(arrivals) >= 50, 30, "/pose at its rate")
     client = probe.node.create_client(RunEpisodeBatch, "/run_episode_batch")
     assert client.wait_for_service(timeout_sec=30)
-    n_designs = 120  # enough physical episodes of 600 s to keep the batch busy for seconds
+    n_designs = 300
     request = RunEpisodeBatch.Request(designs=[conv.design_to_msg(TABLE1)] * n_designs, duration_s=600.0, steady_start_s=300.0)
     request.model = conv.model_options_msg(PHYSICAL)
     started = time.monotonic()
