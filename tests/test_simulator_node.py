@@ -175,6 +175,7 @@ def test_the_planar_model_live_turns_with_a_biased_driver_as_its_episode_does(pr
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Odometry
     from ucika_msgs.msg import TailCommand
+    from std_srvs.srv import Trigger
     from ucika_msgs.srv import RunEpisode
     from ucika_sim.physics.model_options import PLANAR_MODEL
     from ucika_sim.ros import conversions as conv
@@ -184,11 +185,17 @@ def test_the_planar_model_live_turns_with_a_biased_driver_as_its_episode_does(pr
         ros_processes, probe, "ucika_sim", "simulator", "simulator",
         "--ros-args", "-p", "model:=planar", *bias, "-p", "tail_model:=kinematic",
         "-p", "clock_mode:=simulated", "-p", "real_time_factor:=0.0", "-p", "lockstep:=true",
+        # Never a step without its command: a driver stalled past the default 1 s on a loaded machine
+        # left the biased tail held, a rudder that turned the body three times as far.
+        "-p", "lockstep_timeout_s:=60.0",
     )
     poses = probe.listen(PoseStamped, "/pose", depth=5000, matched_timeout=30)
     odometry = probe.listen(Odometry, "/odom", depth=5000, matched_timeout=30)
-    commands = probe.listen(TailCommand, "/tail_command", depth=5000)
-    start(ros_processes, probe, "ucika_sim", "tail_driver", "tail_driver", "--ros-args", "-p", "use_sim_time:=true", *bias)
+    start(ros_processes, probe, "ucika_sim", "tail_driver", "tail_driver", "--ros-args", "-p", "use_sim_time:=true",
+          "-p", "autostart:=false", *bias)
+    # Started once the probe hears the driver, so that the first command (the stroke's t = 0) is kept.
+    commands = probe.listen(TailCommand, "/tail_command", depth=5000, matched_timeout=30)
+    assert probe.call(Trigger, "/tail_driver/start", Trigger.Request()).success
     probe.spin_until(lambda: commands and poses and stamp_s(poses[-1]) >= stamp_s(commands[0]) + 12.0, 200,
                      "12 s of simulated time after the driver's first command")
     origin = stamp_s(commands[0])  # the stroke's t = 0
