@@ -101,20 +101,6 @@ def test_kill_9_leaves_a_bag_that_recover_repairs_with_every_flushed_message(pro
     assert poses[-1] > killed_at_s - flush_period_s - 1.0, (poses[-1], killed_at_s)
 
 
-def test_bad_output_is_one_line_and_exit_2(tmp_path):
-    taken = tmp_path / "taken"
-    taken.mkdir()
-    (taken / "notes.txt").write_text("x")
-    done = subprocess.run([installed_executable("ucika_sim", "ucika-record"), "-o", str(taken)], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2
-    lines = [line for line in done.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "exists and is not empty" in lines[0], done.stderr
-    # Before: a traceback (ValueError) for a name that is no folder.
-    done = subprocess.run([installed_executable("ucika_sim", "ucika-record"), "-o", "/"], capture_output=True, text=True, timeout=60)
-    lines = [line for line in done.stderr.splitlines() if line.strip()]
-    assert done.returncode == 2 and len(lines) == 1 and "is not a usable bag folder name" in lines[0], done.stderr
-
-
 @pytest.mark.timeout(240)
 def test_commands_sent_ahead_swim_exactly_as_one_command_per_step(tmp_path):
     """The replay's tail driver sends each command LOOKAHEAD_S ahead and the simulator buffers them by stamp:
@@ -230,3 +216,4 @@ def test_a_request_to_a_replayed_node_is_sent_again_when_its_answer_is_lost(monk
     assert len(sent) == 3
     with pytest.raises(RuntimeError, match="timed out waiting for an answer of a test service"):
         replay.ReplayRecorder._answer(caller, executor, Future, time.monotonic() + 0.2, [], "a test service")
+

@@ -142,10 +142,12 @@ class BagWriter:
         self._topics: Dict[str, _Topic] = {}
         self._schemas: Dict[str, int] = {}
         self._count = 0
+        self._flushed = 0
         self._start_ns = NO_START_NS
         self._end_ns = 0
         self._pending = 0
         self._last_flush = time.monotonic()
+        self._flushed = self._count
         self._closed = False
         self._stop = threading.Event()
         self._thread = None
@@ -306,6 +308,7 @@ class BagWriter:
                 os.fsync(self._file.fileno())
         self._pending = 0
         self._last_flush = time.monotonic()
+        self._flushed = self._count
 
     @contextlib.contextmanager
     def _writing(self):
@@ -384,6 +387,16 @@ class BagWriter:
     @property
     def message_count(self) -> int:
         return self._count
+
+    @property
+    def flushed_message_count(self) -> int:
+        """Messages of this writer's file on disk as of its last good flush: what ``recover_bag`` keeps after a write fails."""
+        return self._flushed
+
+    @property
+    def failure(self) -> Optional[OSError]:
+        """The OSError that stopped the writing (None while it writes)."""
+        return self._failed
 
     @property
     def closed(self) -> bool:

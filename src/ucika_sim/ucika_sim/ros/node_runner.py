@@ -10,7 +10,9 @@ the shutdown, and spins with a finite wait so a missed wake-up costs at most
 ``poll_period_s``.
 """
 import gc
+import os
 import signal
+import sys
 import threading
 from typing import Callable, Optional, Sequence
 
@@ -40,13 +42,19 @@ def run_node(make_node: Callable[[], Node], args: Optional[Sequence[str]] = None
     With ``main``, the executor spins in a background thread (serving the
     node's callbacks and service replies) while ``main(node)`` runs here; its
     return value is the exit code, and the node stops when it returns.
-    Returns the exit code (0 for a stop by signal). A node that refuses its
+    Returns the exit code (0 for a stop by signal; a node that sets its
+    ``exit_code`` attribute stops spinning with that code). A node that refuses its
     parameter overrides (:class:`NodeStartupError`, or rclpy's own
     ParameterException) logs one FATAL line instead of a traceback and the
     code is EXIT_BAD_ARGUMENTS. ``make_executor`` builds the executor (rclpy's
     single-threaded one unless a node needs another).
     """
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except rclpy._rclpy_pybind11.RCLError as error:  # malformed --ros-args: rcl's own words, in one line
+        name = os.path.basename((list(args) if args else sys.argv)[0] or "node")
+        print(f"{name}: cannot start: {str(error).split(', at ')[0]}", file=sys.stderr)
+        return EXIT_BAD_ARGUMENTS
     node = None
     executor = None
     spinner = None
@@ -66,7 +74,8 @@ def run_node(make_node: Callable[[], Node], args: Optional[Sequence[str]] = None
             spinner.start()
             code = main(node)
         else:
-            _spin(executor, poll_period_s, stop)
+            _spin(executor, poll_period_s, stop, node)
+            code = getattr(node, "exit_code", None) or code
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except NodeStartupError as error:
@@ -137,6 +146,6 @@ def events_executor(context=None):
     return EventsExecutor(context=context)
 
 
-def _spin(executor, poll_period_s, stop):
-    while rclpy.ok() and not stop.is_set():
+def _spin(executor, poll_period_s, stop, node=None):
+    while rclpy.ok() and not stop.is_set() and getattr(node, "exit_code", None) is None:
         executor.spin_once(timeout_sec=poll_period_s)

@@ -14,6 +14,7 @@ closes the bag and prints one line saying what it holds.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 
@@ -23,7 +24,7 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ucika_sim.bag import BagError, BagWriter
+from ucika_sim.bag import BagError, BagWriteError, BagWriter
 from .node_runner import NodeStartupError, events_executor, quiet_at_shutdown, run_node
 from .parameters import StrictParameters, float_descriptor, int_descriptor
 from .recording import DEFAULT_QUEUE_DEPTH, TopicRecorder
@@ -34,11 +35,16 @@ def default_bag_name() -> str:
     return time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
 
 
+#: The exit code of a recorder stopped by a write failure (a full disk): what was flushed is kept.
+EXIT_DISK_FAULT = 1
+
+
 class RecorderNode(StrictParameters, Node):
-    """Records topics, raw, into a bag folder until it is stopped."""
+    """Records topics, raw, into a bag folder until it is stopped (or a write fails: :attr:`exit_code`)."""
 
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
+        self.exit_code = None
         self.declare("output", "", ParameterDescriptor(description="bag folder to create ('' = rosbag2_<date>-<time>)", read_only=True))
         self.declare_parameter(
             "topics",
@@ -55,6 +61,12 @@ class RecorderNode(StrictParameters, Node):
             topics = list(self.get_parameter("topics").value) or None
         except ParameterUninitializedException:  # not given: every topic
             topics = None
+        try:  # what the recorder will refuse is refused before a bag folder is made
+            re.compile(self.get_parameter("exclude").value)
+            for topic in topics or []:
+                self.resolve_topic_name(topic)
+        except Exception as error:
+            raise NodeStartupError("recorder", str(error).split(", at ")[0]) from None
         try:
             self.bag = BagWriter(output, flush_period_s=self.get_parameter("flush_period_s").value)
         except (BagError, OSError, ValueError) as error:  # ValueError: a name that is no folder ("/", "..")
@@ -67,6 +79,8 @@ class RecorderNode(StrictParameters, Node):
                 exclude=self.get_parameter("exclude").value,
                 include_hidden=self.get_parameter("include_hidden").value,
                 queue_depth=self.get_parameter("queue_depth").value,
+                hold_until_clock=self.get_parameter("use_sim_time").value,
+                on_write_error=self._write_failed,
             )
         except Exception as error:
             self.bag.close()
@@ -80,15 +94,34 @@ class RecorderNode(StrictParameters, Node):
     def _discover(self):
         for topic in self.recorder.discover():
             self.get_logger().info(f"subscribed to {topic}")
+        self.recorder.release_held()
+
+    def _write_failed(self, error: BagWriteError):
+        """The first failed write stops the recording: the executor ends spinning and the bag keeps what was flushed."""
+        if self.exit_code is None:
+            self.exit_code = EXIT_DISK_FAULT
 
     def destroy_node(self):
-        if not self.bag.closed:
+        if self.bag.failure is not None:
+            self.bag.close()  # leaves the file as a killed writer would, for recover
+            print(
+                f"recorder: disk fault: {self.bag.file_path}: {self.bag.failure.strerror or self.bag.failure}; "
+                f"{self.bag.flushed_message_count} of the {self.recorder.received} messages "
+                f"received are on disk; ucika-bag recover {self.bag.folder} keeps them",
+                file=sys.stderr,
+            )
+        elif not self.bag.closed:
             try:
+                self.recorder.release_held()
+                if self.recorder.held_count():
+                    count = self.recorder.write_held_at_zero()
+                    print(f"recorder: no /clock came: {count} messages are logged at time 0", file=sys.stderr)
                 self.bag.close()
             except (BagError, OSError) as error:
                 print(f"recorder: {error}", file=sys.stderr)
             else:
-                print(f"recorded {self.bag.message_count} messages on {len(self.recorder.subscriptions)} topics into {self.bag.folder}", file=sys.stderr)
+                print(f"recorded {self.bag.message_count} messages on {len(self.recorder.subscriptions)} topics into {self.bag.folder}"
+                      + "".join(f"; not the {kind} messages on {topic}" for topic, kind in self.recorder.unrecorded_types), file=sys.stderr)
         super().destroy_node()
 
 
@@ -105,7 +138,13 @@ def record_main(argv=None) -> int:
     parser.add_argument("--include-hidden-topics", action="store_true", help="with all topics, also hidden ones")
     parser.add_argument("--flush-period", type=float, default=1.0, metavar="S", help="flush the bag every S seconds (default 1)")
     parser.add_argument("--use-sim-time", action="store_true", help="log times from /clock")
-    args, ros_args = parser.parse_known_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # What follows --ros-args is rcl's: argparse would take `x:=y` of `-p x:=y` for a topic.
+    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    args, unknown = parser.parse_known_args(argv[:split])
+    if unknown:
+        parser.error(f"unrecognised arguments: {' '.join(unknown)} (ROS arguments go after --ros-args)")
+    extra = argv[split + 1:]
     def quoted(text: str) -> str:  # a YAML string, whatever it looks like (123, true, ~)
         return "'" + text.replace("'", "''") + "'"
 
@@ -121,9 +160,6 @@ def record_main(argv=None) -> int:
     if args.topics:
         parameters.append("topics:=[" + ",".join(quoted(topic) for topic in args.topics) + "]")
     ros_arguments = ["--ros-args", *[item for parameter in parameters for item in ("-p", parameter)]]
-    extra = ros_args[1:] if ros_args[:1] == ["--ros-args"] else ros_args
-    if extra and ros_args[:1] != ["--ros-args"]:
-        parser.error(f"unrecognised arguments: {' '.join(extra)}")
     return main(["ucika-record", *ros_arguments, *extra])
 
 
