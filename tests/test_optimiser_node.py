@@ -67,7 +67,7 @@ def test_paper_budget_through_ros_writes_a_complete_run_folder(probe, ros_proces
     for name in ("convergence.png", "best_trajectory.png", "summary.md", "settings.json"):
         assert (run / name).stat().st_size > 500, name
     # The bag reads back completely with the plain mcap reader and the mcap_ros2 decoder.
-    counts = {}
+    counts, stamp_lags_ns, clock_ns = {}, [], []
     with open(next((run / "bag").glob("*.mcap")), "rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         assert reader.get_header().profile == "ros2"
@@ -77,6 +77,18 @@ def test_paper_budget_through_ros_writes_a_complete_run_folder(probe, ros_proces
             assert "offered_qos_profiles" in channel.metadata and channel.metadata["topic_type_hash"].startswith("RIHS01_")
             if channel.topic == "/optimiser/episodes":
                 assert decoded.status == 0 or decoded.message
+            stamp = decoded.clock if channel.topic == "/clock" else getattr(getattr(decoded, "header", None), "stamp", None)
+            if channel.topic == "/tf":
+                stamp = decoded.transforms[0].header.stamp
+            if stamp is not None:
+                stamp_lags_ns.append((channel.topic, message.log_time - (stamp.sec * 1_000_000_000 + stamp.nanosec)))
+            if channel.topic == "/clock":
+                clock_ns.append(message.log_time)
+    # One time base (before: the best swim stamped from 0 and logged at wall-clock times, no /clock):
+    # what carries a stamp is logged at it, to within the 5 s an iteration's stamp may precede its write.
+    assert all(0 <= lag < 5_000_000_000 for _, lag in stamp_lags_ns), max(stamp_lags_ns, key=lambda item: abs(item[1]))
+    assert all(lag == 0 for topic, lag in stamp_lags_ns if topic.startswith("/best/") or topic in ("/tf", "/clock"))
+    assert len(clock_ns) == 1501 and clock_ns == sorted(clock_ns) and clock_ns[0] > 1_600_000_000 * 10**9
     assert counts["/optimiser/episodes"] == 200
     assert counts["/optimiser/swarm"] == counts["/optimiser/progress"] == 40
     assert counts["/best/pose"] == counts["/best/joint_states"] == counts["/best/fin_wrench"] == 1501

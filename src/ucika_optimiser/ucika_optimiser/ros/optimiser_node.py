@@ -610,7 +610,7 @@ class OptimiserNode(Node):
         if trajectory is not None:
             base = time.time_ns()
             declare_visual_topics(bag)
-            for t, messages in rr.trajectory_messages(trajectory, design=design, options=self.settings.model):
+            for t, messages in rr.trajectory_messages(trajectory, design=design, options=self.settings.model, start_ns=base):
                 for topic, message in messages:
                     bag.write(topic, message, base + int(round(t * 1e9)))
         return trajectory

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rosgraph_msgs.msg import Clock
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
@@ -39,6 +40,8 @@ TF_TOPIC = "/tf"
 TF_STATIC_TOPIC = "/tf_static"
 BEST_DESCRIPTION_TOPIC = "/best/robot_description"
 BEST_MARKERS_TOPIC = "/best/markers"
+#: The best swim's simulated time in the run bag, as ``ros2 bag play --clock`` would publish it.
+CLOCK_TOPIC = "/clock"
 #: Markers of the best trajectory every this many seconds (body, tail and fin follow the TF between
 #: them), with a trail this long sampled at most at this rate: with the TF, about 0.55 MB for 30 s.
 BEST_MARKER_PERIOD_S = 0.5
@@ -124,9 +127,13 @@ def _header(stamp):
     return Header(stamp=stamp)
 
 
-def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", joint_name="tail_joint", design=None, options=None):
+def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", joint_name="tail_joint", design=None, options=None, start_ns=0):
     """Per sample of an EpisodeTrajectory: (time_s, [(topic, message), ...]) for the run bag.
 
+    Every header is stamped ``start_ns`` + the sample's time, and each sample
+    starts with a ``/clock`` of that time: the run bag logs the swim at those
+    times too, so one time base serves its log times, its stamps and a
+    simulated-time playback (tf drops transforms stamped far from /clock).
     With ``design`` (a Design or a row of it), the fish drawn too: ``/tf`` each
     sample, ``/tf_static`` and ``/best/robot_description`` first, and
     ``/best/markers`` every BEST_MARKER_PERIOD_S (:func:`trajectory_visuals`).
@@ -134,12 +141,12 @@ def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", j
     visuals = {}
     if design is not None:
         names = LinkNames(odom=odom_frame, base=base_frame, tail_joint=joint_name)
-        visuals = dict(trajectory_visuals(trajectory, design, options or ModelOptions(), names))
+        visuals = dict(trajectory_visuals(trajectory, design, options or ModelOptions(), names, start_ns))
     heading = trajectory_heading(trajectory)
     velocity = body_frame(heading, trajectory.vx_mps, trajectory.vy_mps)
     fin_force = body_frame(heading, trajectory.fin_force_x_n, trajectory.fin_force_y_n)
     for k, t in enumerate(trajectory.time_s):
-        stamp = conv.seconds_to_time(t)
+        stamp = sample_stamp(start_ns, t)
         pose = PoseStamped()
         pose.header.stamp, pose.header.frame_id = stamp, odom_frame
         pose.pose.position.x, pose.pose.position.y = trajectory.x_m[k], trajectory.y_m[k]
@@ -153,7 +160,12 @@ def trajectory_messages(trajectory, base_frame="base_link", odom_frame="odom", j
         wrench = WrenchStamped()
         wrench.header.stamp, wrench.header.frame_id = stamp, base_frame
         wrench.wrench.force.x, wrench.wrench.force.y = fin_force[k]
-        yield t, [(BEST_POSE_TOPIC, pose), (BEST_TWIST_TOPIC, twist), (BEST_JOINT_TOPIC, joint), (BEST_WRENCH_TOPIC, wrench)] + visuals.get(k, [])
+        yield t, [(CLOCK_TOPIC, Clock(clock=stamp)), (BEST_POSE_TOPIC, pose), (BEST_TWIST_TOPIC, twist), (BEST_JOINT_TOPIC, joint), (BEST_WRENCH_TOPIC, wrench)] + visuals.get(k, [])
+
+
+def sample_stamp(start_ns: int, time_s: float):
+    """The stamp of a sample ``time_s`` [s] into a swim that starts at ``start_ns`` [ns]."""
+    return conv.nanoseconds_to_time(int(start_ns) + int(round(float(time_s) * 1e9)))
 
 
 def trajectory_heading(trajectory) -> np.ndarray:
@@ -170,8 +182,8 @@ def body_frame(heading, x, y) -> np.ndarray:
     return np.stack([cos_psi * x + sin_psi * y, -sin_psi * x + cos_psi * y], axis=-1)
 
 
-def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(), names: LinkNames = LinkNames()):
-    """(sample index, [(topic, message), ...]) of the fish's TF and markers along an EpisodeTrajectory."""
+def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(), names: LinkNames = LinkNames(), start_ns: int = 0):
+    """(sample index, [(topic, message), ...]) of the fish's TF and markers along an EpisodeTrajectory, stamped from ``start_ns``."""
     design = design if isinstance(design, Design) else Design.from_array(design)
     geometry = FishGeometry.from_design(design, FixedConstants(), options.peduncle_height_m)
     time_s = np.asarray(trajectory.time_s, dtype=float)
@@ -184,7 +196,7 @@ def trajectory_visuals(trajectory, design, options: ModelOptions = ModelOptions(
     trail_stride = max(1, int(round(BEST_TRAIL_SAMPLE_PERIOD_S / period)))
     next_marker_s = -np.inf
     for k, t in enumerate(time_s):
-        stamp = conv.seconds_to_time(t)
+        stamp = sample_stamp(start_ns, t)
         messages = []
         if k == 0:
             messages += [(TF_STATIC_TOPIC, static_transforms(geometry, names, stamp)), (BEST_DESCRIPTION_TOPIC, String(data=robot_urdf(geometry, names)))]
@@ -202,7 +214,7 @@ FRONT_TOPIC = "/optimiser/front"
 #: What a resumed run records again in full: every iteration, the best trajectory.
 REWRITTEN_ON_RESUME = (
     SWARM_TOPIC, PROGRESS_TOPIC, FRONT_TOPIC, BEST_POSE_TOPIC, BEST_TWIST_TOPIC, BEST_JOINT_TOPIC, BEST_WRENCH_TOPIC,
-    TF_TOPIC, TF_STATIC_TOPIC, BEST_DESCRIPTION_TOPIC, BEST_MARKERS_TOPIC,
+    TF_TOPIC, TF_STATIC_TOPIC, BEST_DESCRIPTION_TOPIC, BEST_MARKERS_TOPIC, CLOCK_TOPIC,
 )
 
 

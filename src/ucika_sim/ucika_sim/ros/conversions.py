@@ -94,6 +94,12 @@ def seconds_to_time(seconds: float) -> Time:
     return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
+def nanoseconds_to_time(nanoseconds: int) -> Time:
+    """An integer time [ns] as builtin_interfaces/Time, exactly (a float would lose the nanoseconds of a wall-clock time)."""
+    nanoseconds = int(nanoseconds)
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
 def time_to_seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
