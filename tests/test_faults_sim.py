@@ -365,8 +365,14 @@ def test_the_episode_request_and_the_parameter_service_accept_the_same_motors(pr
 
     proc = start_simulator(ros_processes, probe)
 
+    from ucika_sim.ros.simulator_parameters import MOTOR_PARAMETER_UNITS
+
     def set_motor(changes):
-        parameters = [Parameter(name, value=float(value)).to_parameter_msg() for name, value in changes.items()]
+        """The same motor fields through the parameter service, each in its parameter's unit."""
+        parameters = []
+        for field, value in changes.items():
+            name, scale = MOTOR_PARAMETER_UNITS.get(field, (field, 1.0))
+            parameters.append(Parameter(name, value=float(value) * scale).to_parameter_msg())
         return call_case(probe, proc, SetParametersAtomically, "/simulator/set_parameters_atomically",
                          SetParametersAtomically.Request(parameters=parameters)).result
 

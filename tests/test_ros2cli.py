@@ -163,6 +163,19 @@ def test_param_describe_shows_the_range_and_set_refuses_with_the_reason(ros2, si
     param(ros2, "set", simulator, "publish_rate_hz", "50.0")
 
 
+def test_param_load_takes_back_the_simulators_own_dump(ros2, simulator, tmp_path):
+    # Before: rotor_inertia_kg_m2 = 4e-06 came back from `ros2 param load` as the string '4e-06'
+    # (ros2param passes each value through str() and YAML 1.1 reads 4e-06 as a string).
+    dumped = param(ros2, "dump", simulator)
+    assert dumped.returncode == 0, dumped.stderr
+    (tmp_path / "simulator.yaml").write_text(dumped.stdout)
+    assert "rotor_inertia_g_cm2: 40.0" in dumped.stdout
+    loaded = param(ros2, "load", simulator, str(tmp_path / "simulator.yaml"))
+    failed = [line for line in (loaded.stdout + loaded.stderr).splitlines() if "failed" in line]
+    # what may not be set at run time is refused by name; nothing else
+    assert failed and all("read-only parameter" in line for line in failed), failed
+
+
 def test_topic_hz_measures_the_pose_rate(ros2, simulator):
     topic = simulator.rsplit("/", 1)[0] + "/pose"
     process = start(ros2, "topic", "hz", topic, "--window", "100")

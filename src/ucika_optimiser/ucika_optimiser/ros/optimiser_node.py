@@ -38,7 +38,7 @@ from ucika_sim.ros.node_runner import run_node
 from ucika_sim.physics.design import DESIGN_FIELDS, TABLE1
 from ucika_sim.physics.episode import EpisodeSettings
 from ucika_sim.physics.metrics import EpisodeStatus
-from ucika_sim.physics.model_options import MotorParameters
+from ucika_sim.ros.simulator_parameters import MOTOR_PARAMETERS, motor_from_parameters
 
 from ucika_optimiser import report
 from . import records as rr
@@ -181,7 +181,7 @@ class OptimiserNode(Node):
             require_steady=self.value("require_steady"),
             min_mean_speed_mps=self.value("min_mean_speed_mps"),
             model=model,
-            motor=MotorParameters(**{name: self.value(name) for name in MotorParameters.__dataclass_fields__}),
+            motor=motor_from_parameters({name: self.value(name) for name in MOTOR_PARAMETERS}),
             max_power_balance_error=self.value("max_power_balance_error"),
             max_rms_current_ratio=self.value("max_rms_current_ratio"),
             max_tracking_error_ratio=self.value("max_tracking_error_ratio"),

@@ -10,7 +10,8 @@ from rclpy.parameter import Parameter
 from ucika_sim.physics.design import DESIGN_FIELDS
 from ucika_sim.physics.metrics import OBJECTIVES
 from ucika_sim.ros.parameters import descriptor
-from ucika_sim.physics.model_options import MODEL_OPTION_BOUNDS, MOTOR_BOUNDS, MOTOR_DESCRIPTIONS, PRESETS, STAND_IN_MOTOR, MotorParameters
+from ucika_sim.physics.model_options import MODEL_OPTION_BOUNDS, PRESETS
+from ucika_sim.ros.simulator_parameters import motor_parameter_declarations
 
 from ucika_optimiser.pareto import DEFAULT_MOPSO, FRONT_STRATEGIES
 from ucika_optimiser.run import STRATEGIES, RunSettings
@@ -71,9 +72,8 @@ def declare_optimiser_parameters(node) -> None:
     p("max_turning_radius_m", 0.0, descriptor("planar model with a tail bias: only episodes turning within this radius count [m]; 0 = none", 0.0, 1000.0))
     low, high = MODEL_OPTION_BOUNDS["tail_bias_rad"]
     p("tail_bias_rad", 0.0, descriptor("planar model: the tail's bias theta0 [rad], theta2 = theta0 - A sin(2 pi f t); > 0 turns clockwise", low, high))
-    for name in MotorParameters.__dataclass_fields__:
-        low, high = MOTOR_BOUNDS[name]
-        p(name, getattr(STAND_IN_MOTOR, name), descriptor(f"the run's motor: {MOTOR_DESCRIPTIONS[name]}", low, high))
+    for name, default, description, low, high in motor_parameter_declarations():
+        p(name, default, descriptor(f"the run's motor: {description}", low, high))
     p(
         "objectives",
         Parameter.Type.STRING_ARRAY,

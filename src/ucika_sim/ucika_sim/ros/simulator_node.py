@@ -42,7 +42,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ucika_sim.physics.design import DESIGN_FIELDS, Design, FixedConstants
 from ucika_sim.physics.live import DUE_TOLERANCE_S, DivergedError, LiveSimulation, TailInput, TailLimits, tail_at
-from ucika_sim.physics.model_options import ModelOptions, MotorParameters
+from ucika_sim.physics.model_options import ModelOptions
 from ucika_sim.physics.warm_up import warm_kernels
 from ucika_sim.visual.fish_geometry import FishGeometry, fin_trailing_edge_xy
 from ucika_sim.visual.markers import MARKER_LIFETIME_S, FishMarkers, MovingTransforms, static_transforms, trail_point
@@ -53,7 +53,7 @@ from . import visual_topics as vt
 from .node_runner import NodeStartupError, run_node
 from .parameters import StrictParameters
 from .episode_services import EpisodeServices
-from .simulator_parameters import CONSTANT_FIELDS, MOTOR_FIELDS, OPTION_FIELDS, declare_simulator_parameters
+from .simulator_parameters import CONSTANT_FIELDS, MOTOR_PARAMETERS, OPTION_FIELDS, declare_simulator_parameters, motor_from_parameters
 from .stamp_grid import StampGrid
 
 #: A rejected tail sample is logged at most this often per rule that refused it [s, wall].
@@ -190,14 +190,14 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
     # -- parameters -----------------------------------------------------
     def _candidate(self, parameters):
         """Design, constants, model options and motor with ``parameters`` applied; ValueError names what is wrong."""
-        names = DESIGN_FIELDS + CONSTANT_FIELDS + OPTION_FIELDS + MOTOR_FIELDS
+        names = DESIGN_FIELDS + CONSTANT_FIELDS + OPTION_FIELDS + MOTOR_PARAMETERS
         values = {name: self.get_parameter(name).value for name in names}
         values.update({p.name: p.value for p in parameters if p.name in values})
         return (
             Design(**{name: values[name] for name in DESIGN_FIELDS}),
             FixedConstants(**{name: values[name] for name in CONSTANT_FIELDS}),
             ModelOptions(**{name: values[name] for name in OPTION_FIELDS}),
-            MotorParameters(**{name: values[name] for name in MOTOR_FIELDS}),
+            motor_from_parameters(values),
         )
 
     def _check_speed_limit(self, parameters) -> None:
@@ -229,7 +229,7 @@ class SimulatorNode(EpisodeServices, StrictParameters, Node):
 
     def _apply_parameters(self, parameters):
         names = {p.name for p in parameters}
-        if names & set(DESIGN_FIELDS + CONSTANT_FIELDS + OPTION_FIELDS + MOTOR_FIELDS):
+        if names & set(DESIGN_FIELDS + CONSTANT_FIELDS + OPTION_FIELDS + MOTOR_PARAMETERS):
             self.design, self.constants, self.options, self.motor = self._candidate([])
             self.sim.set_model(self.design, self.constants, self._live_options(), self.motor)
             self._update_motor_publisher()

@@ -17,6 +17,35 @@ from .parameters import float_descriptor, int_descriptor
 CONSTANT_FIELDS = tuple(CONSTANT_BOUNDS)
 OPTION_FIELDS = tuple(ModelOptions.__dataclass_fields__)
 MOTOR_FIELDS = tuple(MotorParameters.__dataclass_fields__)
+#: Motor fields declared as ROS parameters in another unit (parameter name, parameter units per SI
+#: unit): `ros2 param load` passes each value through str() and YAML 1.1, which reads 4e-06 as a
+#: string, so a dump of the default J_m could not be loaded back. Datasheets give J_m in g cm^2.
+MOTOR_PARAMETER_UNITS = {"rotor_inertia_kg_m2": ("rotor_inertia_g_cm2", 1e7)}
+MOTOR_PARAMETER_DESCRIPTIONS = {"rotor_inertia_kg_m2": "rotor inertia J_m [g cm^2] (1 g cm^2 = 1e-7 kg m^2), reflected to the joint as N_g^2 J_m"}
+
+
+def motor_parameter_name(field: str) -> str:
+    """The ROS parameter of a MotorParameters field."""
+    return MOTOR_PARAMETER_UNITS.get(field, (field, 1.0))[0]
+
+
+#: The ROS parameters of the motor, in the order of its fields.
+MOTOR_PARAMETERS = tuple(motor_parameter_name(field) for field in MOTOR_FIELDS)
+
+
+def motor_parameter_declarations(motor: MotorParameters = STAND_IN_MOTOR):
+    """(parameter name, default, description, low, high) of each motor field as a ROS parameter."""
+    for field in MOTOR_FIELDS:
+        name, scale = MOTOR_PARAMETER_UNITS.get(field, (field, 1.0))
+        low, high = MOTOR_BOUNDS[field]
+        yield name, getattr(motor, field) * scale, MOTOR_PARAMETER_DESCRIPTIONS.get(field, MOTOR_DESCRIPTIONS[field]), low * scale, high * scale
+
+
+def motor_from_parameters(values) -> MotorParameters:
+    """The motor of a mapping of parameter name to value (in the parameters' units)."""
+    return MotorParameters(**{
+        field: values[name] / scale for field, (name, scale) in ((f, MOTOR_PARAMETER_UNITS.get(f, (f, 1.0))) for f in MOTOR_FIELDS)
+    })
 #: Bounds of the model options as ROS parameters (booleans and the tail model have none): the table
 #: the options themselves are checked against, so a parameter and a request accept the same values.
 OPTION_BOUNDS = MODEL_OPTION_BOUNDS
@@ -74,9 +103,8 @@ def declare_simulator_parameters(node) -> None:
             node.declare(name, default, float_descriptor(OPTION_DESCRIPTIONS[name], low, high))
         else:
             node.declare(name, default, ParameterDescriptor(description=OPTION_DESCRIPTIONS[name]))
-    for name in MOTOR_FIELDS:
-        low, high = MOTOR_BOUNDS[name]
-        node.declare(name, getattr(STAND_IN_MOTOR, name), float_descriptor(MOTOR_DESCRIPTIONS[name], low, high))
+    for name, default, description, low, high in motor_parameter_declarations():
+        node.declare(name, default, float_descriptor(description, low, high))
     node.declare("publish_rate_hz", 50.0, float_descriptor("rate of the state topics [Hz] (of simulated time in simulated mode)", 1.0, 1000.0))
     node.declare("physics_rate_hz", 1000.0, float_descriptor("largest RK4 step is 1/physics_rate_hz [Hz]", 10.0, 100000.0))
     node.declare(
