@@ -70,6 +70,13 @@ def test_hostile_clients_leave_the_others_served(ros_processes, ros_executor, ro
         raw.recv(1024)
     with socket.create_connection(("127.0.0.1", port), timeout=5) as raw:
         raw.sendall(b"\x00\xff" * 4096)
+    # An app that offers only the protocol's old name (older Foxglove Studio and Lichtblick releases) is
+    # refused at the handshake, as docs/ros_interfaces.md says: the SDK's server speaks foxglove.sdk.v1 only.
+    from websockets.exceptions import InvalidHandshake
+    from websockets.sync.client import connect
+
+    with pytest.raises(InvalidHandshake):
+        connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.websocket.v1"], open_timeout=10).close()
     # The protocol, misused: text that is no JSON, unknown operations, a subscription to no channel,
     # a binary frame a server never expects.
     rude = FoxgloveClient(port)

@@ -428,3 +428,32 @@ def test_layout_plots_name_forwarded_topics_and_real_fields():
         else:
             assert set(config["topics"]) <= forwarded
     assert "/joint_states.position[0]" in plotted
+
+
+def test_the_run_and_replay_layouts_show_their_bags_topics():
+    # Before: one layout, of the live topics; a run bag (/best/*) or a replay bag (/replay/*) showed nothing.
+    from ament_index_python.packages import get_package_share_directory
+    from ucika_optimiser.ros import records as rr
+    from ucika_optimiser.ros import replay
+
+    share = Path(get_package_share_directory("ucika_sim")) / "foxglove"
+    live = installed_layout()
+    bag_topics = {
+        "ucika_run_layout.json": ("/best", {rr.BEST_DESCRIPTION_TOPIC, rr.BEST_MARKERS_TOPIC, rr.BEST_TWIST_TOPIC, rr.BEST_JOINT_TOPIC, rr.BEST_WRENCH_TOPIC}),
+        "ucika_replay_layout.json": ("/replay", {f"/replay/{name}" for name in replay.TOPICS}),
+    }
+    for name, (prefix, recorded) in bag_topics.items():
+        layout = json.loads((share / name).read_text())
+        assert mosaic_leaves(layout["layout"]) == mosaic_leaves(live["layout"]), name
+        shown = set()
+        for panel_id, config in layout["configById"].items():
+            twin = live["configById"][panel_id]
+            if panel_id.startswith("Plot!"):
+                for series, live_series in zip(config["paths"], twin["paths"], strict=True):
+                    assert series["value"] == prefix + live_series["value"], name
+                    shown.add(series["value"].partition(".")[0])
+            else:
+                assert set(config["topics"]) == {prefix + topic for topic in twin["topics"]}, name
+                assert config["fixedFrame"] == twin["fixedFrame"] and config["followTf"] == twin["followTf"]
+                shown |= set(config["topics"])
+        assert shown <= recorded, (name, shown - recorded)
