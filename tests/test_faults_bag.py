@@ -30,7 +30,7 @@ from fault_helpers import fill, mounted_tmpfs, new_tally, remount, snapshot, sum
 TIMEOUT_S = 60
 N_EPISODES = 60
 
-_tally = new_tally()
+_tally = new_tally(silently_wrong=True)
 
 fault_summary = summary_fixture('bag', _tally)
 
@@ -287,9 +287,12 @@ def _check(case, command, expect):
     lines = result.stderr.splitlines()
     clear = (result.returncode != 0 and len(lines) == 1 and lines[0].startswith('ucika-bag: ')
              and expect in lines[0])
+    wrong = result.returncode == 0  # a damaged bag taken as whole
     _tally['crashes'] += crashed
     _tally['data lost'] += lost
-    _tally['handled'] += clear and not crashed and not lost
+    _tally['silently wrong'] += wrong
+    _tally['unclear'] += not (clear or crashed or lost or wrong)
+    _tally['handled'] += clear and not (crashed or lost or wrong)
     assert result.returncode != 0, f'exit 0; stdout: {result.stdout[:500]}'
     assert not crashed, result.stderr
     assert len(lines) == 1 and lines[0].startswith('ucika-bag: '), result.stderr

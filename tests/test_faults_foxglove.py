@@ -2,7 +2,7 @@
 
 A case passes when the bridge says what was wrong in one line (a FATAL line
 and exit code 2 at start-up, one warning for a topic it cannot forward) and
-keeps serving everything else.
+keeps serving everything else. The module ends with one summary line.
 """
 
 import json
@@ -13,16 +13,41 @@ import time
 
 import pytest
 
+from fault_helpers import new_tally, summary_fixture
 from ros_helpers import process_log, spin_until
 from test_foxglove_bridge import FoxgloveClient, in_process, start_bridge  # noqa: F401 (a fixture)
 
 pytestmark = pytest.mark.timeout(120)
+
+_tally = new_tally(silently_wrong=True)
+
+fault_summary = summary_fixture("foxglove bridge", _tally)
+
+
+def judge(clear: bool, crashed: bool = False, hung: bool = False, wrong: bool = False, lost: bool = False):
+    """``wrong``: the bridge went on as if the input were fine; ``lost``: it stopped serving the other clients."""
+    _tally["tried"] += 1
+    _tally["crashes"] += crashed
+    _tally["hangs"] += hung
+    _tally["silently wrong"] += wrong
+    _tally["data lost"] += lost
+    _tally["unclear"] += not (clear or crashed or hung or wrong or lost)
+    _tally["handled"] += clear and not (crashed or hung or wrong or lost)
+
+
+def fatal_line_verdict(proc, code, *fragments):
+    """Judge a start-up that must be one FATAL line naming ``fragments`` and exit code 2."""
+    log = process_log(proc)
+    fatal = [line for line in log.splitlines() if "FATAL" in line]
+    clear = code == 2 and len(fatal) == 1 and all(fragment in fatal[0] for fragment in fragments)
+    judge(clear, crashed="Traceback" in log, hung=code is None, wrong=code == 0)
 
 
 def exit_of(proc, timeout=60):
     try:
         return proc.wait(timeout)
     except subprocess.TimeoutExpired:
+        judge(False, hung=True)
         raise AssertionError(f"the bridge did not exit on a bad start-up; log:\n{process_log(proc)}")
 
 
@@ -41,7 +66,9 @@ def test_a_port_in_use_is_one_fatal_line(ros_processes):
         taken.listen()
         port = taken.getsockname()[1]
         proc = ros_processes.run("ucika_sim", "foxglove_bridge", "--ros-args", "-p", f"port:={port}")
-        assert exit_of(proc) == 2
+        code = exit_of(proc)
+    fatal_line_verdict(proc, code, f"127.0.0.1:{port}", "in use")
+    assert code == 2
     assert_one_fatal_line(proc, f"127.0.0.1:{port}", "in use")
 
 
@@ -53,7 +80,9 @@ def test_a_port_in_use_is_one_fatal_line(ros_processes):
 ])
 def test_a_bad_parameter_is_one_fatal_line(ros_processes, argument, fragment):
     proc = ros_processes.run("ucika_sim", "foxglove_bridge", "--ros-args", "-p", argument)
-    assert exit_of(proc) == 2
+    code = exit_of(proc)
+    fatal_line_verdict(proc, code, fragment)
+    assert code == 2
     assert_one_fatal_line(proc, fragment)
 
 
@@ -75,8 +104,13 @@ def test_hostile_clients_leave_the_others_served(ros_processes, ros_executor, ro
     from websockets.exceptions import InvalidHandshake
     from websockets.sync.client import connect
 
-    with pytest.raises(InvalidHandshake):
+    try:
         connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.websocket.v1"], open_timeout=10).close()
+        refused = False
+    except InvalidHandshake:
+        refused = True
+    judge(refused, wrong=not refused)
+    assert refused, "a client offering only foxglove.websocket.v1 was accepted: the docs say it is refused"
     # The protocol, misused: text that is no JSON, unknown operations, a subscription to no channel,
     # a binary frame a server never expects.
     rude = FoxgloveClient(port)
@@ -108,6 +142,7 @@ def test_hostile_clients_leave_the_others_served(ros_processes, ros_executor, ro
             client.pump(0.1)
     finally:
         client.close()
+    judge(bridge.poll() is None, crashed="Traceback" in process_log(bridge), lost=bridge.poll() is not None)
     assert bridge.poll() is None, process_log(bridge)
     ros_processes.assert_clean_stop(bridge)
 
@@ -125,7 +160,12 @@ def test_ctrl_c_with_a_client_subscribed_is_a_clean_stop(ros_processes, ros_exec
         publisher.publish(String(data="x"))
         client.pump(0.5)
         started = time.monotonic()
-        ros_processes.assert_clean_stop(bridge, signal.SIGINT, timeout=15)
+        try:
+            ros_processes.assert_clean_stop(bridge, signal.SIGINT, timeout=15)
+        except AssertionError:
+            judge(False, crashed=bridge.poll() is not None, hung=bridge.poll() is None)
+            raise
+        judge(time.monotonic() - started < 10, hung=time.monotonic() - started >= 10)
         assert time.monotonic() - started < 10
     finally:
         client.close()
@@ -153,4 +193,5 @@ def test_a_topic_of_an_uninstalled_type_is_skipped_with_one_warning(in_process, 
     assert spin_until(executor, lambda: "/counter" in bridge.forwarded and warnings, 20), "found neither topic"
     spin_until(executor, lambda: False, 0.5)  # ten more graph polls
     assert "/ghost" not in bridge.forwarded
+    judge(len(warnings) == 1 and "not installed" in warnings[0][2] and "/counter" in bridge.forwarded)
     assert len(warnings) == 1 and warnings[0][0] == "/ghost" and "not installed" in warnings[0][2]

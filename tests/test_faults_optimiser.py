@@ -33,7 +33,7 @@ WORKER = '/faults_worker'
 #: Small and quick: 10 s episodes, 5 particles.
 EPISODE = ('-p', 'duration_s:=10.0', '-p', 'steady_start_s:=5.0', '-p', 'n_particles:=5')
 
-_tally = new_tally()
+_tally = new_tally(silently_wrong=True)
 
 fault_summary = summary_fixture('optimiser', _tally)
 
@@ -80,10 +80,13 @@ def judge(code, output, words, lost=False, took=None, within=None):
     crashed = 'Traceback' in output or (code is not None and code not in (1, 2))
     errors = [line for line in output.splitlines() if '[ERROR]' in line or line.startswith('ucika-main: ')]
     clear = code not in (None, 0) and len(errors) == 1 and all(word in errors[0] for word in words)
+    wrong = code == 0  # it went on as if nothing were wrong
     _tally['hangs'] += hung
     _tally['crashes'] += crashed
     _tally['data lost'] += lost
-    _tally['handled'] += clear and not (hung or crashed or lost)
+    _tally['silently wrong'] += wrong
+    _tally['unclear'] += not (clear or hung or crashed or lost or wrong)
+    _tally['handled'] += clear and not (hung or crashed or lost or wrong)
     assert code is not None, f'no exit within {TIMEOUT_S} s:\n{output}'
     assert not hung, f'took {took:.1f} s, more than {within} s: it waited before checking\n{output}'
     assert not crashed, output
@@ -98,6 +101,7 @@ def judge_recovery(ok: bool, lost: bool = False):
     """Count a case whose right outcome is a correct recovery (a true run despite the damage)."""
     _tally['tried'] += 1
     _tally['handled'] += ok and not lost
+    _tally['silently wrong'] += not ok  # it finished, with another result than the true one
     _tally['data lost'] += lost
 
 

@@ -26,16 +26,21 @@ from test_simulator_node import HELPERS, Probe, diagnostics_status, get_paramete
 
 START_TIMEOUT_S = 60
 
-_tally = new_tally(data_lost=False)
+_tally = new_tally(silently_wrong=True)
 
 fault_summary = summary_fixture("simulator", _tally)
 
 
-def record(clear: bool, crashed: bool = False, hung: bool = False) -> None:
+def record(clear: bool, crashed: bool = False, hung: bool = False, wrong: bool = False, lost: bool = False) -> None:
+    """``wrong``: served as if fine (status OK, a value taken) where a refusal or another answer was due;
+    ``lost``: the node stopped serving (what it holds, its live state, is gone)."""
     _tally["tried"] += 1
     _tally["crashes"] += crashed
     _tally["hangs"] += hung
-    _tally["handled"] += clear and not crashed and not hung
+    _tally["silently wrong"] += wrong
+    _tally["data lost"] += lost
+    _tally["unclear"] += not (clear or crashed or hung or wrong or lost)
+    _tally["handled"] += clear and not (crashed or hung or wrong or lost)
 
 
 @pytest.fixture
@@ -98,7 +103,8 @@ def test_requests_beyond_the_work_limits_are_refused_and_the_node_keeps_serving(
     for request, words in single:
         outcome = call_case(probe, proc, RunEpisode, "/run_episode", request).outcome
         clear = outcome.status == invalid and words in outcome.message and one_line(outcome.message)
-        record(clear and still_serving(probe, proc))
+        serving = still_serving(probe, proc)
+        record(clear and serving, wrong=outcome.status == EpisodeOutcome.STATUS_OK, lost=not serving)
         assert outcome.status == invalid and words in outcome.message, outcome.message
         assert one_line(outcome.message)
     reply = call_case(probe, proc, RunEpisode, "/run_episode", RunEpisode.Request(design=good, return_trajectory=True, trajectory_sample_period_s=0.001))
@@ -331,7 +337,8 @@ def test_an_episode_request_for_a_motor_physics_forbids_is_refused_by_name(probe
                                      model=model_options_msg(PHYSICAL), motor=motor_request_msg(changes))
         outcome = call_case(probe, proc, RunEpisode, "/run_episode", request).outcome
         clear = outcome.status == EpisodeOutcome.STATUS_INVALID_REQUEST and words in outcome.message and one_line(outcome.message)
-        record(clear and still_serving(probe, proc))
+        serving = still_serving(probe, proc)
+        record(clear and serving, wrong=outcome.status == EpisodeOutcome.STATUS_OK, lost=not serving)
         assert clear, (changes, outcome.status, outcome.eta_electrical, outcome.message)
 
 
@@ -388,7 +395,7 @@ def test_the_episode_request_and_the_parameter_service_accept_the_same_motors(pr
             assert set_motor({key: getattr(STAND_IN_MOTOR, key) for key in changes}).successful
         named = by_request or (name in outcome.message and one_line(outcome.message))
         same = by_request == result.successful and named
-        record(same)
+        record(same, wrong=by_request != result.successful)
         if not same:
             disagree.append(f"{changes}: request {'took' if by_request else 'refused'} it ({outcome.message!r}), "
                             f"parameters {'took' if result.successful else 'refused'} it ({result.reason!r})")
@@ -421,7 +428,7 @@ def test_physically_impossible_metrics_are_a_status_never_a_result():
     episode = batch.episode(0)
     clear = (episode.status == EpisodeStatus.UNPHYSICAL.name and "eta_electrical" in episode.message and one_line(episode.message)
              and math.isnan(episode.eta_electrical) and math.isnan(batch.objective("eta_electrical")[0]))
-    record(clear)
+    record(clear, wrong=episode.status == EpisodeStatus.OK.name)
     assert clear, (episode.status, episode.eta_electrical, episode.message)
     # A real motor's episode of the same design is untouched.
     assert evaluate_batch([TABLE1], settings, options=PHYSICAL).episode(0).status == "OK"
