@@ -247,7 +247,7 @@ def test_sigint_stops_the_run_at_once_with_a_closed_bag_and_no_traceback(probe, 
     assert time.monotonic() - interrupted < 5.0
     log = process_log(optimiser)
     assert "Traceback" not in log and "ExternalShutdownException" not in log, log
-    assert f"interrupted: stopped after" in log and f"continue with -p resume:={run}" in log
+    assert "interrupted: stopped after" in log and f"continue with -p resume:={run}" in log
     info = subprocess.run([shutil.which("ucika-bag"), "info", str(run / "bag")], capture_output=True, text=True, timeout=60)
     assert info.returncode == 0, info.stdout + info.stderr
     assert len(episodes_in(run / "bag")) >= 4 * 3
