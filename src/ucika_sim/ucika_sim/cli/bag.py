@@ -5,6 +5,7 @@
     ucika-bag echo BAG [-t TOPIC] [-n N]   # messages in time order
     ucika-bag analyse BAG [--compare-with-model]   # the swim's metrics, a table and plots
     ucika-bag export BAG --format csv|parquet DIR  # one table per topic
+    ucika-bag fit BAG... --design D.json           # fit the model's fluid coefficients to recorded swims
 
 Every failure ends in one line on stderr, ``ucika-bag: ...``, and a non-zero
 exit status: 1 for a bag that is missing, damaged or unusable, or an OS error
@@ -97,6 +98,52 @@ def _analyse(args):
                                             os.path.basename(os.path.normpath(args.bag)) + '_analysis')
         paths = bag_plots.write_plots(folder, record, estimate, comparison)
         print(f'plots: {", ".join(str(p) for p in paths)}', file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def _fit_names(text):
+    """A comma list of coefficients to fit, by field name or symbol (C_D0, C_Dn, k_B, C_Dp)."""
+    from ucika_sim.physics.identification import FIT_PARAMETERS
+
+    by_symbol = {symbol.lower(): name for name, (symbol, _lo, _hi) in FIT_PARAMETERS.items()}
+    names = []
+    for item in filter(None, (part.strip() for part in text.split(','))):
+        name = item if item in FIT_PARAMETERS else by_symbol.get(item.lower())
+        if name is None:
+            raise argparse.ArgumentTypeError(f'{item!r} is not a coefficient to fit: choose from '
+                                             + ', '.join(f'{s} ({n})' for n, (s, _a, _b) in FIT_PARAMETERS.items()))
+        names.append(name)
+    if not names or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f'{text!r}: name each coefficient once')
+    return tuple(names)
+
+
+def _positive(text):
+    value = float(text)
+    if not (value > 0 and value < float('inf')):
+        raise argparse.ArgumentTypeError(f'{text!r} is invalid: must be finite and > 0')
+    return value
+
+
+def _fit(args):
+    from ucika_sim.bag import fit as bag_fit
+    from ucika_sim.physics.identification import FitError
+
+    for path in [*args.bag, *args.hold_out]:
+        bag.bag_info(path)  # a missing or damaged bag is named before any work
+    try:
+        report = bag_fit.run_fit(args.bag, args.design, args.fit, tuple(args.hold_out), args.segment, args.position_noise,
+                                 args.angle_noise, args.skip, args.pose_topic, args.joint_topic, args.joint_name)
+    except (bag_analyse.AnalysisError, FitError) as exc:
+        raise _Failure(str(exc)) from None
+    folder = args.output or os.path.join(os.path.dirname(os.path.abspath(args.bag[0])),
+                                         os.path.basename(os.path.normpath(args.bag[0])) + '_fit')
+    paths = bag_fit.write_outputs(report, folder)
+    if args.json:
+        print(paths[0].read_text(), end='')
+    else:
+        print(bag_fit.markdown(report))
+    print(f'fit: {", ".join(str(p) for p in paths)}', file=sys.stderr if args.json else sys.stdout)
     return 0
 
 
@@ -238,6 +285,24 @@ def main(argv=None):
                    help="folder for the PNG plots (default: BAG_analysis beside the bag; '' for none)")
     p.add_argument('--json', action='store_true', help='print the result as JSON')
     p.set_defaults(func=_analyse)
+    p = sub.add_parser('fit', help="the physical model's fluid coefficients from recorded swims (output-error least squares)")
+    p.add_argument('bag', nargs='+', help='bags of swims to fit (pose and tail joint recorded)')
+    p.add_argument('--design', help="the robot's design: a run's summary.json or a JSON object of design fields "
+                                    "(default: the summary.json of the run folder holding the first bag)")
+    p.add_argument('--fit', type=_fit_names, default=('fin_profile_drag_coefficient', 'fin_crossflow_drag_coefficient', 'body_drag_factor'),
+                   help='coefficients to fit, comma separated: C_D0, C_Dn, k_B, C_Dp (default C_D0,C_Dn,k_B)')
+    p.add_argument('--hold-out', action='append', default=[], metavar='BAG',
+                   help='a bag only scored, not fitted (repeatable; default: every fourth segment of the fitted bags)')
+    p.add_argument('--segment', type=_positive, default=6.0, metavar='S', help='segment length of the multiple shooting [s] (default 6)')
+    p.add_argument('--skip', type=float, default=0.5, metavar='S', help='time left out at each record start [s] (default 0.5)')
+    p.add_argument('--position-noise', type=_positive, default=0.001, metavar='M', help='pose noise [m] (default 0.001)')
+    p.add_argument('--angle-noise', type=_positive, default=0.002, metavar='RAD', help='tail angle noise [rad] (default 0.002)')
+    p.add_argument('--pose-topic', help='body pose: PoseStamped, Odometry, ... (default: the only one, or */pose)')
+    p.add_argument('--joint-topic', help='tail joint: sensor_msgs/JointState (default: the only one, or */joint_states)')
+    p.add_argument('--joint-name', default=bag_analyse.DEFAULT_JOINT_NAME, help='the tail joint in the JointState (default tail_joint)')
+    p.add_argument('-o', '--output', help='folder for fit.json, fit.md, fitted_parameters.yaml, fit.png (default BAG_fit beside the first bag)')
+    p.add_argument('--json', action='store_true', help='print the report as JSON')
+    p.set_defaults(func=_fit)
     p = sub.add_parser('export', help='one table per topic (CSV or parquet), flattened field names')
     p.add_argument('bag')
     p.add_argument('dir', help='folder for the tables (created)')
