@@ -33,6 +33,36 @@ from .disk import check_writable, describe
 from ucika_optimiser.ros.replay import ReplayProcesses, replay
 
 
+def checked_params_file(path) -> pathlib.Path:
+    """A readable ROS parameters file of numbers for the optimiser's fluid coefficients; ValueError names what is wrong."""
+    import yaml
+
+    from ucika_sim.physics.model_options import MODEL_OPTION_BOUNDS
+    from ucika_optimiser.ros.optimiser_parameters import FLUID_COEFFICIENTS
+
+    path = pathlib.Path(path)
+    try:
+        if path.stat().st_size > 1 << 20:
+            raise ValueError("larger than 1 MiB: not a parameters file")
+        document = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError) as error:
+        raise ValueError(getattr(error, "strerror", None) or str(error)) from None
+    except yaml.YAMLError as error:
+        raise ValueError(f"not YAML ({' '.join(str(error).split())[:120]})") from None
+    if not isinstance(document, dict) or not document:
+        raise ValueError("not a ROS parameters file (a mapping of node names to ros__parameters)")
+    for node, entry in document.items():
+        values = entry.get("ros__parameters") if isinstance(entry, dict) else None
+        if not isinstance(values, dict):
+            raise ValueError(f"{node}: no ros__parameters mapping")
+        for name, value in values.items():
+            if name in FLUID_COEFFICIENTS:
+                low, high = MODEL_OPTION_BOUNDS[name]
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+                    raise ValueError(f"{name} = {value!r} is invalid: a number from {low:g} to {high:g}")
+    return path.resolve()
+
+
 def main(argv=None) -> int:
     """The main job; a failed write (read-only folder or mount, full disk) ends it with one line, exit 1."""
     try:
@@ -92,6 +122,10 @@ def _main(argv=None) -> int:
         help="hold a design field at a value (repeatable): a paper symbol (A f a b l2 L CC N_g) or a field name, SI units; "
         "--fix body=table1 holds a and b at Table 1's",
     )
+    parser.add_argument(
+        "--params-file", default=None, metavar="YAML",
+        help="a ROS parameters file for the optimiser (ucika-bag fit's fitted_parameters.yaml: optimise the fitted robot)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--runs-root", default="runs", help="where run folders go (default ./runs)")
     parser.add_argument("--no-replay", action="store_true", help="skip the live replay of the best design")
@@ -119,6 +153,12 @@ def _main(argv=None) -> int:
         lower, upper = fixed_bounds(args.fix, paper=args.paper)
     except ValueError as error:
         parser.error(str(error))
+    params_file = []
+    if args.params_file is not None:
+        try:
+            params_file = ["--params-file", str(checked_params_file(args.params_file))]
+        except ValueError as error:
+            parser.error(f"--params-file {args.params_file}: {error}")
     runs_root = pathlib.Path(args.runs_root).resolve()
     stamp = time.strftime("%Y%m%d-%H%M%S")
     name = f"pareto-{'-'.join(objectives)}" if objectives else objective
@@ -167,6 +207,7 @@ def _main(argv=None) -> int:
             "-p", f"workers:=[{', '.join(repr(n) for n in namespaces)}]",
             "-p", "worker_wait_s:=30.0",
             "-p", f"min_workers:={len(namespaces)}",
+            *params_file,
             inherit_output=True,
         )
         if not args.no_replay:

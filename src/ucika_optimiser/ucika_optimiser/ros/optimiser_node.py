@@ -42,7 +42,7 @@ from ucika_sim.ros.simulator_parameters import MOTOR_PARAMETERS, motor_from_para
 
 from ucika_optimiser import report
 from . import records as rr
-from .optimiser_parameters import declare_optimiser_parameters
+from .optimiser_parameters import FLUID_COEFFICIENTS, declare_optimiser_parameters
 from ucika_optimiser.disk import check_writable, describe
 from ucika_optimiser.dispatch import WorkerPool
 from ucika_optimiser.strategies.pso import PSOSettings
@@ -171,6 +171,9 @@ class OptimiserNode(Node):
         model = preset.model
         if self.value("tail_bias_rad") != 0.0:
             model = model.replace(tail_bias_rad=self.value("tail_bias_rad"))  # ValueError unless the body yaws
+        fluid = {name: self.value(name) for name in FLUID_COEFFICIENTS if self.value(name) != getattr(model, name)}
+        if fluid:
+            model = model.replace(**fluid)
         return RunSettings(
             objective=self.value("objective") or preset.objective,
             direction=self.value("direction"),

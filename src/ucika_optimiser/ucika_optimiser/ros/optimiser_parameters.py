@@ -11,7 +11,10 @@ from ucika_sim.physics.design import DESIGN_FIELDS
 from ucika_sim.physics.metrics import OBJECTIVES
 from ucika_sim.ros.parameters import descriptor
 from ucika_sim.physics.model_options import MODEL_OPTION_BOUNDS, PRESETS
-from ucika_sim.ros.simulator_parameters import motor_parameter_declarations
+from ucika_sim.ros.simulator_parameters import OPTION_DESCRIPTIONS, motor_parameter_declarations
+
+#: The model's fluid coefficients a run may set (a robot fitted by ``ucika-bag fit``): each defaults to its preset's.
+FLUID_COEFFICIENTS = ("fin_profile_drag_coefficient", "fin_crossflow_drag_coefficient", "peduncle_drag_coefficient", "body_drag_factor")
 
 from ucika_optimiser.pareto import DEFAULT_MOPSO, FRONT_STRATEGIES
 from ucika_optimiser.run import STRATEGIES, RunSettings
@@ -70,6 +73,9 @@ def declare_optimiser_parameters(node) -> None:
         descriptor("fish-like amplitude limit: tail-tip peak-to-peak excursion [body lengths]; 0 = none", 0.0, 10.0),
     )
     p("max_turning_radius_m", 0.0, descriptor("planar model with a tail bias: only episodes turning within this radius count [m]; 0 = none", 0.0, 1000.0))
+    for name in FLUID_COEFFICIENTS:
+        low, high = MODEL_OPTION_BOUNDS[name]
+        p(name, float(getattr(preset.model, name)), descriptor(f"the run's model: {OPTION_DESCRIPTIONS[name]}; default: the model's", low, high))
     low, high = MODEL_OPTION_BOUNDS["tail_bias_rad"]
     p("tail_bias_rad", 0.0, descriptor("planar model: the tail's bias theta0 [rad], theta2 = theta0 - A sin(2 pi f t); > 0 turns clockwise", low, high))
     for name, default, description, low, high in motor_parameter_declarations():
