@@ -104,3 +104,19 @@ def test_a_bag_without_a_tail_joint_is_one_line(tmp_path, swims):
             bag.write("/pose", PoseStamped(), 10**9 + k * 10**7)
     done = ucika_bag("fit", str(tmp_path / "pose_only"), "--design", str(root / "gait0_design.json"))
     assert done.returncode == 1 and "JointState" in done.stderr and len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_the_optimiser_takes_the_fitted_coefficients_from_a_parameters_file(tmp_path):
+    # ucika-main --params-file passes the file to the optimiser: its run's model must carry the values.
+    path = tmp_path / "fitted_parameters.yaml"
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"fin_profile_drag_coefficient": 0.041, "body_drag_factor": 1.29}}}))
+    script = (
+        "import rclpy, sys\n"
+        "from ucika_optimiser.ros.optimiser_node import OptimiserNode\n"
+        f"rclpy.init(args=['optimiser', '--ros-args', '-p', 'model:=physical', '--params-file', {str(path)!r}])\n"
+        "model = OptimiserNode().run_settings().model\n"
+        "print(model.fin_profile_drag_coefficient, model.body_drag_factor, model.fin_crossflow_drag_coefficient)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["0.041", "1.29", "1.2"]  # the rest stays the physical model's
