@@ -48,6 +48,41 @@ def truth_trajectory(amplitude_rad, frequency_hz, duration_s, truth=TRUTH):
     return trajectory.time_s, trajectory.x_m, trajectory.y_m, trajectory.tail[0], design
 
 
+#: The motor of the motor-driven swims: the stand-in motor with R = 2.5 ohm, eta_g 0.7, i0 0.15 A.
+MOTOR_TRUTH = {"resistance_ohm": 2.5, "gearbox_efficiency": 0.7, "no_load_current_a": 0.15}
+#: The motor-driven swims' fin (a smaller one than Table 1's, which keeps the stand-in motor saturated) and gaits.
+MOTOR_FIN = {"fin_span_m": 0.08, "fin_half_chord_m": 0.025}
+MOTOR_GAITS = ((0.5, 1.5), (0.3, 2.0), (0.5, 1.0))
+#: A motor driver's current and voltage sensing (a 12-bit ADC over a few amps and volts) and a joint torque estimate.
+CURRENT_NOISE_A, VOLTAGE_NOISE_V, TORQUE_NOISE_NM = 0.005, 0.01, 0.0005
+
+
+def motor_trajectory(amplitude_rad, frequency_hz, duration_s, truth=TRUTH, motor_truth=MOTOR_TRUTH):
+    """An episode of the physical model with its motor-driven tail: times, x, y, tail angle, design, and the
+    driver's (voltage [V], current [A], joint torque [N m]) at each sample."""
+    from ucika_sim.physics.batch import simulate_trajectory
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.physics.episode import EpisodeSettings
+    from ucika_sim.physics.model import N_SWITCHES, consistent_modes, motor_drive, physical_coefficients
+    from ucika_sim.physics.model_options import PHYSICAL, STAND_IN_MOTOR
+
+    design = TABLE1.replace(amplitude_rad=amplitude_rad, frequency_hz=frequency_hz, **MOTOR_FIN)
+    options = PHYSICAL.replace(**truth)
+    motor = STAND_IN_MOTOR.replace(**motor_truth)
+    trajectory = simulate_trajectory(design, EpisodeSettings(duration_s=duration_s, steady_start_s=duration_s / 2),
+                                     sample_period_s=SAMPLE_PERIOD_S, options=options, motor=motor)
+    c = physical_coefficients(design.as_array(), options, motor)
+    w = 2 * np.pi * frequency_hz
+    driver = []
+    for t, theta, dtheta in zip(trajectory.time_s, trajectory.tail[0], trajectory.tail[1]):
+        command, rate = -amplitude_rad * np.sin(w * t), -amplitude_rad * w * np.cos(w * t)
+        modes = np.ones(N_SWITCHES)
+        consistent_modes(theta, dtheta, command, rate, c, modes)
+        voltage, current, joint_torque = motor_drive(theta, dtheta, command, rate, c, modes, np.empty(N_SWITCHES))[:3]
+        driver.append((voltage, current, joint_torque, modes[0] > 0 or modes[1] < 0, modes[2] > 0 or modes[3] < 0))
+    return trajectory.time_s, trajectory.x_m, trajectory.y_m, trajectory.tail[0], design, np.array(driver)
+
+
 def mismatched_trajectory(amplitude_rad, frequency_hz, duration_s, side_force_n):
     """As :func:`truth_trajectory`, with a steady side force the model does not have (integrated with the fit's own kernel)."""
     from ucika_sim.physics import identification as idf
@@ -66,11 +101,13 @@ def mismatched_trajectory(amplitude_rad, frequency_hz, duration_s, side_force_n)
     return half[::2][::stride], states[::stride, 0], states[::stride, 1], tail[::2][::stride, 0], design
 
 
-def write_swim_bag(folder, time_s, x_m, y_m, tail_rad, rng, design=None):
-    """A bag of /pose and /joint_states with the stated noise; with ``design``, a design.json beside it."""
+def write_swim_bag(folder, time_s, x_m, y_m, tail_rad, rng, design=None, driver=None):
+    """A bag of /pose and /joint_states with the stated noise (and /motor_state from ``driver``, (m, 5):
+    voltage, current, joint torque, voltage and current saturated); with ``design``, a design.json beside it."""
     from builtin_interfaces.msg import Time
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import JointState
+    from ucika_msgs.msg import MotorState
     from ucika_sim.bag import BagWriter
 
     folder = pathlib.Path(folder)
@@ -89,6 +126,14 @@ def write_swim_bag(folder, time_s, x_m, y_m, tail_rad, rng, design=None):
             joint = JointState(name=["tail_joint"], position=[float(theta[k])])
             joint.header.stamp = stamp
             bag.write("/joint_states", joint, ns)
+            if driver is not None:
+                state = MotorState()
+                state.header.stamp = stamp
+                state.voltage_v = float(driver[k, 0] + rng.normal(0.0, VOLTAGE_NOISE_V))
+                state.current_a = float(driver[k, 1] + rng.normal(0.0, CURRENT_NOISE_A))
+                state.joint_torque_nm = float(driver[k, 2] + rng.normal(0.0, TORQUE_NOISE_NM))
+                state.voltage_saturated, state.current_saturated = bool(driver[k, 3]), bool(driver[k, 4])
+                bag.write("/motor_state", state, ns)
     if design is not None:
         (folder.parent / f"{folder.name}_design.json").write_text(json.dumps({n: getattr(design, n) for n in design.__dataclass_fields__}))
     return folder
@@ -123,11 +168,29 @@ def main():
         print("  input spread", {n: round(e["input_spread"], 5) for n, e in report["coefficients"].items()})
         print(f"  reduced chi-square {report['residuals']['reduced_chi2']:.2f}; held out: {report['validation']}")
         print("  " + "\n  ".join(report["verdict"]))
-        t, x, y, theta, design = mismatched_trajectory(0.5, 1.5, 20.0, side_force_n=0.05)
+        motor_bags = []
+        for k, (amplitude, frequency) in enumerate(MOTOR_GAITS):
+            t, x, y, theta, design, driver = motor_trajectory(amplitude, frequency, 20.0)
+            motor_bags.append(str(write_swim_bag(root / f"motor{k}", t, x, y, theta, rng, design, driver)))
+        started = time.monotonic()
+        done = ucika_bag("fit", *motor_bags, "--design", str(root / "motor0_design.json"), "--json", "-o", str(root / "motor_fit"))
+        wall = time.monotonic() - started
+        if done.returncode:
+            sys.exit(done.stderr)
+        report = json.loads(done.stdout)
+        truth = {"torque_constant_nm_per_a": 0.011, **MOTOR_TRUTH}
+        print(f"motor-driven tails, the same gaits, driver noise {CURRENT_NOISE_A} A, {VOLTAGE_NOISE_V} V, {TORQUE_NOISE_NM} N m: "
+              f"fitted in {wall:.1f} s")
+        for name, entry in {**report["coefficients"], **report["motor"]["coefficients"]}.items():
+            value, (low, high) = entry["value"], entry["interval_95"]
+            known = {**TRUTH, **truth}[name]
+            print(f"  {entry['symbol']:9s} truth {known:<6g} fitted {value:.4f} ({value / known - 1:+.1%}), 95% interval {low:.4f} to "
+                  f"{high:.4f} ({'holds' if low <= known <= high else 'misses'} the truth)")
+        t, x, y, theta, design = mismatched_trajectory(0.5, 1.5, 20.0, side_force_n=0.1)
         odd = write_swim_bag(root / "odd", t, x, y, theta, rng)
         done = ucika_bag("fit", str(odd), "--design", str(root / "gait0_design.json"), "--json", "-o", str(root / "odd_fit"))
         report = json.loads(done.stdout)
-        print(f"a steady side force the model lacks (0.05 N, a cross-current): reduced chi-square {report['residuals']['reduced_chi2']:.1f}, "
+        print(f"a steady side force the model lacks (0.1 N, a cross-current): reduced chi-square {report['residuals']['reduced_chi2']:.1f}, "
               f"mismatch named: {report['residuals']['model_mismatch']}")
 
 

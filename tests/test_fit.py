@@ -26,9 +26,31 @@ def swims(tmp_path_factory):
     for k, (amplitude, frequency) in enumerate(bench_fit.GAITS):
         t, x, y, theta, design = bench_fit.truth_trajectory(amplitude, frequency, 12.0)
         bags.append(str(bench_fit.write_swim_bag(root / f"gait{k}", t, x, y, theta, rng, design)))
-    t, x, y, theta, _design = bench_fit.mismatched_trajectory(0.5, 1.5, 12.0, side_force_n=0.05)
+    t, x, y, theta, _design = bench_fit.mismatched_trajectory(0.5, 1.5, 12.0, side_force_n=0.1)
     odd = str(bench_fit.write_swim_bag(root / "odd", t, x, y, theta, rng))
     return root, bags, odd
+
+
+def test_a_motor_driven_swim_gives_the_motor_too(tmp_path):
+    # R, k_t = k_e, eta_g and i0 from /motor_state (voltage, current, joint torque) and the tail's angles.
+    rng = np.random.default_rng(5)
+    bags = []
+    for k, (amplitude, frequency) in enumerate(bench_fit.MOTOR_GAITS[:2]):
+        t, x, y, theta, design, driver = bench_fit.motor_trajectory(amplitude, frequency, 12.0)
+        bags.append(str(bench_fit.write_swim_bag(tmp_path / f"motor{k}", t, x, y, theta, rng, design, driver)))
+    done = ucika_bag("fit", *bags, "--design", str(tmp_path / "motor0_design.json"), "--json", "-o", str(tmp_path / "fit"))
+    assert done.returncode == 0, done.stderr
+    motor = json.loads(done.stdout)["motor"]
+    truth = {"torque_constant_nm_per_a": 0.011, **bench_fit.MOTOR_TRUTH}
+    for name, entry in motor["coefficients"].items():
+        assert abs(entry["value"] / truth[name] - 1) < 0.05, (name, entry)
+    assert "rotor_inertia_kg_m2" in motor["not_identified"]
+    parameters = yaml.safe_load((tmp_path / "fit" / "fitted_parameters.yaml").read_text())["/**"]["ros__parameters"]
+    assert parameters["back_emf_constant_v_s_per_rad"] == parameters["torque_constant_nm_per_a"]  # one constant
+    assert abs(parameters["resistance_ohm"] - 2.5) < 0.125
+    # --no-motor leaves the motor alone
+    done = ucika_bag("fit", bags[0], "--design", str(tmp_path / "motor0_design.json"), "--no-motor", "--json", "-o", str(tmp_path / "f2"))
+    assert done.returncode == 0 and json.loads(done.stdout)["motor"] == {}, done.stderr
 
 
 def test_known_coefficients_come_back_within_5_percent_or_inside_their_interval(swims):

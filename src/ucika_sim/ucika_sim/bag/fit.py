@@ -53,20 +53,51 @@ def read_swim(path, pose_topic=None, joint_topic=None, joint_name=analyse.DEFAUL
         raise analyse.AnalysisError(str(error)) from None
 
 
+def read_motor(path, motor_topic, pose_topic=None, joint_topic=None):
+    """(stamps [s], voltage [V], current [A], joint torque [N m]) of a bag's MotorState topic, in time
+    order, the samples of a saturated driver left out, or None without 20 others; a message with a
+    non-finite value is an AnalysisError naming it."""
+    topics = {t["name"]: t["type"] for t in bag.bag_info(path)["topics"]}
+    choice = analyse.choose_topics(topics, pose_topic, joint_topic, motor=motor_topic)
+    if choice.motor is None:
+        return None
+    rows = []
+    for index, message in enumerate(bag.read_bag(path, topics=[choice.motor])):
+        m = message.message
+        try:
+            row = (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 or message.time_ns * 1e-9,
+                   float(m.voltage_v), float(m.current_a), float(m.joint_torque_nm))
+            saturated = bool(m.voltage_saturated) or bool(m.current_saturated)
+        except (AttributeError, TypeError, ValueError) as error:
+            raise analyse.AnalysisError(f"{choice.motor}: message {index} does not hold what a MotorState holds ({error})") from None
+        if not all(math.isfinite(v) for v in row):
+            raise analyse.AnalysisError(f"{choice.motor}: message {index} holds a non-finite value {row[1:]}")
+        if not saturated:  # a saturated driver sets neither V = R i + k_e omega nor its own current
+            rows.append(row)
+    if len(rows) < 20:
+        return None
+    rows.sort()
+    return tuple(np.array(column) for column in zip(*rows))
+
+
 def run_fit(bags, design_file=None, names=idf.DEFAULT_FIT, hold_out_bags=(), segment_s=idf.DEFAULT_SEGMENT_S,
             position_noise_m=0.001, angle_noise_rad=0.002, skip_s=0.5, pose_topic=None, joint_topic=None,
-            joint_name=analyse.DEFAULT_JOINT_NAME, max_evaluations=400, input_replicates=8) -> dict:
+            joint_name=analyse.DEFAULT_JOINT_NAME, max_evaluations=400, input_replicates=8, motor=True, motor_topic=None) -> dict:
     """Fit, score and describe; returns the report as a dict (JSON numbers only)."""
     started = time.monotonic()
     context = analyse.load_context(bags[0], design_file)
     if context.design is None:
         raise analyse.AnalysisError("no design for the swim: give --design (a run's summary.json or a JSON object of design fields)")
     problem = idf.FitProblem(context.design, tuple(names), position_noise_m=position_noise_m)
-    swims, held_swims, tails = [], [], {}
+    swims, held_swims, tails, motor_rows = [], [], {}, []
     for path in [*bags, *hold_out_bags]:
         swim = read_swim(path, pose_topic, joint_topic, joint_name)
         (held_swims if path in hold_out_bags else swims).append(swim)
-        _tail, tails[str(path)] = idf.tail_model(swim, angle_noise_rad)
+        tail, tails[str(path)] = idf.tail_model(swim, angle_noise_rad)
+        record = read_motor(path, motor_topic, pose_topic, joint_topic) if motor and path not in hold_out_bags else None
+        if record is not None:
+            inside = (record[0] >= swim.joint_time_s[0] + skip_s) & (record[0] <= swim.joint_time_s[-1])
+            motor_rows.append((record[1][inside], record[2][inside], record[3][inside], tail.derivative(1)(record[0][inside])))
 
     def segments_of(some):
         try:
@@ -89,9 +120,17 @@ def run_fit(bags, design_file=None, names=idf.DEFAULT_FIT, hold_out_bags=(), seg
     result = idf.with_input_uncertainty(result, spread)
     result.validation["input_spread"] = spread
     validation = idf.score(problem, result.values, held) if held else {}
+    motor_fit = None
+    if motor_rows:
+        columns = [np.concatenate(parts) for parts in zip(*motor_rows)]
+        try:
+            motor_fit = idf.fit_motor(*columns, problem.design.gear_ratio, problem.motor.friction_speed_rad_s)
+        except idf.FitError as error:
+            raise analyse.AnalysisError(f"motor: {error}") from None
     elapsed = time.monotonic() - started
     report = report_dict(result, problem, bags, hold_out_bags, fitted, held, validation, tails, elapsed, angle_noise_rad)
     report["_problem"], report["_swims"] = problem, swims
+    report["motor"] = motor_dict(motor_fit)
     return report
 
 
@@ -138,9 +177,27 @@ def report_dict(result, problem, bags, hold_out_bags, fitted, held, validation, 
     }
 
 
+def motor_dict(motor_fit) -> dict:
+    """The motor fit's part of the report ({} without a motor record)."""
+    if motor_fit is None:
+        return {}
+    entries = {}
+    for name, value in motor_fit.values.items():
+        symbol, lower, upper = idf.MOTOR_FIT_PARAMETERS[name]
+        low, high = motor_fit.interval_95(name)
+        entries[name] = {"symbol": symbol, "value": value, "standard_error": motor_fit.standard_errors[name],
+                         "interval_95": [low, high], "bounds": [lower, upper]}
+    return {"coefficients": entries, "residual_rms": motor_fit.residual_rms, "samples": motor_fit.samples,
+            "not_identified": motor_fit.not_identified}
+
+
 def parameters_yaml(report: dict) -> str:
-    """The fitted coefficients as a ROS parameters file for every node (``/**``)."""
+    """The fitted coefficients as a ROS parameters file for every node (``/**``); k_e is k_t (one constant)."""
     values = {name: round(entry["value"], 6) for name, entry in report["coefficients"].items()}
+    for name, entry in report.get("motor", {}).get("coefficients", {}).items():
+        values[name] = round(entry["value"], 6)
+        if name == "torque_constant_nm_per_a":
+            values["back_emf_constant_v_s_per_rad"] = values[name]
     return "# ucika-bag fit: " + ", ".join(report["bags"]) + "\n" + yaml.safe_dump({"/**": {"ros__parameters": values}}, sort_keys=False)
 
 
@@ -161,6 +218,14 @@ def markdown(report: dict) -> str:
     if v:
         lines.append(f"Held-out segments ({v['segments']}): speed RMS error {v['speed_rms_error_mps'] * 1000:.2f} mm/s, worst "
                      f"mean-speed error {v['mean_speed_error_mps'] * 1000:.2f} mm/s, position RMS {v['position_rms_m'] * 1000:.2f} mm")
+    motor = report.get("motor") or {}
+    if motor:
+        lines += ["", f"Motor, from {motor['samples']} driver samples:", "", "| coefficient | value | standard error | 95% interval |",
+                  "| --- | --- | --- | --- |"]
+        for name, c in motor["coefficients"].items():
+            lines.append(f"| {c['symbol']} (`{name}`) | {c['value']:.4g} | {c['standard_error']:.2g} | "
+                         f"{c['interval_95'][0]:.4g} to {c['interval_95'][1]:.4g} |")
+        lines += ["", "Not identified: " + "; ".join(f"{k} ({v})" for k, v in motor["not_identified"].items())]
     if report["verdict"]:
         lines += ["", "What limits the answer:", *[f"- {line}" for line in report["verdict"]]]
     lines += ["", f"{report['evaluations']} evaluations in {report['elapsed_s']:.1f} s ({report['solver']})", ""]

@@ -133,7 +133,8 @@ def _fit(args):
         bag.bag_info(path)  # a missing or damaged bag is named before any work
     try:
         report = bag_fit.run_fit(args.bag, args.design, args.fit, tuple(args.hold_out), args.segment, args.position_noise,
-                                 args.angle_noise, args.skip, args.pose_topic, args.joint_topic, args.joint_name)
+                                 args.angle_noise, args.skip, args.pose_topic, args.joint_topic, args.joint_name,
+                                 motor=not args.no_motor, motor_topic=args.motor_topic)
     except (bag_analyse.AnalysisError, FitError) as exc:
         raise _Failure(str(exc)) from None
     folder = args.output or os.path.join(os.path.dirname(os.path.abspath(args.bag[0])),
@@ -300,6 +301,9 @@ def main(argv=None):
     p.add_argument('--pose-topic', help='body pose: PoseStamped, Odometry, ... (default: the only one, or */pose)')
     p.add_argument('--joint-topic', help='tail joint: sensor_msgs/JointState (default: the only one, or */joint_states)')
     p.add_argument('--joint-name', default=bag_analyse.DEFAULT_JOINT_NAME, help='the tail joint in the JointState (default tail_joint)')
+    p.add_argument('--motor-topic', help='motor driver state: ucika_msgs/MotorState (default: the only one, if any); '
+                                         'with one, R, k_t = k_e, eta_g and i0 are fitted too')
+    p.add_argument('--no-motor', action='store_true', help='fit no motor coefficients even where a motor state is recorded')
     p.add_argument('-o', '--output', help='folder for fit.json, fit.md, fitted_parameters.yaml, fit.png (default BAG_fit beside the first bag)')
     p.add_argument('--json', action='store_true', help='print the report as JSON')
     p.set_defaults(func=_fit)

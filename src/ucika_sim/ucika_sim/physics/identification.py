@@ -495,3 +495,84 @@ def with_input_uncertainty(result: FitResult, spread: dict) -> FitResult:
     return FitResult(result.names, result.values, combined, result.correlation, result.segment_states, result.residual_rms_m,
                      result.reduced_chi2, result.on_bounds, result.not_told_apart, result.evaluations, result.message,
                      dict(result.validation))
+
+
+#: The motor coefficients a motor fit estimates: MotorParameters field -> (symbol, lower, upper).
+MOTOR_FIT_PARAMETERS = {
+    "resistance_ohm": ("R", 0.0, 100.0),
+    "torque_constant_nm_per_a": ("k_t = k_e", 1e-4, 1.0),
+    "gearbox_efficiency": ("eta_g", 0.05, 1.0),
+    "no_load_current_a": ("i0", 0.0, 10.0),
+}
+
+
+@dataclass
+class MotorFit:
+    """The motor's coefficients from its driver's record: ``values``, ``standard_errors`` by field;
+    ``residual_rms`` of the voltage [V] and the joint torque [N m] (NaN where not recorded);
+    ``not_identified``: fields the record cannot give, with why."""
+
+    values: dict
+    standard_errors: dict
+    residual_rms: dict
+    samples: int
+    not_identified: dict
+
+    def interval_95(self, name):
+        se = self.standard_errors[name]
+        return self.values[name] - 1.96 * se, self.values[name] + 1.96 * se
+
+
+def fit_motor(voltage_v, current_a, joint_torque_nm, joint_rate_rad_s, gear_ratio: float, friction_speed_rad_s: float) -> MotorFit:
+    """R and k_t = k_e from the voltage, then eta_g and i0 from the joint torque (where recorded).
+
+    The model's motor (:func:`ucika_sim.physics.model.motor_drive`, inductance neglected):
+    V = R i + k_e N_g dtheta2, and the torque out of the gearbox tau_j = N_g eta_g^(+/-1) tau_m
+    with tau_m = k_t (i - i0 tanh(N_g dtheta2 / omega_f)), eta_g when the motor drives, 1/eta_g when
+    it is back-driven. ``joint_rate_rad_s`` is dtheta2 at the driver's samples (from a tail model
+    of the joint's angles); all arrays (n,); ``friction_speed_rad_s`` (omega_f) is taken as given. The voltage equation is linear
+    (ordinary least squares, its covariance); the torque's is solved by ``scipy.optimize.least_squares``
+    within bounds. J_m is not identified: the rotor's inertia acts inside the joint, behind tau_j,
+    and only the fluid's torque on the tail (a model) would show it.
+    """
+    rate = np.asarray(joint_rate_rad_s, dtype=float)
+    volts, amps = np.asarray(voltage_v, dtype=float), np.asarray(current_a, dtype=float)
+    torque = np.asarray(joint_torque_nm, dtype=float) if joint_torque_nm is not None and len(joint_torque_nm) else None
+    keep = np.isfinite(volts) & np.isfinite(amps) & np.isfinite(rate)
+    if keep.sum() < 20:
+        raise FitError(f"{int(keep.sum())} finite motor samples, need at least 20")
+    rate, volts, amps = rate[keep], volts[keep], amps[keep]
+    torque = torque[keep] if torque is not None else None
+    rotor_speed = gear_ratio * rate
+    design = np.stack([amps, rotor_speed], axis=-1)
+    if np.linalg.matrix_rank(design) < 2:
+        raise FitError("the motor record has no current or no rotor motion: R and k_e cannot be told apart")
+    (resistance, constant), *_ = np.linalg.lstsq(design, volts, rcond=None)
+    residual = volts - design @ np.array([resistance, constant])
+    variance = residual @ residual / max(len(volts) - 2, 1)
+    covariance = variance * np.linalg.inv(design.T @ design)
+    values = {"resistance_ohm": float(resistance), "torque_constant_nm_per_a": float(constant)}
+    errors = {"resistance_ohm": float(np.sqrt(covariance[0, 0])), "torque_constant_nm_per_a": float(np.sqrt(covariance[1, 1]))}
+    rms = {"voltage_v": float(np.sqrt(np.mean(residual**2))), "joint_torque_nm": math.nan}
+    missing = {"rotor_inertia_kg_m2": "acts inside the joint, behind the recorded torque: only a model of the fluid's torque on the tail would show it"}
+    if torque is None or not np.all(np.isfinite(torque)):
+        missing |= {"gearbox_efficiency": "needs the joint torque (MotorState.joint_torque_nm)", "no_load_current_a": "needs the joint torque"}
+    else:
+        friction_shape = np.tanh(rotor_speed / friction_speed_rad_s)
+
+        def torque_residual(p):
+            efficiency, idle = p
+            rotor_torque = constant * (amps - idle * friction_shape)
+            driving = rotor_torque * rotor_speed >= 0.0
+            return gear_ratio * rotor_torque * np.where(driving, efficiency, 1.0 / efficiency) - torque
+
+        solution = least_squares(torque_residual, [0.7, 0.1], bounds=([0.05, 0.0], [1.0, 10.0]), method="trf")
+        jacobian = solution.jac
+        dof = max(len(torque) - 2, 1)
+        torque_variance = 2.0 * solution.cost / dof
+        with np.errstate(all="ignore"):
+            cov = np.linalg.pinv(jacobian.T @ jacobian) * torque_variance
+        values |= {"gearbox_efficiency": float(solution.x[0]), "no_load_current_a": float(solution.x[1])}
+        errors |= {"gearbox_efficiency": float(np.sqrt(max(cov[0, 0], 0.0))), "no_load_current_a": float(np.sqrt(max(cov[1, 1], 0.0)))}
+        rms["joint_torque_nm"] = float(np.sqrt(torque_variance))
+    return MotorFit(values, errors, rms, int(len(volts)), missing)
