@@ -231,7 +231,12 @@ def _main(argv=None) -> int:
             for worker in workers:
                 worker.send_signal(signal.SIGINT)
             replaying = True
-            result, replay_processes = replay(run_folder, started=replay_processes), None
+            try:
+                result, replay_processes = replay(run_folder, started=replay_processes), None
+            except RuntimeError as error:  # a replayed node refused or never answered: the run itself is complete
+                print(f"ucika-main: the replay failed ({error}); the run is complete in {run_folder}; "
+                      f"swim it again with `ucika-replay {run_folder}`", file=sys.stderr)
+                return 1
             print(
                 f"ucika-main: replayed the best design live into {result['bag']}: "
                 f"{result['live_mean_speed_mps']:.4f} m/s (episode: {result['episode_mean_speed_mps']:.4f} m/s)"

@@ -42,6 +42,7 @@ from ucika_sim.bag import BagWriter
 from ucika_sim.physics.design import DESIGN_FIELDS
 from ucika_sim.ros.node_runner import events_executor
 from ucika_sim.ros.recording import TopicRecorder
+from ucika_sim.ros.simulator_parameters import motor_parameter_values
 
 from ucika_optimiser import processes
 
@@ -247,7 +248,8 @@ def design_parameters(design: dict) -> list:
 def model_parameters(settings: dict) -> list:
     """Simulator parameters of the run's model options and motor (none for a run of the paper's model)."""
     parameters = []
-    for name, value in {**settings.get("model", {}), **settings.get("motor", {})}.items():
+    # the motor's fields in their parameters' units (the rotor inertia is a parameter in g cm^2)
+    for name, value in {**settings.get("model", {}), **motor_parameter_values(settings.get("motor", {}))}.items():
         if isinstance(value, bool) or (isinstance(value, str) and name == "tail_model"):
             parameters.append(Parameter(name, value=value))
         else:

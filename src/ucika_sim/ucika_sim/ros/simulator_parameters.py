@@ -41,6 +41,15 @@ def motor_parameter_declarations(motor: MotorParameters = STAND_IN_MOTOR):
         yield name, getattr(motor, field) * scale, MOTOR_PARAMETER_DESCRIPTIONS.get(field, MOTOR_DESCRIPTIONS[field]), low * scale, high * scale
 
 
+def motor_parameter_values(motor_fields) -> dict:
+    """{parameter name: value} of a mapping of MotorParameters field to value (SI units), each in its parameter's unit."""
+    out = {}
+    for field, value in motor_fields.items():
+        name, scale = MOTOR_PARAMETER_UNITS.get(field, (field, 1.0))
+        out[name] = float(value) * scale
+    return out
+
+
 def motor_from_parameters(values) -> MotorParameters:
     """The motor of a mapping of parameter name to value (in the parameters' units)."""
     return MotorParameters(**{
