@@ -335,3 +335,61 @@ def test_export_of_hostile_topic_names_stays_in_the_folder(tmp_path, capsys):
         sorted(p.name for p in tmp_path.iterdir()), ["b", "deep"])
     assert count_export(result, outside) == 'handled', result[2]
     assert sorted(p.name for p in out_dir.iterdir()) == sorted(["escape.csv", "_.csv", "a.b.csv"])
+
+
+# -- ucika-bag fit ----------------------------------------------------------------------------------------------
+
+def _design_file(tmp_path):
+    from ucika_sim.physics.design import TABLE1
+
+    path = tmp_path / "design.json"
+    path.write_text(json.dumps({n: getattr(TABLE1, n) for n in TABLE1.__dataclass_fields__}))
+    return str(path)
+
+
+def fit(tmp_path, capsys, *args):
+    return cli(["fit", *args, "--design", _design_file(tmp_path), "-o", str(tmp_path / "fit"), "--json"], capsys)
+
+
+@pytest.mark.parametrize("swim, words", [
+    ({"stray_pose": (1000, (1_000_000, 0))}, "far outside"),
+    ({"joint_shift_s": 100.0}, "do not overlap"),
+    ({"joint": False}, "no JointState topic"),
+], ids=["far_stamp", "disjoint_streams", "no_joint"])
+def test_fit_refuses_what_analyse_refuses(tmp_path, capsys, swim, words):
+    write_swim(tmp_path / "b", n=N_20_S, **swim)
+    assert judge(fit(tmp_path, capsys, str(tmp_path / "b")), refused_with=(words,)) == 'handled'
+
+
+def test_fit_of_a_tail_that_does_not_move_is_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(math, "sin", lambda x: 0.0)  # write_swim's stroke, flat
+    write_swim(tmp_path / "b", n=N_20_S)
+    monkeypatch.undo()
+    assert judge(fit(tmp_path, capsys, str(tmp_path / "b")), refused_with=("the tail hardly moves",)) == 'handled'
+
+
+def test_fit_beyond_its_segment_limit_is_one_line(tmp_path, capsys, monkeypatch):
+    from ucika_sim.physics import identification
+
+    monkeypatch.setattr(identification, "MAX_SEGMENTS", 2)
+    write_swim(tmp_path / "b", n=N_20_S)
+    result = fit(tmp_path, capsys, str(tmp_path / "b"), "--segment", "2")
+    assert judge(result, refused_with=("more than the fit's limit of 2",)) == 'handled', result
+
+
+def test_fit_with_a_missing_held_out_bag_or_an_output_that_is_a_file_is_one_line(tmp_path, capsys):
+    write_swim(tmp_path / "b", n=N_20_S)
+    assert judge(fit(tmp_path, capsys, str(tmp_path / "b"), "--hold-out", str(tmp_path / "nowhere")),
+                 refused_with=("nowhere",)) == 'handled'
+    (tmp_path / "fit").write_text("a file")
+    assert judge(fit(tmp_path, capsys, str(tmp_path / "b")), refused_with=("fit",)) == 'handled'
+    assert (tmp_path / "fit").read_text() == "a file"
+
+
+def test_fit_leaves_out_motion_capture_dropouts_and_says_how_many(tmp_path, capsys):
+    write_swim(tmp_path / "b", n=N_20_S, bad_every=100)
+    code, out, err = fit(tmp_path, capsys, str(tmp_path / "b"), "--bootstrap", "0")
+    right = code == 0 and json.loads(out)["dropped_samples"] == {str(tmp_path / "b"): 20}
+    _tally['tried'] += 1
+    _tally['handled' if right else ('crashes' if code not in (0, 1) else 'silently wrong')] += 1
+    assert right, (code, err[-2000:])

@@ -37,20 +37,24 @@ def read_swim(path, pose_topic=None, joint_topic=None, joint_name=analyse.DEFAUL
     if len(record.joint_time_s) < 20:
         seen = ", ".join(sorted(record.joint_names_seen)) or "none"
         raise analyse.AnalysisError(f"{choice.joint}: {len(record.joint_time_s)} samples of joint {joint_name!r} (joints seen: {seen}), need 20")
-    pose = np.argsort(record.pose_time_s, kind="stable")
-    joint = np.argsort(record.joint_time_s, kind="stable")
-    pose_t = np.asarray(record.pose_time_s)[pose]
-    joint_t = np.asarray(record.joint_time_s)[joint]
+    pose_t, x, y = (np.asarray(a, dtype=float) for a in (record.pose_time_s, record.x_m, record.y_m))
+    joint_t, theta = (np.asarray(a, dtype=float) for a in (record.joint_time_s, record.tail_angle_rad))
+    # a motion-capture dropout (NaN or inf) is no position: left out, as analyse leaves it out
+    finite_pose = np.isfinite(pose_t) & np.isfinite(x) & np.isfinite(y)
+    finite_joint = np.isfinite(joint_t) & np.isfinite(theta)
+    pose_t, x, y, joint_t, theta = pose_t[finite_pose], x[finite_pose], y[finite_pose], joint_t[finite_joint], theta[finite_joint]
+    pose = np.argsort(pose_t, kind="stable")
+    joint = np.argsort(joint_t, kind="stable")
+    pose_t, x, y, joint_t, theta = pose_t[pose], x[pose], y[pose], joint_t[joint], theta[joint]
     # repeated stamps (a driver publishing twice per tick) carry no new information: keep the first
     keep_pose = np.concatenate([[True], np.diff(pose_t) > 0])
     keep_joint = np.concatenate([[True], np.diff(joint_t) > 0])
     try:
-        return idf.Swim(
-            str(path), pose_t[keep_pose], np.asarray(record.x_m)[pose][keep_pose], np.asarray(record.y_m)[pose][keep_pose],
-            joint_t[keep_joint], np.asarray(record.tail_angle_rad)[joint][keep_joint],
-        )
+        swim = idf.Swim(str(path), pose_t[keep_pose], x[keep_pose], y[keep_pose], joint_t[keep_joint], theta[keep_joint])
     except idf.FitError as error:
         raise analyse.AnalysisError(str(error)) from None
+    swim.dropped = int((~finite_pose).sum() + (~finite_joint).sum())
+    return swim
 
 
 def read_motor(path, motor_topic, pose_topic=None, joint_topic=None):
@@ -93,6 +97,9 @@ def run_fit(bags, design_file=None, names=idf.DEFAULT_FIT, hold_out_bags=(), seg
     for path in [*bags, *hold_out_bags]:
         swim = read_swim(path, pose_topic, joint_topic, joint_name)
         (held_swims if path in hold_out_bags else swims).append(swim)
+        if np.ptp(swim.tail_angle_rad) < 10.0 * angle_noise_rad:
+            raise analyse.AnalysisError(f"{path}: the tail hardly moves (its angle spans {np.ptp(swim.tail_angle_rad):.3g} rad, "
+                                        f"less than 10 times the stated noise {angle_noise_rad:g} rad): a swim without a stroke fits nothing")
         tail, tails[str(path)] = idf.tail_model(swim, angle_noise_rad)
         record = read_motor(path, motor_topic, pose_topic, joint_topic) if motor and path not in hold_out_bags else None
         if record is not None:
@@ -114,6 +121,9 @@ def run_fit(bags, design_file=None, names=idf.DEFAULT_FIT, hold_out_bags=(), seg
 
     fitted, held = split(segments_of(swims))
     held = held + segments_of(held_swims)
+    if len(fitted) + len(held) > idf.MAX_SEGMENTS:
+        raise analyse.AnalysisError(f"{len(fitted) + len(held)} segments is more than the fit's limit of {idf.MAX_SEGMENTS} "
+                                    "(the Jacobian's size): give longer --segment, or fewer or shorter bags")
     result = idf.fit(problem, fitted, max_evaluations)
     spread = idf.input_uncertainty(problem, swims, lambda redrawn: split(segments_of(redrawn))[0], result, angle_noise_rad,
                                    replicates=input_replicates)
@@ -130,6 +140,7 @@ def run_fit(bags, design_file=None, names=idf.DEFAULT_FIT, hold_out_bags=(), seg
     elapsed = time.monotonic() - started
     report = report_dict(result, problem, bags, hold_out_bags, fitted, held, validation, tails, elapsed, angle_noise_rad)
     report["_problem"], report["_swims"] = problem, swims
+    report["dropped_samples"] = {swim.name: swim.dropped for swim in [*swims, *held_swims] if getattr(swim, "dropped", 0)}
     report["motor"] = motor_dict(motor_fit)
     return report
 
@@ -170,6 +181,7 @@ def report_dict(result, problem, bags, hold_out_bags, fitted, held, validation, 
                       "model_mismatch": result.model_mismatch},
         "tail_input": tails,
         "segments": {"fitted": len(fitted), "held_out": len(held)},
+        "dropped_samples": {},
         "validation": validation,
         "verdict": verdict,
         "evaluations": result.evaluations, "solver": result.message, "elapsed_s": elapsed,

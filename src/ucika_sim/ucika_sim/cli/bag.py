@@ -101,6 +101,10 @@ def _analyse(args):
     return 0
 
 
+#: Most fits the input bootstrap of ``ucika-bag fit`` may ask for (each costs about a fit).
+MAX_BOOTSTRAP = 100
+
+
 def _fit_names(text):
     """A comma list of coefficients to fit, by field name or symbol (C_D0, C_Dn, k_B, C_Dp)."""
     from ucika_sim.physics.identification import FIT_PARAMETERS
@@ -129,12 +133,14 @@ def _fit(args):
     from ucika_sim.bag import fit as bag_fit
     from ucika_sim.physics.identification import FitError
 
+    if args.bootstrap > MAX_BOOTSTRAP:
+        raise _Failure(f'--bootstrap {args.bootstrap} is more than {MAX_BOOTSTRAP} fits')
     for path in [*args.bag, *args.hold_out]:
         bag.bag_info(path)  # a missing or damaged bag is named before any work
     try:
         report = bag_fit.run_fit(args.bag, args.design, args.fit, tuple(args.hold_out), args.segment, args.position_noise,
                                  args.angle_noise, args.skip, args.pose_topic, args.joint_topic, args.joint_name,
-                                 motor=not args.no_motor, motor_topic=args.motor_topic)
+                                 motor=not args.no_motor, motor_topic=args.motor_topic, input_replicates=args.bootstrap)
     except (bag_analyse.AnalysisError, FitError) as exc:
         raise _Failure(str(exc)) from None
     folder = args.output or os.path.join(os.path.dirname(os.path.abspath(args.bag[0])),
@@ -303,6 +309,8 @@ def main(argv=None):
     p.add_argument('--joint-name', default=bag_analyse.DEFAULT_JOINT_NAME, help='the tail joint in the JointState (default tail_joint)')
     p.add_argument('--motor-topic', help='motor driver state: ucika_msgs/MotorState (default: the only one, if any); '
                                          'with one, R, k_t = k_e, eta_g and i0 are fitted too')
+    p.add_argument('--bootstrap', type=_count, default=8, metavar='N',
+                   help="fits to redrawn tail inputs for the input's share of the uncertainty (default 8; 0 or 1: none)")
     p.add_argument('--no-motor', action='store_true', help='fit no motor coefficients even where a motor state is recorded')
     p.add_argument('-o', '--output', help='folder for fit.json, fit.md, fitted_parameters.yaml, fit.png (default BAG_fit beside the first bag)')
     p.add_argument('--json', action='store_true', help='print the report as JSON')

@@ -51,6 +51,8 @@ DEFAULT_SEGMENT_S = 6.0
 CORRELATION_LIMIT = 0.95
 #: Reduced chi-square above which the residuals say the model does not explain the swim.
 MISMATCH_CHI2 = 4.0
+#: Most segments one fit takes: the Jacobian holds 4 columns per segment (400 segments: 40 min of record at 6 s).
+MAX_SEGMENTS = 400
 #: Per segment: x0, y0, vx0, vy0 fitted with the coefficients.
 SEGMENT_STATE = ("x0_m", "y0_m", "vx0_mps", "vy0_mps")
 
@@ -474,6 +476,8 @@ def input_uncertainty(problem: FitProblem, swims: list, make, result: FitResult,
     and its noise moves the answer too (errors in variables): each replicate adds fresh noise at the
     tail model's residual (at least ``angle_noise_rad``) to the tail model's angles, rebuilds the
     segments with ``make(swims)`` and fits again from ``result``. Deterministic given ``seed``."""
+    if replicates < 2:
+        return {name: 0.0 for name in problem.names}
     rng = np.random.default_rng(seed)
     draws = []
     for _ in range(replicates):
