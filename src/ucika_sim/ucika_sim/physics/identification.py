@@ -53,8 +53,6 @@ CORRELATION_LIMIT = 0.95
 MISMATCH_CHI2 = 4.0
 #: Most segments one fit takes: the Jacobian holds 4 columns per segment (400 segments: 40 min of record at 6 s).
 MAX_SEGMENTS = 400
-#: Per segment: x0, y0, vx0, vy0 fitted with the coefficients.
-SEGMENT_STATE = ("x0_m", "y0_m", "vx0_mps", "vy0_mps")
 
 
 class FitError(ValueError):
@@ -101,10 +99,6 @@ class Segment:
     x_m: np.ndarray
     y_m: np.ndarray
     initial: np.ndarray  # (4,) x0, y0, vx0, vy0 from the poses: the first guess
-
-    @property
-    def end_s(self) -> float:
-        return self.start_s + self.n_steps * self.step_s
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -452,9 +446,11 @@ def score(problem: FitProblem, values: dict, segments: list) -> dict:
     c = fixed.coefficients([values[name] for name in problem.names])
     speed_errors, mean_errors, position = [], [], []
     for segment in segments:
-        start = least_squares(lambda s: np.concatenate([
-            simulate_segment(segment, c, s)[:, 0] - segment.x_m, simulate_segment(segment, c, s)[:, 1] - segment.y_m]),
-            segment.initial, method="lm", x_scale=np.array([1e-3, 1e-3, 1e-2, 1e-2])).x
+        def position_error(state, segment=segment):
+            simulated = simulate_segment(segment, c, state)
+            return np.concatenate([simulated[:, 0] - segment.x_m, simulated[:, 1] - segment.y_m])
+
+        start = least_squares(position_error, segment.initial, method="lm", x_scale=np.array([1e-3, 1e-3, 1e-2, 1e-2])).x
         simulated = simulate_segment(segment, c, start)
         recorded, model = speeds(segment, simulated, problem.position_noise_m)
         speed_errors.append(model - recorded)
