@@ -143,6 +143,24 @@ def ucika_bag(*args):
     return subprocess.run([sys.executable, "-m", "ucika_sim.cli.bag", *args], capture_output=True, text=True, timeout=600)
 
 
+def timed_fit(bags, design, output):
+    """``ucika-bag fit --json`` of ``bags``: (report, wall time [s]); exits with its error line if it fails."""
+    started = time.monotonic()
+    done = ucika_bag("fit", *bags, "--design", str(design), "--json", "-o", str(output))
+    wall = time.monotonic() - started
+    if done.returncode:
+        sys.exit(done.stderr)
+    return json.loads(done.stdout), wall
+
+
+def print_against_truth(entries, truth):
+    """One line per fitted coefficient: its error and whether its 95% interval holds the truth."""
+    for name, entry in entries.items():
+        value, (low, high) = entry["value"], entry["interval_95"]
+        print(f"  {entry['symbol']:9s} truth {truth[name]:<6g} fitted {value:.4f} ({value / truth[name] - 1:+.1%}), 95% interval "
+              f"{low:.4f} to {high:.4f} ({'holds' if low <= truth[name] <= high else 'misses'} the truth)")
+
+
 def main():
     rng = np.random.default_rng(int(sys.argv[1]) if len(sys.argv) > 1 else 7)
     with tempfile.TemporaryDirectory() as root:
@@ -151,20 +169,10 @@ def main():
         for k, (amplitude, frequency) in enumerate(GAITS):
             t, x, y, theta, design = truth_trajectory(amplitude, frequency, 20.0)
             bags.append(str(write_swim_bag(root / f"gait{k}", t, x, y, theta, rng, design)))
-        started = time.monotonic()
-        done = ucika_bag("fit", *bags, "--design", str(root / "gait0_design.json"), "--json", "-o", str(root / "fit"))
-        wall = time.monotonic() - started
-        if done.returncode:
-            sys.exit(done.stderr)
-        report = json.loads(done.stdout)
+        report, wall = timed_fit(bags, root / "gait0_design.json", root / "fit")
         print(f"3 gaits {GAITS}, 20 s each, noise {POSITION_NOISE_M * 1000:g} mm and {ANGLE_NOISE_RAD:g} rad: fitted in {wall:.1f} s "
               f"(the fit itself {report['elapsed_s']:.1f} s, {report['evaluations']} evaluations)")
-        for name, entry in report["coefficients"].items():
-            error = entry["value"] / TRUTH[name] - 1
-            low, high = entry["interval_95"]
-            inside = low <= TRUTH[name] <= high
-            print(f"  {entry['symbol']:5s} truth {TRUTH[name]:<5g} fitted {entry['value']:.4f} ({error:+.1%}), 95% interval "
-                  f"{low:.4f} to {high:.4f} ({'holds' if inside else 'misses'} the truth)")
+        print_against_truth(report["coefficients"], TRUTH)
         print("  input spread", {n: round(e["input_spread"], 5) for n, e in report["coefficients"].items()})
         print(f"  reduced chi-square {report['residuals']['reduced_chi2']:.2f}; held out: {report['validation']}")
         print("  " + "\n  ".join(report["verdict"]))
@@ -172,24 +180,14 @@ def main():
         for k, (amplitude, frequency) in enumerate(MOTOR_GAITS):
             t, x, y, theta, design, driver = motor_trajectory(amplitude, frequency, 20.0)
             motor_bags.append(str(write_swim_bag(root / f"motor{k}", t, x, y, theta, rng, design, driver)))
-        started = time.monotonic()
-        done = ucika_bag("fit", *motor_bags, "--design", str(root / "motor0_design.json"), "--json", "-o", str(root / "motor_fit"))
-        wall = time.monotonic() - started
-        if done.returncode:
-            sys.exit(done.stderr)
-        report = json.loads(done.stdout)
+        report, wall = timed_fit(motor_bags, root / "motor0_design.json", root / "motor_fit")
         truth = {"torque_constant_nm_per_a": 0.011, **MOTOR_TRUTH}
         print(f"motor-driven tails, the same gaits, driver noise {CURRENT_NOISE_A} A, {VOLTAGE_NOISE_V} V, {TORQUE_NOISE_NM} N m: "
               f"fitted in {wall:.1f} s")
-        for name, entry in {**report["coefficients"], **report["motor"]["coefficients"]}.items():
-            value, (low, high) = entry["value"], entry["interval_95"]
-            known = {**TRUTH, **truth}[name]
-            print(f"  {entry['symbol']:9s} truth {known:<6g} fitted {value:.4f} ({value / known - 1:+.1%}), 95% interval {low:.4f} to "
-                  f"{high:.4f} ({'holds' if low <= known <= high else 'misses'} the truth)")
+        print_against_truth({**report["coefficients"], **report["motor"]["coefficients"]}, {**TRUTH, **truth})
         t, x, y, theta, design = mismatched_trajectory(0.5, 1.5, 20.0, side_force_n=0.1)
         odd = write_swim_bag(root / "odd", t, x, y, theta, rng)
-        done = ucika_bag("fit", str(odd), "--design", str(root / "gait0_design.json"), "--json", "-o", str(root / "odd_fit"))
-        report = json.loads(done.stdout)
+        report, _wall = timed_fit([str(odd)], root / "gait0_design.json", root / "odd_fit")
         print(f"a steady side force the model lacks (0.1 N, a cross-current): reduced chi-square {report['residuals']['reduced_chi2']:.1f}, "
               f"mismatch named: {report['residuals']['model_mismatch']}")
 

@@ -16,6 +16,19 @@ def new_tally(data_lost: bool = True, silently_wrong: bool = False) -> dict:
     return {'tried': 0, 'handled': 0, 'crashes': 0, 'hangs': 0, **judged, **({'data lost': 0} if data_lost else {})}
 
 
+def count_case(tally: dict, clear: bool, crashed: bool = False, hung: bool = False, wrong: bool = False,
+               lost: bool = False) -> None:
+    """Count one case: handled when ``clear`` and none of the faults; unclear when it is none of them
+    (a suite's tally from :func:`new_tally` with ``silently_wrong``)."""
+    tally['tried'] += 1
+    tally['crashes'] += crashed
+    tally['hangs'] += hung
+    tally['silently wrong'] += wrong
+    tally['data lost'] += lost
+    tally['unclear'] += not (clear or crashed or hung or wrong or lost)
+    tally['handled'] += clear and not (crashed or hung or wrong or lost)
+
+
 def summary_line(suite: str, tally: dict) -> str:
     # a suite that counts wrong answers also counts right ones as handled
     how = '(a clear error or the right result)' if 'silently wrong' in tally else 'with a clear error'

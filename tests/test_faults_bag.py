@@ -25,7 +25,7 @@ from std_msgs.msg import String
 from ucika_msgs.msg import EpisodeOutcome
 from ucika_sim import bag
 
-from fault_helpers import fill, mounted_tmpfs, new_tally, remount, snapshot, summary_fixture
+from fault_helpers import count_case, fill, mounted_tmpfs, new_tally, remount, snapshot, summary_fixture
 
 TIMEOUT_S = 60
 N_EPISODES = 60
@@ -276,23 +276,17 @@ def _check(case, command, expect):
     folder = case['bag']
     before_sibling = snapshot(case['sibling'])
     before_bag = snapshot(folder)
-    _tally['tried'] += 1
     try:
         result = _run([command[0], str(folder), *command[1:]])
     except subprocess.TimeoutExpired:
-        _tally['hangs'] += 1
+        count_case(_tally, False, hung=True)
         pytest.fail(f'ucika-bag {command[0]} did not finish within {TIMEOUT_S} s')
     lost = snapshot(case['sibling']) != before_sibling or snapshot(folder) != before_bag
     crashed = 'Traceback' in result.stderr or result.returncode not in (1, 2)
     lines = result.stderr.splitlines()
     clear = (result.returncode != 0 and len(lines) == 1 and lines[0].startswith('ucika-bag: ')
              and expect in lines[0])
-    wrong = result.returncode == 0  # a damaged bag taken as whole
-    _tally['crashes'] += crashed
-    _tally['data lost'] += lost
-    _tally['silently wrong'] += wrong
-    _tally['unclear'] += not (clear or crashed or lost or wrong)
-    _tally['handled'] += clear and not (crashed or lost or wrong)
+    count_case(_tally, clear, crashed, wrong=result.returncode == 0, lost=lost)  # wrong: a damaged bag taken as whole
     assert result.returncode != 0, f'exit 0; stdout: {result.stdout[:500]}'
     assert not crashed, result.stderr
     assert len(lines) == 1 and lines[0].startswith('ucika-bag: '), result.stderr

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from fault_helpers import new_tally, summary_fixture
+from fault_helpers import count_case, new_tally, summary_fixture
 from ros_helpers import process_log, spin_until
 from test_foxglove_bridge import FoxgloveClient, in_process, start_bridge  # noqa: F401 (a fixture)
 
@@ -26,13 +26,7 @@ fault_summary = summary_fixture("foxglove bridge", _tally)
 
 def judge(clear: bool, crashed: bool = False, hung: bool = False, wrong: bool = False, lost: bool = False):
     """``wrong``: the bridge went on as if the input were fine; ``lost``: it stopped serving the other clients."""
-    _tally["tried"] += 1
-    _tally["crashes"] += crashed
-    _tally["hangs"] += hung
-    _tally["silently wrong"] += wrong
-    _tally["data lost"] += lost
-    _tally["unclear"] += not (clear or crashed or hung or wrong or lost)
-    _tally["handled"] += clear and not (crashed or hung or wrong or lost)
+    count_case(_tally, clear, crashed, hung, wrong, lost)
 
 
 def fatal_line_verdict(proc, code, *fragments):

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from fault_helpers import fill, mounted_tmpfs, new_tally, remount, snapshot, summary_fixture
+from fault_helpers import count_case, fill, mounted_tmpfs, new_tally, remount, snapshot, summary_fixture
 from ros_helpers import installed_executable, start_installed, stop_process
 
 TIMEOUT_S = 120
@@ -75,18 +75,11 @@ def optimiser(*args, workers=(WORKER,), worker_wait_s=60.0, timeout=TIMEOUT_S, p
 
 def judge(code, output, words, lost=False, took=None, within=None):
     """Count the outcome of a case that must fail cleanly; the error line is returned."""
-    _tally['tried'] += 1
     hung = code is None or (within is not None and took > within)
     crashed = 'Traceback' in output or (code is not None and code not in (1, 2))
     errors = [line for line in output.splitlines() if '[ERROR]' in line or line.startswith('ucika-main: ')]
     clear = code not in (None, 0) and len(errors) == 1 and all(word in errors[0] for word in words)
-    wrong = code == 0  # it went on as if nothing were wrong
-    _tally['hangs'] += hung
-    _tally['crashes'] += crashed
-    _tally['data lost'] += lost
-    _tally['silently wrong'] += wrong
-    _tally['unclear'] += not (clear or hung or crashed or lost or wrong)
-    _tally['handled'] += clear and not (hung or crashed or lost or wrong)
+    count_case(_tally, clear, crashed, hung, wrong=code == 0, lost=lost)  # wrong: it went on as if nothing were wrong
     assert code is not None, f'no exit within {TIMEOUT_S} s:\n{output}'
     assert not hung, f'took {took:.1f} s, more than {within} s: it waited before checking\n{output}'
     assert not crashed, output

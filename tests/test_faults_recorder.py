@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from fault_helpers import mounted_tmpfs, new_tally, summary_fixture
+from fault_helpers import count_case, mounted_tmpfs, new_tally, summary_fixture
 from ros_helpers import installed_executable, process_log, spin_until, wait_until
 
 TIMEOUT_S = 60
@@ -25,13 +25,7 @@ fault_summary = summary_fixture('recorder', _tally)
 
 
 def judge(clear: bool, crashed: bool = False, hung: bool = False, wrong: bool = False, lost: bool = False):
-    _tally['tried'] += 1
-    _tally['crashes'] += crashed
-    _tally['hangs'] += hung
-    _tally['silently wrong'] += wrong
-    _tally['data lost'] += lost
-    _tally['unclear'] += not (clear or crashed or hung or wrong or lost)
-    _tally['handled'] += clear and not (crashed or hung or wrong or lost)
+    count_case(_tally, clear, crashed, hung, wrong, lost)
 
 
 def record(*args):

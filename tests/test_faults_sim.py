@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from fault_helpers import new_tally, summary_fixture
+from fault_helpers import count_case, new_tally, summary_fixture
 from ros_helpers import installed_executable, process_log, wait_for_node
 from test_simulator_node import HELPERS, Probe, diagnostics_status, get_parameter, set_parameter, table1_speed
 
@@ -34,13 +34,7 @@ fault_summary = summary_fixture("simulator", _tally)
 def record(clear: bool, crashed: bool = False, hung: bool = False, wrong: bool = False, lost: bool = False) -> None:
     """``wrong``: served as if fine (status OK, a value taken) where a refusal or another answer was due;
     ``lost``: the node stopped serving (what it holds, its live state, is gone)."""
-    _tally["tried"] += 1
-    _tally["crashes"] += crashed
-    _tally["hangs"] += hung
-    _tally["silently wrong"] += wrong
-    _tally["data lost"] += lost
-    _tally["unclear"] += not (clear or crashed or hung or wrong or lost)
-    _tally["handled"] += clear and not (crashed or hung or wrong or lost)
+    count_case(_tally, clear, crashed, hung, wrong, lost)
 
 
 @pytest.fixture
