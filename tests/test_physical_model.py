@@ -77,7 +77,7 @@ def test_the_electrical_energy_balance_closes(design):
     coefficients = physical_coefficients(design.as_array(), PHYSICAL, STAND_IN_MOTOR)
     end = np.full(ep.PHYSICAL_STATE_SIZE, np.nan)
     status = pb.integrate_physical_one(
-        coefficients, 10.0, 5.0, 0.05, 512, 100.0, np.empty(0), np.empty((0, ep.PHYSICAL_STATE_SIZE)),
+        coefficients, 10.0, 5.0, pb.launch_states(coefficients, ep.PHYSICAL_STATE_SIZE, 0.05)[0], 512, 100.0, np.empty(0), np.empty((0, ep.PHYSICAL_STATE_SIZE)),
         np.full(64, np.nan), np.empty(ep.PHYSICAL_STATE_SIZE), end, np.empty(pb.N_EXTRAS),
     )
     assert status == 0
@@ -99,7 +99,8 @@ def _batch_end_state(design, settings):
     status = np.zeros(1, dtype=np.int64)
     n_cycles = int(settings.duration_s * design.frequency_hz) + 2
     pb.integrate_physical_batch(
-        c, settings.duration_s, window_start, settings.initial_speed_mps, pb.physical_steps_per_cycle(c, STAND_IN_MOTOR, 128),
+        c, np.full(1, settings.duration_s), window_start, pb.launch_states(c, ep.PHYSICAL_STATE_SIZE, settings.initial_speed_mps),
+        pb.physical_steps_per_cycle(c, STAND_IN_MOTOR, 128),
         100.0, np.full((1, n_cycles), np.nan), np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan), end_state, extras, status,
     )
     return status[0], end_state[0], extras[0]

@@ -22,6 +22,14 @@ Design design
 float64 duration_s
 # Start of the averaging window (steady swimming) [s].
 float64 steady_start_s
+# "window" or "periodic" (the request's episode_mode); the rest of this block is the periodic mode's.
+string episode_mode
+# Tail periods the periodic solve integrated (its fallback's included); 0 in the window mode.
+uint32 periodic_periods
+# The solve did not converge and time-marching from the launch took over.
+bool periodic_fallback
+# The periodic state holds to the solve's tolerances (false only where the fallback ran out of time).
+bool periodic_converged
 
 # Mean forward speed over the averaging window [m/s].
 float64 mean_speed_mps

@@ -126,6 +126,11 @@ def _main(argv=None) -> int:
         "--params-file", default=None, metavar="YAML",
         help="a ROS parameters file for the optimiser (ucika-bag fit's fitted_parameters.yaml: optimise the fitted robot)",
     )
+    parser.add_argument(
+        "--episode-mode", choices=("window", "periodic"), default=None,
+        help="periodic (default): each design's steady swim solved for; window (--paper's default): "
+        "the paper's 30 s episode from the launch",
+    )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--runs-root", default="runs", help="where run folders go (default ./runs)")
     parser.add_argument("--no-replay", action="store_true", help="skip the live replay of the best design")
@@ -149,6 +154,7 @@ def _main(argv=None) -> int:
         parser.error("--tail-bias and --max-turning-radius need --model planar (the only model whose body turns)")
     objective = args.objective or ("eta_froude" if args.paper else "eta_electrical")
     strategy = args.strategy or ("pso" if args.paper else "multistart")
+    episode_mode = args.episode_mode or ("window" if args.paper else "periodic")
     try:
         lower, upper = fixed_bounds(args.fix, paper=args.paper)
     except ValueError as error:
@@ -197,6 +203,7 @@ def _main(argv=None) -> int:
             *(["-p", f"objectives:=[{', '.join(objectives)}]"] if objectives else []),
             *(["-p", f"front_strategy:={args.front_strategy}"] if args.front_strategy else []),
             "-p", f"strategy:={strategy}",
+            "-p", f"episode_mode:={episode_mode}",
             *(["-p", f"tail_bias_rad:={args.tail_bias!r}"] if args.tail_bias else []),
             *(["-p", f"max_turning_radius_m:={args.max_turning_radius!r}"] if args.max_turning_radius else []),
             *(["-p", f"lower_bounds:={lower}", "-p", f"upper_bounds:={upper}"] if args.fix else []),

@@ -147,7 +147,8 @@ def inconsistency(episode: RecordedEpisode, settings) -> str:
         if finite:
             return f"{finite[0]} = {metrics[finite[0]]:.6g} with status {EpisodeStatus(record.status).name} (must be NaN)"
     else:
-        steady = metrics["time_to_steady"] <= run.episode.steady_start_s
+        periodic = run.episode.episode_mode == "periodic"
+        steady = periodic or metrics["time_to_steady"] <= run.episode.steady_start_s
         for name in METRIC_NAMES:
             value = metrics[name]
             if name in MOTOR_METRICS and not run.model.motor:
@@ -159,6 +160,10 @@ def inconsistency(episode: RecordedEpisode, settings) -> str:
                     return f"{name} = {value:.6g} in a model that holds the heading (must be NaN)"
                 continue
             if name in LATERAL_EXCURSIONS and math.isnan(value) and turned(metrics, run):
+                continue
+            if name == "time_to_steady" and periodic:
+                if not math.isnan(value):
+                    return f"time_to_steady = {value:.6g} in the periodic mode, which simulates no launch (must be NaN)"
                 continue
             if not (math.isfinite(value) or (value == math.inf and name in MAY_BE_INFINITE)):
                 return f"{name} = {value} with status OK"

@@ -120,8 +120,11 @@ def eligibility_violation(record, settings) -> float:
         shortfalls = [
             (settings.min_mean_speed_mps - metrics["mean_speed"]) / max(abs(settings.min_mean_speed_mps), 1e-3),
         ]
-        if settings.require_steady:
+        if settings.require_steady and settings.episode.episode_mode == "periodic":
+            shortfalls.append(0.0 if record.periodic_converged else 1.0)
+        elif settings.require_steady:
             shortfalls.append((metrics["time_to_steady"] - settings.episode.steady_start_s) / settings.episode.duration_s)
+        if settings.require_steady:
             if not settings.model.is_paper:
                 shortfalls.append(abs(metrics["power_balance_error"]) - settings.max_power_balance_error)
         if settings.model.motor:
@@ -138,7 +141,10 @@ def ineligibility(record, settings) -> str:
     if not record.ok:
         return record.message or EpisodeStatus(record.status).name
     metrics = record.metrics
-    if settings.require_steady and not metrics["time_to_steady"] <= settings.episode.steady_start_s:
+    if settings.require_steady and settings.episode.episode_mode == "periodic":
+        if not record.periodic_converged:
+            return f"its periodic cycle did not converge, even marching {settings.episode.duration_s:g} s"
+    elif settings.require_steady and not metrics["time_to_steady"] <= settings.episode.steady_start_s:
         return f"not steady by {settings.episode.steady_start_s:g} s"
     if settings.require_steady and not settings.model.is_paper:
         if not abs(metrics["power_balance_error"]) <= settings.max_power_balance_error:

@@ -280,6 +280,8 @@ class EpisodeRecord:
     status: int
     message: str = ""
     worker: str = ""
+    #: The periodic mode's solve held its tolerances (always True in the window mode).
+    periodic_converged: bool = True
 
     @property
     def ok(self) -> bool:
@@ -491,6 +493,7 @@ def in_process_evaluator(settings: RunSettings, steps_per_cycle: Optional[int] =
                 status=int(batch.status[row]),
                 message=batch.messages[row],
                 worker="in-process",
+                periodic_converged=bool(batch.periodic.converged[row]) if batch.periodic is not None else True,
             )
             for row in range(len(batch))
         ]

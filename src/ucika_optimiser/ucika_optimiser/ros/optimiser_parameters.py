@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from rclpy.parameter import Parameter
 from ucika_sim.physics.design import DESIGN_FIELDS
+from ucika_sim.physics.episode import EPISODE_MODES
 from ucika_sim.physics.metrics import OBJECTIVES
 from ucika_sim.ros.parameters import descriptor
 from ucika_sim.physics.model_options import MODEL_OPTION_BOUNDS, PRESETS
@@ -62,7 +63,10 @@ def declare_optimiser_parameters(node) -> None:
     p("upper_bounds", list(preset.upper), descriptor(f"search upper bounds ({', '.join(DESIGN_FIELDS)}), {bounds_note}"))
     p("duration_s", 30.0, descriptor("episode length [s]", 0.1, 3600.0))
     p("steady_start_s", 15.0, descriptor("start of the steady window [s]", 0.0, 3600.0))
-    p("require_steady", True, descriptor("only episodes steady by steady_start_s count"))
+    p("episode_mode", "window", descriptor(
+        f"{' | '.join(EPISODE_MODES)}: an episode of duration_s from the launch, or the steady swim's periodic cycle solved for"
+        " (duration_s the longest fallback march)"))
+    p("require_steady", True, descriptor("only steady episodes count: steady by steady_start_s (window), a converged cycle (periodic)"))
     p("min_mean_speed_mps", preset.min_mean_speed_mps, descriptor("only episodes at least this fast count [m/s]", -10.0, 100.0))
     p("max_power_balance_error", preset.max_power_balance_error, descriptor("physical model: steady means thrust and drag power within this share", 0.0, 10.0))
     p("max_rms_current_ratio", preset.max_rms_current_ratio, descriptor("motor: RMS current within this share of the continuous rating", 0.0, 100.0))

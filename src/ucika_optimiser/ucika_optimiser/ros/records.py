@@ -61,8 +61,10 @@ def record_from_outcome(outcome: EpisodeOutcome, worker: str = "") -> EpisodeRec
     for name, derive in DERIVED_FOR_OLD_BAGS.items():
         if not hasattr(outcome, conv.OUTCOME_FIELDS[name]):
             metrics[name] = derive(metrics)
+    periodic = getattr(outcome, "episode_mode", "window") == "periodic"
     return EpisodeRecord(
-        design=conv.design_row(outcome.design), metrics=metrics, status=int(outcome.status), message=outcome.message, worker=worker
+        design=conv.design_row(outcome.design), metrics=metrics, status=int(outcome.status), message=outcome.message, worker=worker,
+        periodic_converged=bool(outcome.periodic_converged) if periodic else True,
     )
 
 
@@ -71,6 +73,8 @@ def outcome_from_record(record: EpisodeRecord, settings: RunSettings, objective_
         design=conv.design_to_msg(record.design),
         duration_s=settings.episode.duration_s,
         steady_start_s=settings.episode.steady_start_s,
+        episode_mode=settings.episode.episode_mode,
+        periodic_converged=record.periodic_converged,
         status=int(record.status),
         message=record.message,
         objective_value=float(objective_value),

@@ -15,7 +15,7 @@ import sys
 from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, MAX_STEPS_PER_CYCLE, evaluate_batch
 from ucika_sim.physics.design import DesignError
 from .design_arguments import add_design_arguments, design_from_arguments
-from ucika_sim.physics.episode import EpisodeSettings
+from ucika_sim.physics.episode import EPISODE_MODES, EpisodeSettings
 from ucika_sim.physics.model_options import PRESETS
 from ucika_sim.physics.reference import evaluate_physical_reference, evaluate_planar_reference, evaluate_reference
 
@@ -40,6 +40,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--duration", type=float, default=30.0, help="episode length [s] (default 30)")
     parser.add_argument("--steady-start", type=float, default=15.0, help="start of the steady window [s] (default 15)")
     parser.add_argument(
+        "--episode-mode",
+        choices=EPISODE_MODES,
+        default="window",
+        help="window: --duration from the launch, means over the window (the paper's episode; default); "
+        "periodic: the steady swim's tail cycle solved for (batch only; --duration is the longest fallback march)",
+    )
+    parser.add_argument(
         "--integrator",
         choices=("batch", "reference"),
         default=None,
@@ -58,7 +65,9 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         design = design_from_arguments(args)
-        settings = EpisodeSettings(duration_s=args.duration, steady_start_s=args.steady_start)
+        settings = EpisodeSettings(duration_s=args.duration, steady_start_s=args.steady_start, episode_mode=args.episode_mode)
+        if args.episode_mode == "periodic" and args.integrator == "reference":
+            raise ValueError("--episode-mode periodic needs the batch integrator")
         if not 4 <= args.steps_per_cycle <= MAX_STEPS_PER_CYCLE:
             raise ValueError(f"--steps-per-cycle = {args.steps_per_cycle} is invalid: must be in [4, {MAX_STEPS_PER_CYCLE}]")
         options = PRESETS[args.model]

@@ -26,7 +26,7 @@ from . import episode as ep
 from .episode import DEFAULT_SPEED_LIMIT_MPS
 from .design import Design, DesignError, FixedConstants, as_design_array, validate_design_array
 from .hermite import _hermite
-from .metrics import BatchMetrics, EpisodeStatus, compute_metrics, cycle_x_length
+from .metrics import BatchMetrics, EpisodeStatus, compute_metrics, cycle_x_length, whole_cycle_window_start
 from .model import Forces, harmonic_tail, instant_forces, model_coefficients
 from .model_options import PAPER, STAND_IN_MOTOR, ModelOptions, MotorParameters
 
@@ -48,7 +48,7 @@ def _integrate_one(
     c,
     duration,
     steady_start,
-    initial_speed,
+    start,
     steps_per_cycle,
     speed_limit,
     sample_times,
@@ -59,15 +59,15 @@ def _integrate_one(
 ):
     """Integrate one episode; returns a status code. Outputs are written in place.
 
-    c: coefficients (9,); sample_times (m,) sorted, samples (m, STATE_SIZE);
+    c: coefficients (9,); start (STATE_SIZE,) the state at t = 0 (the tail's phase is 0 there,
+    so a start at any whole cycle is one at t = 0); sample_times (m,) sorted, samples (m, STATE_SIZE);
     cycle_x (K,) receives x1 at whole cycles (entries past the end untouched).
     """
     n_state = ep.STATE_SIZE
     frequency = c[1] / (2.0 * math.pi)
     dt = 1.0 / (frequency * steps_per_cycle)
     n_steps = int(math.ceil(duration / dt * (1.0 - 1e-14)))
-    s0 = np.zeros(n_state)
-    s0[ep.VX] = initial_speed
+    s0 = start.copy()
     s1 = np.empty(n_state)
     stage = np.empty(n_state)
     k1 = np.empty(n_state)
@@ -132,7 +132,7 @@ def _integrate_batch(
     coefficients,
     duration,
     steady_start,
-    initial_speed,
+    starts,
     steps_per_cycle,
     speed_limit,
     cycle_x,
@@ -140,14 +140,15 @@ def _integrate_batch(
     state_at_end,
     status,
 ):
+    """Every row in parallel; duration, steady_start (n,) and starts (n, STATE_SIZE) are per row."""
     no_times = np.empty(0)
     no_samples = np.empty((0, ep.STATE_SIZE))
     for row in numba.prange(coefficients.shape[0]):
         status[row] = _integrate_one(
             coefficients[row],
-            duration,
-            steady_start,
-            initial_speed,
+            duration[row],
+            steady_start[row],
+            starts[row],
             steps_per_cycle,
             speed_limit,
             no_times,
@@ -163,6 +164,7 @@ def integrate_coefficients(
     settings: ep.EpisodeSettings = ep.EpisodeSettings(),
     steps_per_cycle: int = DEFAULT_STEPS_PER_CYCLE,
     speed_limit_mps: float = DEFAULT_SPEED_LIMIT_MPS,
+    steady_start_s=None,
 ):
     """Integrate episodes given model coefficients, without any validation.
 
@@ -173,6 +175,8 @@ def integrate_coefficients(
     ----------
     coefficients : ndarray, shape (n, 9)
         Rows of :func:`ucika_sim.physics.model.model_coefficients`; frequency must be > 0.
+    steady_start_s : ndarray, shape (n,), optional
+        Each episode's window start [s] (default: ``settings.steady_start_s``).
 
     Returns
     -------
@@ -194,9 +198,9 @@ def integrate_coefficients(
     if n:
         _integrate_batch(
             coefficients,
-            settings.duration_s,
-            settings.steady_start_s,
-            settings.initial_speed_mps,
+            np.full(n, settings.duration_s),
+            np.full(n, settings.steady_start_s) if steady_start_s is None else np.ascontiguousarray(steady_start_s, dtype=float),
+            np.tile(ep.initial_state(settings), (n, 1)),
             int(steps_per_cycle),
             float(speed_limit_mps),
             cycle_x,
@@ -215,6 +219,7 @@ def evaluate_batch(
     speed_limit_mps: float = DEFAULT_SPEED_LIMIT_MPS,
     options: ModelOptions = PAPER,
     motor: MotorParameters = STAND_IN_MOTOR,
+    steady_means: bool = False,
 ) -> BatchMetrics:
     """Run one episode per design and return their metrics.
 
@@ -236,19 +241,31 @@ def evaluate_batch(
         with ``options.body_yaw`` the planar model (:mod:`ucika_sim.physics.planar_batch`).
     motor : MotorParameters
         The tail's motor (used when ``options.tail_model == "motor"``).
+    steady_means : bool
+        Take every mean over the window, mean_thrust and eta_paper's too (the whole episode's
+        by default, the paper's definition), and with the paper's model a window of whole tail
+        cycles ending at the episode's end, as the physical model's always is: the long-time
+        reference's means (:func:`ucika_sim.physics.periodic_batch.long_time_reference`).
 
     Returns
     -------
-    BatchMetrics with n rows, in the order of ``designs``.
+    BatchMetrics with n rows, in the order of ``designs``; with ``settings.episode_mode``
+    "periodic" the steady swims' (:mod:`ucika_sim.physics.periodic_batch`).
     """
+    if settings.episode_mode == "periodic":
+        from .periodic_batch import evaluate_periodic_batch
+
+        return evaluate_periodic_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor)
     if options.body_yaw:
         from .planar_batch import evaluate_planar_batch
 
-        return evaluate_planar_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor)
+        return evaluate_planar_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor,
+                                     steady_means=steady_means)
     if not options.is_paper:
         from .physical_batch import evaluate_physical_batch
 
-        return evaluate_physical_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor)
+        return evaluate_physical_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor,
+                                       steady_means)
     designs = as_design_array(designs)
     errors = validate_design_array(designs)
     rows = np.array([index for index, error in enumerate(errors) if error is None], dtype=int)
@@ -257,14 +274,16 @@ def evaluate_batch(
     state_at_end = np.full((n, ep.STATE_SIZE), np.nan)
     cycle_x = np.full((n, cycle_x_length(designs[rows, 1], settings.duration_s)), np.nan)
     status = np.full(n, int(EpisodeStatus.INVALID_DESIGN), dtype=np.int64)
+    window_start = whole_cycle_window_start(designs[:, 1], settings) if steady_means else np.full(n, settings.steady_start_s)
     if len(rows):
         start, end, cycles, valid_status = integrate_coefficients(
-            model_coefficients(designs[rows], constants), settings, steps_per_cycle, speed_limit_mps
+            model_coefficients(designs[rows], constants), settings, steps_per_cycle, speed_limit_mps, window_start[rows]
         )
         state_at_steady_start[rows], state_at_end[rows], status[rows] = start, end, valid_status
         cycle_x[rows, : cycles.shape[1]] = cycles
     messages = [str(error) if error is not None else "" for error in errors]
-    return compute_metrics(designs, settings, state_at_steady_start, state_at_end, cycle_x, status, messages, constants)
+    return compute_metrics(designs, settings, state_at_steady_start, state_at_end, cycle_x, status, messages, constants,
+                           window_start_s=window_start, steady_means=steady_means)
 
 
 @dataclass
@@ -327,7 +346,7 @@ def simulate_trajectory(
         coefficients,
         settings.duration_s,
         settings.steady_start_s,
-        settings.initial_speed_mps,
+        ep.initial_state(settings),
         int(steps_per_cycle),
         DEFAULT_SPEED_LIMIT_MPS,
         times,
@@ -344,7 +363,7 @@ def simulate_trajectory(
 def _simulate_physical_trajectory(design, settings, times, constants, steps_per_cycle, options, motor) -> Trajectory:
     from .metrics import whole_cycle_window_start
     from .model import physical_coefficients, physical_instant_forces
-    from .physical_batch import N_EXTRAS, integrate_physical_one, physical_steps_per_cycle
+    from .physical_batch import N_EXTRAS, integrate_physical_one, launch_states, physical_steps_per_cycle
 
     if options.body_yaw:
         from .planar import PLANAR_STATE_SIZE, planar_coefficients
@@ -359,7 +378,7 @@ def _simulate_physical_trajectory(design, settings, times, constants, steps_per_
         coefficients,
         settings.duration_s,
         float(whole_cycle_window_start(np.array([design.frequency_hz]), settings)[0]),
-        settings.initial_speed_mps,
+        launch_states(coefficients, n_state, settings.initial_speed_mps)[0],
         int(physical_steps_per_cycle(coefficients[None, :], motor, steps_per_cycle)[0]),
         DEFAULT_SPEED_LIMIT_MPS,
         times,

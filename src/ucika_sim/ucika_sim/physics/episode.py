@@ -42,6 +42,11 @@ STATE_SIZE = 11
 MAX_DURATION_S = 3600.0
 
 
+#: The episode modes: ``window`` integrates from the launch and averages over the window's whole
+#: cycles (the paper's episode, Figs. 7-9); ``periodic`` solves for the steady swim's cycle
+#: (:mod:`ucika_sim.physics.periodic`).
+EPISODE_MODES = ("window", "periodic")
+
 #: A body speed above this [m/s] means the episode diverged.
 DEFAULT_SPEED_LIMIT_MPS = 100.0
 
@@ -51,12 +56,15 @@ class EpisodeSettings:
     """Timing and initial state of an episode (defaults: the paper's section 5).
 
     duration_s: episode length [s]; steady_start_s: start of the steady-state
-    window [s]; initial_speed_mps: dx1 at t = 0 (x1 = y1 = dy1 = 0).
+    window [s]; initial_speed_mps: dx1 at t = 0 (x1 = y1 = dy1 = 0); episode_mode:
+    one of :data:`EPISODE_MODES` (``periodic`` uses neither the duration nor the window,
+    and takes the initial speed as its first guess).
     """
 
     duration_s: float = 30.0
     steady_start_s: float = 15.0
     initial_speed_mps: float = 0.05
+    episode_mode: str = "window"
 
     def __post_init__(self):
         for name in ("duration_s", "steady_start_s", "initial_speed_mps"):
@@ -72,6 +80,8 @@ class EpisodeSettings:
             raise ValueError(
                 f"steady_start_s = {self.steady_start_s!r} is invalid: must be in [0, duration_s = {self.duration_s:g}) s"
             )
+        if self.episode_mode not in EPISODE_MODES:
+            raise ValueError(f"episode_mode = {self.episode_mode!r} is invalid: must be one of {', '.join(EPISODE_MODES)}")
         if abs(self.initial_speed_mps) > 10.0:
             raise ValueError(f"initial_speed_mps = {self.initial_speed_mps!r} is invalid: must be within +/-10 m/s")
 

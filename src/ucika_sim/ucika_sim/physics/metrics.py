@@ -168,13 +168,15 @@ class BatchMetrics:
 
     values: shape (n, len(METRIC_NAMES)), NaN where an episode failed;
     status: shape (n,) of :class:`EpisodeStatus` values; messages: n strings
-    ('' for OK); designs: shape (n, 8).
+    ('' for OK); designs: shape (n, 8); periodic: how the periodic mode found each
+    swim (:class:`ucika_sim.physics.periodic.PeriodicSolve`), None in the window mode.
     """
 
     values: np.ndarray
     status: np.ndarray
     messages: list
     designs: np.ndarray
+    periodic: object = None
 
     def __len__(self) -> int:
         return len(self.status)
@@ -231,24 +233,27 @@ def time_to_steady(cycle_x, frequency_hz) -> np.ndarray:
     return result
 
 
-def _window_means(designs, settings: ep.EpisodeSettings, window_start_s, window_state, end_state, status, messages):
+def _window_means(designs, settings: ep.EpisodeSettings, window_start_s, window_state, end_state, status, messages,
+                  duration_s=None, steady_means=False):
     """The inputs both metric functions share, as arrays, and the means of every integrand.
 
-    ``window_start_s`` is a scalar or shape (n,); the states are shape (n, state size).
-    Returns the full designs (n, 8), the two states, the window means (the
-    state's change over the window divided by its length), the whole-episode
-    means (end state over ``duration_s``), a copy of the status as int64 and
-    the messages as a list, empty strings where missing.
+    ``window_start_s`` and ``duration_s`` (default ``settings.duration_s``) are scalars or shape (n,);
+    the states are shape (n, state size). Returns the full designs (n, 8), the two states, the window
+    means (the state's change over the window divided by its length), the whole-episode means (end
+    state over the duration; the window's with ``steady_means``, for a swim whose launch is not
+    part of it), the window's length (n,) [s], a copy of the status as int64 and the messages as a
+    list, empty strings where missing.
     """
     designs = as_full_designs(np.atleast_2d(np.asarray(designs, dtype=float)))
     start = np.atleast_2d(np.asarray(window_state, dtype=float))
     end = np.atleast_2d(np.asarray(end_state, dtype=float))
     status = np.asarray(status, dtype=np.int64).copy()
     messages = list(messages) if messages is not None else [""] * len(designs)
-    window = settings.duration_s - np.asarray(window_start_s, dtype=float)
-    steady = (end - start) / np.reshape(window, (-1, 1))
-    whole = end / settings.duration_s
-    return designs, start, end, steady, whole, status, messages
+    duration = np.broadcast_to(np.asarray(settings.duration_s if duration_s is None else duration_s, dtype=float), (len(designs),))
+    window = duration - np.broadcast_to(np.asarray(window_start_s, dtype=float), (len(designs),))
+    steady = (end - start) / window[:, None]
+    whole = steady if steady_means else end / duration[:, None]
+    return designs, start, end, steady, whole, window, status, messages
 
 
 def compute_metrics(
@@ -260,6 +265,9 @@ def compute_metrics(
     status,
     messages=None,
     constants: FixedConstants = FixedConstants(),
+    window_start_s=None,
+    duration_s=None,
+    steady_means: bool = False,
 ) -> BatchMetrics:
     """Metrics of n episodes from their raw integration results.
 
@@ -274,11 +282,15 @@ def compute_metrics(
     status : ndarray of int, shape (n,)
     messages : list of str, optional
         Failure reasons; generated from the status where missing.
+    window_start_s, duration_s : float or ndarray of shape (n,), optional
+        The window's start and end [s] (default: the settings'); a periodic swim's is its one period.
+    steady_means : bool
+        Take the whole-episode means (mean_thrust, eta_paper's tail travel) over the window too.
     """
-    designs, start, end, steady, whole, status, messages = _window_means(
-        designs, settings, settings.steady_start_s, state_at_steady_start, state_at_end, status, messages
+    window_start_s = settings.steady_start_s if window_start_s is None else window_start_s
+    designs, start, end, steady, whole, window, status, messages = _window_means(
+        designs, settings, window_start_s, state_at_steady_start, state_at_end, status, messages, duration_s, steady_means
     )
-    window = settings.duration_s - settings.steady_start_s
     amplitude, frequency, l2 = designs[:, 0], designs[:, 1], designs[:, 4]
 
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -403,6 +415,8 @@ def compute_physical_metrics(
     motor,
     messages=None,
     constants: FixedConstants = FixedConstants(),
+    duration_s=None,
+    steady_means: bool = False,
 ) -> BatchMetrics:
     """Metrics of n physical-model episodes (:mod:`ucika_sim.physics.physical_batch` results).
 
@@ -413,9 +427,10 @@ def compute_physical_metrics(
     window_state, end_state : ndarray, shape (n, PHYSICAL_STATE_SIZE)
     extras : ndarray, shape (n, N_EXTRAS); column 0 the peak current [A]
     options, motor : ModelOptions and MotorParameters of the episodes
+    duration_s, steady_means : as for :func:`compute_metrics`
     """
-    designs, _, _, steady, whole, status, messages = _window_means(
-        designs, settings, window_start_s, window_state, end_state, status, messages
+    designs, _, _, steady, whole, _, status, messages = _window_means(
+        designs, settings, window_start_s, window_state, end_state, status, messages, duration_s, steady_means
     )
     amplitude, frequency, l2, half_chord = designs[:, 0], designs[:, 1], designs[:, 4], designs[:, 6]
     mass = body_mass_kg(designs, constants) + tail_mass_kg(designs, constants)

@@ -743,7 +743,7 @@ def integrate_physical_one(
     c,
     duration,
     window_start,
-    initial_speed,
+    start,
     steps_per_cycle,
     speed_limit,
     sample_times,
@@ -755,7 +755,8 @@ def integrate_physical_one(
 ):
     """Integrate one physical-model episode; returns a status code, outputs in place.
 
-    c: (N_PHYSICAL_COEFFICIENTS,); sample_times (m,) sorted, samples (m, PHYSICAL_STATE_SIZE);
+    c: (N_PHYSICAL_COEFFICIENTS,); start: the state at t = 0 (:func:`launch_states`; the tail's
+    phase is 0 there, so a start at any whole cycle is one at t = 0); sample_times (m,) sorted, samples (m, PHYSICAL_STATE_SIZE);
     cycle_x (K,) receives x1 at whole cycles; window_state / end_state the state at
     window_start and at duration; extras (N_EXTRAS,) peak |i| and event counts.
     """
@@ -768,9 +769,8 @@ def integrate_physical_one(
     s0, k1, s1, k_end, s_event, k_left = work[S0], work[K1], work[S1], work[K_END], work[S_EVENT], work[K_LEFT]
     modes, switches, switches_start, switches_end = switch_work[MODES], switch_work[SWITCHES], switch_work[SWITCHES_START], switch_work[SWITCHES_END]
     stage, fractions = work[STAGE], switch_work[FRACTIONS]
-    s0[ep.P_VX] = initial_speed
-    if _is_planar(c) and c[13] > 0.0:
-        s0[ep.P_THETA] = c[BIAS]  # the tail starts at its command
+    for q in range(n_state):
+        s0[q] = start[q]
     cache = np.full((CACHE_ROWS + 1, 3 + N_PACK), np.nan)
     phase = (0.0, 1.0)  # (sin, cos) of eq. 1's phase omega t
     command = _command(phase, c)
@@ -914,17 +914,17 @@ def integrate_physical_one(
 
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def integrate_physical_batch(
-    coefficients, duration, window_start, initial_speed, steps_per_cycle, speed_limit, cycle_x, window_state, end_state, extras, status
+    coefficients, duration, window_start, starts, steps_per_cycle, speed_limit, cycle_x, window_state, end_state, extras, status
 ):
-    """Every row of ``coefficients`` in parallel; window_start and steps_per_cycle are per row."""
+    """Every row of ``coefficients`` in parallel; duration, window_start, starts and steps_per_cycle are per row."""
     no_times = np.empty(0)
     no_samples = np.empty((0, window_state.shape[1]))
     for row in numba.prange(coefficients.shape[0]):
         status[row] = integrate_physical_one(
             coefficients[row],
-            duration,
+            duration[row],
             window_start[row],
-            initial_speed,
+            starts[row],
             steps_per_cycle[row],
             speed_limit,
             no_times,
@@ -934,6 +934,17 @@ def integrate_physical_batch(
             end_state[row],
             extras[row],
         )
+
+
+def launch_states(coefficients, n_state: int, initial_speed_mps: float) -> np.ndarray:
+    """The states at t = 0 of a launch, shape (n, n_state): at ``initial_speed_mps`` [m/s] along X, the
+    integrals at zero, the tail at rest at its command (eq. 1 at t = 0; a planar tail's bias)."""
+    coefficients = np.atleast_2d(coefficients)
+    states = np.zeros((len(coefficients), n_state))
+    states[:, ep.P_VX] = initial_speed_mps
+    if coefficients.shape[1] > BIAS:
+        states[:, ep.P_THETA] = np.where(coefficients[:, 13] > 0.0, coefficients[:, BIAS], 0.0)
+    return states
 
 
 def physical_steps_per_cycle(coefficients, motor, steps_per_cycle: int) -> np.ndarray:
@@ -960,7 +971,7 @@ def physical_steps_per_cycle(coefficients, motor, steps_per_cycle: int) -> np.nd
     return steps
 
 
-def evaluate_physical_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor):
+def evaluate_physical_batch(designs, settings, constants, steps_per_cycle, speed_limit_mps, options, motor, steady_means=False):
     """:func:`ucika_sim.physics.batch.evaluate_batch` for a model with options: the same contract."""
     from .design import as_design_array, validate_design_array
     from .metrics import compute_physical_metrics, cycle_x_length, whole_cycle_window_start
@@ -986,9 +997,9 @@ def evaluate_physical_batch(designs, settings, constants, steps_per_cycle, speed
         sub_status = np.empty(len(rows), dtype=np.int64)
         integrate_physical_batch(
             coefficients,
-            settings.duration_s,
+            np.full(len(rows), settings.duration_s),
             sub_window,
-            settings.initial_speed_mps,
+            launch_states(coefficients, ep.PHYSICAL_STATE_SIZE, settings.initial_speed_mps),
             physical_steps_per_cycle(coefficients, motor, steps_per_cycle),
             float(speed_limit_mps),
             sub_cycles,
@@ -1001,5 +1012,6 @@ def evaluate_physical_batch(designs, settings, constants, steps_per_cycle, speed
         cycle_x[rows] = sub_cycles
     messages = [str(error) if error is not None else "" for error in errors]
     return compute_physical_metrics(
-        designs, settings, window_start, window_state, end_state, cycle_x, status, extras, options, motor, messages, constants
+        designs, settings, window_start, window_state, end_state, cycle_x, status, extras, options, motor, messages, constants,
+        steady_means=steady_means,
     )

@@ -18,7 +18,8 @@ from .planar import PLANAR, PLANAR_STATE_SIZE, PlanarOptions, planar_coefficient
 
 
 def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None, steps_per_cycle: int = 128,
-                          speed_limit_mps=None, options=None, motor=None, planar: PlanarOptions | None = None) -> BatchMetrics:
+                          speed_limit_mps=None, options=None, motor=None, planar: PlanarOptions | None = None,
+                          steady_means: bool = False) -> BatchMetrics:
     """Planar-model episodes of n designs, as :func:`ucika_sim.physics.batch.evaluate_batch`.
 
     ``options`` default to :data:`ucika_sim.physics.model_options.PLANAR_MODEL`; ``planar`` (the
@@ -28,10 +29,9 @@ def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None
     (:data:`ucika_sim.physics.metrics.PLANAR_METRIC_NAMES`) are filled, NaN where an episode failed.
     """
     from .design import FixedConstants, as_design_array, validate_design_array
-    from .metrics import compute_physical_metrics, cycle_x_length, whole_cycle_window_start
+    from .metrics import cycle_x_length, whole_cycle_window_start
     from .model_options import PLANAR_MODEL, STAND_IN_MOTOR
-    from .physical_batch import N_EXTRAS, integrate_physical_batch, physical_steps_per_cycle
-    from .planar_metrics import physical_view, planar_metrics, planar_power_balance
+    from .physical_batch import N_EXTRAS, integrate_physical_batch, launch_states, physical_steps_per_cycle
 
     constants = FixedConstants() if constants is None else constants
     options = PLANAR_MODEL if options is None else options
@@ -54,20 +54,33 @@ def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None
                (("window", PLANAR_STATE_SIZE), ("end", PLANAR_STATE_SIZE), ("extras", N_EXTRAS), ("cycles", cycle_x.shape[1]))}
         sub_status = np.empty(len(rows), dtype=np.int64)
         integrate_physical_batch(
-            coefficients, settings.duration_s, np.ascontiguousarray(window_start[rows]), settings.initial_speed_mps,
+            coefficients, np.full(len(rows), settings.duration_s), np.ascontiguousarray(window_start[rows]),
+            launch_states(coefficients, PLANAR_STATE_SIZE, settings.initial_speed_mps),
             physical_steps_per_cycle(coefficients, motor, steps_per_cycle), float(speed_limit_mps),
             sub["cycles"], sub["window"], sub["end"], sub["extras"], sub_status,
         )
         window_state[rows], end_state[rows], extras[rows], status[rows] = sub["window"], sub["end"], sub["extras"], sub_status
         cycle_x[rows] = sub["cycles"]
     messages = [str(error) if error is not None else "" for error in errors]
+    return planar_batch_metrics(designs, settings, window_start, window_state, end_state, cycle_x, status, extras,
+                                options, motor, planar, messages, constants, steady_means=steady_means)
+
+
+def planar_batch_metrics(designs, settings, window_start, window_state, end_state, cycle_x, status, extras, options, motor,
+                         planar, messages, constants, duration_s=None, steady_means=False):
+    """The metrics of n planar episodes from their raw results (those of
+    :func:`ucika_sim.physics.metrics.compute_physical_metrics`, planar states) and ``planar``, their options."""
+    from .metrics import compute_physical_metrics
+    from .planar_metrics import physical_view, planar_metrics, planar_power_balance
+
+    duration = settings.duration_s if duration_s is None else duration_s
     metrics = compute_physical_metrics(
         designs, settings, window_start, physical_view(window_state, planar.yaw_free), physical_view(end_state, planar.yaw_free),
-        cycle_x, status, extras, options, motor, messages, constants,
+        cycle_x, status, extras, options, motor, messages, constants, duration, steady_means,
     )
     columns = slice(len(METRIC_NAMES) - len(PLANAR_METRIC_NAMES), None)
     metrics.values[:, columns] = planar_metrics(
-        window_state, end_state, window_start, settings.duration_s, constants.body_length_m, designs[:, 1])
+        window_state, end_state, window_start, duration, constants.body_length_m, metrics.designs[:, 1])
     metrics.values[:, METRIC_NAMES.index("power_balance_error")] = planar_power_balance(window_state, end_state)
     metrics.values[metrics.status != EpisodeStatus.OK] = np.nan
     return metrics

@@ -104,15 +104,21 @@ def time_to_seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def outcome_msg(batch: BatchMetrics, index: int, objective: str, duration_s: float, steady_start_s: float) -> EpisodeOutcome:
-    """Row ``index`` of a batch result as an EpisodeOutcome (failed episodes: NaN metrics, a status and a message)."""
+def outcome_msg(batch: BatchMetrics, index: int, objective: str, settings) -> EpisodeOutcome:
+    """Row ``index`` of a batch result as an EpisodeOutcome (failed episodes: NaN metrics, a status and a message);
+    ``settings`` the batch's EpisodeSettings."""
     outcome = EpisodeOutcome(
         design=design_to_msg(batch.designs[index]),
-        duration_s=float(duration_s),
-        steady_start_s=float(steady_start_s),
+        duration_s=float(settings.duration_s),
+        steady_start_s=float(settings.steady_start_s),
+        episode_mode=settings.episode_mode,
         status=int(batch.status[index]),
         message=batch.messages[index],
     )
+    if batch.periodic is not None:
+        outcome.periodic_periods = int(batch.periodic.periods[index])
+        outcome.periodic_fallback = bool(batch.periodic.fallback[index])
+        outcome.periodic_converged = bool(batch.periodic.converged[index])
     for name, field in OUTCOME_FIELDS.items():
         setattr(outcome, field, float(batch[name][index]))
     outcome.objective_value = float(batch.objective(objective)[index])

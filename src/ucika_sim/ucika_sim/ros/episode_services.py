@@ -18,9 +18,11 @@ from rclpy.task import Future
 from ucika_msgs.msg import EpisodeOutcome
 
 from ucika_sim.physics.batch import evaluate_batch, simulate_trajectory
-from ucika_sim.physics.design import Design
+from ucika_sim.physics.design import DESIGN_BOUNDS, Design
 from ucika_sim.physics.episode import EpisodeSettings
 from ucika_sim.physics.metrics import MOTOR_OBJECTIVES
+from ucika_sim.physics.periodic import MAX_SOLVE_PERIODS
+from ucika_sim.physics.periodic_batch import episode_work_s
 
 from . import conversions as conv
 
@@ -90,6 +92,7 @@ class EpisodeServices:
             duration_s=request.duration_s,
             steady_start_s=request.steady_start_s,
             initial_speed_mps=self.get_parameter("initial_speed_mps").value,
+            episode_mode=request.episode_mode,
         )
         options = conv.model_options_from_msg(request.model)
         motor = conv.motor_from_msg(request.motor)
@@ -97,16 +100,28 @@ class EpisodeServices:
             raise ValueError(f"objective = {request.objective!r} needs model.tail_model = 'motor'")
         return settings, options, motor
 
-    def _check_work(self, n_designs: int, duration_s: float) -> None:
+    def _check_work(self, design_msgs, duration_s: float, episode_mode: str) -> None:
         """Refuse a request that asks for more work than the node's limits (ValueError names the limit);
-        a duration that is no number is left to the request's own check."""
+        a duration or a mode that is no such thing is left to the request's own check."""
+        n_designs = len(design_msgs)
         limit = self.get_parameter("max_batch_designs").value
         if n_designs > limit:
             raise ValueError(f"{n_designs} designs is more than max_batch_designs = {limit}")
         if not (math.isfinite(duration_s) and duration_s > 0):
             return
-        total = n_designs * duration_s
         limit = self.get_parameter("max_batch_episode_seconds").value
+        if episode_mode == "periodic":
+            # A frequency outside the bounds is refused later with its design; here it costs the slowest tail's.
+            low, high = DESIGN_BOUNDS["frequency_hz"]
+            frequency = [min(max(design.frequency_hz, low), high) if math.isfinite(design.frequency_hz) else low for design in design_msgs]
+            total = episode_work_s(frequency, EpisodeSettings(duration_s=duration_s, episode_mode="periodic"))
+            if total > limit:
+                raise ValueError(
+                    f"{n_designs} periodic episodes (up to {MAX_SOLVE_PERIODS} tail periods and a fallback of duration_s = "
+                    f"{duration_s:g} s each) are up to {total:g} s of episodes, more than max_batch_episode_seconds = {limit:g}"
+                )
+            return
+        total = n_designs * duration_s
         if total > limit:
             raise ValueError(
                 f"{n_designs} designs x duration_s = {duration_s:g} s is {total:g} s of episodes, "
@@ -167,7 +182,7 @@ class EpisodeServices:
             # The size first, from the request's own numbers: a request over the limits is refused as a
             # whole, with one outcome. Answering each of 20,000 designs cost the live loop 0.5 s of this
             # thread (their outcomes built and serialised); the request's own decoding is all it costs now.
-            self._check_work(len(design_msgs), request.duration_s)
+            self._check_work(design_msgs, request.duration_s, request.episode_mode)
         except ValueError as error:
             self.get_logger().warn(f"{service} refused: {error}")
             return [conv.invalid_request_outcome(f"the whole request: {error}", design_msgs[0], request.duration_s, request.steady_start_s)], None
@@ -190,7 +205,7 @@ class EpisodeServices:
 
         def work():
             batch = evaluate_batch(rows, settings, constants, steps, options=options, motor=motor)
-            outcomes = [conv.outcome_msg(batch, index, objective, settings.duration_s, settings.steady_start_s) for index in range(len(rows))]
+            outcomes = [conv.outcome_msg(batch, index, objective, settings) for index in range(len(rows))]
             trajectory = None
             if want_trajectory and not batch.messages[0]:
                 samples = simulate_trajectory(
