@@ -23,6 +23,14 @@ Run: ``python benchmarks/bench_batch.py`` (after ``source scripts/env.sh``).
    best of 3), and its worst and median relative errors in mean speed,
    electrical power and eta_electrical against the planar DOP853 reference on
    Table 1 and the first designs, at 128, 512 and 1024 steps per cycle.
+7. The periodic mode (``--periodic-only`` runs this alone): episodes/s of
+   the periodic and the window mode on the same 64 designs, for the paper's,
+   the physical and the planar model (alternated, best of 5; target: at
+   least 4x), and their worst and median relative differences from the
+   long-time reference (300 s from the launch, doubled until its mean speed
+   changes by less than 1e-7) in mean speed, power and efficiency, over all
+   designs and over the slower half, where the 30 s window has had the least
+   time to settle; with the periods per design and the fallbacks counted.
 """
 
 from __future__ import annotations
@@ -54,10 +62,14 @@ def main() -> None:
     parser.add_argument("--steps-per-cycle", type=int, default=DEFAULT_STEPS_PER_CYCLE)
     parser.add_argument("--physical-designs", type=int, default=6, help="designs of the physical model's accuracy check")
     parser.add_argument("--planar-designs", type=int, default=8, help="designs of the planar model's accuracy check")
+    parser.add_argument("--periodic-only", action="store_true", help="only section 7, the periodic mode against the window")
     args = parser.parse_args()
     print(f"load average at the start: {os.getloadavg()[0]:.2f} (1 min), {os.cpu_count()} cores")
 
     designs = random_designs(args.designs, np.random.default_rng(args.seed))
+    if args.periodic_only:
+        periodic_section(designs, args)
+        return
     subset = designs[: args.accuracy_designs]
     evaluate_batch(designs[:2], steps_per_cycle=args.steps_per_cycle)  # JIT warm-up (or cache load)
 
@@ -97,6 +109,7 @@ def main() -> None:
     print(f"batch vs loop mean-speed agreement: {agreement:.1e} relative")
     physical_section(designs, batch_time, args)
     planar_section(designs, args)
+    periodic_section(designs, args)
 
 
 def physical_errors(candidates, references):
@@ -203,8 +216,56 @@ def planar_section(designs, args) -> None:
                   for name in ("mean_speed", "mean_electrical_power", "eta_electrical")}
         print(f"  {steps:5d} steps/cycle, {len(subset)} designs (Table 1 first), worst / median relative error: "
               + ", ".join(f"{name} {max(values):.1e} / {np.median(values):.1e}" for name, values in errors.items()))
-    print(f"load average at the end: {os.getloadavg()[0]:.2f} (1 min)")
 
+
+
+#: Per model: its options and the (speed, power, efficiency) metrics scored against the reference.
+PERIODIC_MODELS = {
+    "paper": (None, ("mean_speed", "mean_motor_power", "eta_froude")),
+    "physical": (PHYSICAL, ("mean_speed", "mean_electrical_power", "eta_electrical")),
+    "planar": ("planar", ("mean_speed", "mean_electrical_power", "eta_electrical")),
+}
+
+
+def periodic_section(designs, args) -> None:
+    from ucika_sim.physics.episode import EpisodeSettings
+    from ucika_sim.physics.model_options import PAPER, PLANAR_MODEL
+    from ucika_sim.physics.periodic_batch import settled_reference
+
+    periodic_settings = EpisodeSettings(episode_mode="periodic")
+    n = len(designs)
+    print()
+    print(f"periodic mode against the 30 s window, {n} designs, {args.steps_per_cycle} steps/cycle")
+    for name, (options, names) in PERIODIC_MODELS.items():
+        options = {None: PAPER, "planar": PLANAR_MODEL}.get(options, options)
+        evaluate_batch(designs[:2], periodic_settings, options=options)  # JIT warm-up (or cache load)
+        window_times, periodic_times = [], []
+        for _ in range(5):
+            start = time.perf_counter()
+            window = evaluate_batch(designs, options=options, steps_per_cycle=args.steps_per_cycle)
+            window_times.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            periodic = evaluate_batch(designs, periodic_settings, options=options, steps_per_cycle=args.steps_per_cycle)
+            periodic_times.append(time.perf_counter() - start)
+        window_rate, periodic_rate = n / min(window_times), n / min(periodic_times)
+        ratio = periodic_rate / window_rate
+        solve = periodic.periodic
+        print(f"{name} model: window {window_rate:8.1f} episodes/s, periodic {periodic_rate:8.1f} episodes/s, "
+              f"{ratio:.2f}x (target >= 4x: {'met' if ratio >= 4 else 'not met'}); "
+              f"{np.median(solve.periods):.0f} periods per design (median; worst {solve.periods.max()}), "
+              f"{solve.fallback_count} fallbacks, {solve.unconverged_count} not converged; "
+              f"the window integrates {np.median(30.0 * designs[:, 1]):.0f} cycles (median)")
+        reference, duration = settled_reference(designs, options=options, steps_per_cycle=args.steps_per_cycle)
+        ok = (reference.status == 0) & (periodic.status == 0) & (window.status == 0)
+        slow = ok & (reference["mean_speed"] <= np.median(reference["mean_speed"][ok]))
+        print(f"  reference: {ok.sum()} of {n} OK, settled after {np.nanmedian(duration):.0f} s (median), "
+              f"{np.nanmax(duration):.0f} s (longest), {int(np.sum(np.isnan(duration)))} not settled by 3600 s")
+        for metric in names:
+            for mode, result in (("periodic", periodic), ("window", window)):
+                diff = np.abs(result[metric] / reference[metric] - 1.0)
+                print(f"  {metric:22s} {mode:8s} vs reference: median {np.median(diff[ok]):.1e}, worst {np.max(diff[ok]):.1e}; "
+                      f"slower half median {np.median(diff[slow]):.1e}, worst {np.max(diff[slow]):.1e}")
+    print(f"load average at the end: {os.getloadavg()[0]:.2f} (1 min)")
 
 
 if __name__ == "__main__":

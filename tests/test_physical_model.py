@@ -78,7 +78,7 @@ def test_the_electrical_energy_balance_closes(design):
     end = np.full(ep.PHYSICAL_STATE_SIZE, np.nan)
     status = pb.integrate_physical_one(
         coefficients, 10.0, 5.0, pb.launch_states(coefficients, ep.PHYSICAL_STATE_SIZE, 0.05)[0], 512, 100.0, np.empty(0), np.empty((0, ep.PHYSICAL_STATE_SIZE)),
-        np.full(64, np.nan), np.empty(ep.PHYSICAL_STATE_SIZE), end, np.empty(pb.N_EXTRAS),
+        np.full(64, np.nan), np.empty(ep.PHYSICAL_STATE_SIZE), end, np.empty(pb.N_EXTRAS), pb.new_caches(1)[0],
     )
     assert status == 0
     kinetic = 0.5 * coefficients[21] * end[ep.P_DTHETA] ** 2  # the tail starts at rest
@@ -101,7 +101,7 @@ def _batch_end_state(design, settings):
     pb.integrate_physical_batch(
         c, np.full(1, settings.duration_s), window_start, pb.launch_states(c, ep.PHYSICAL_STATE_SIZE, settings.initial_speed_mps),
         pb.physical_steps_per_cycle(c, STAND_IN_MOTOR, 128),
-        100.0, np.full((1, n_cycles), np.nan), np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan), end_state, extras, status,
+        100.0, np.full((1, n_cycles), np.nan), np.full((1, ep.PHYSICAL_STATE_SIZE), np.nan), end_state, extras, status, pb.new_caches(1),
     )
     return status[0], end_state[0], extras[0]
 

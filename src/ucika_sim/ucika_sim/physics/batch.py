@@ -363,7 +363,7 @@ def simulate_trajectory(
 def _simulate_physical_trajectory(design, settings, times, constants, steps_per_cycle, options, motor) -> Trajectory:
     from .metrics import whole_cycle_window_start
     from .model import physical_coefficients, physical_instant_forces
-    from .physical_batch import N_EXTRAS, integrate_physical_one, launch_states, physical_steps_per_cycle
+    from .physical_batch import N_EXTRAS, integrate_physical_one, launch_states, new_caches, physical_steps_per_cycle
 
     if options.body_yaw:
         from .planar import PLANAR_STATE_SIZE, planar_coefficients
@@ -387,6 +387,7 @@ def _simulate_physical_trajectory(design, settings, times, constants, steps_per_
         np.empty(n_state),
         np.empty(n_state),
         np.empty(N_EXTRAS),
+        new_caches(1)[0],
     )
     if options.motor:
         theta, dtheta = samples[:, ep.P_THETA], samples[:, ep.P_DTHETA]

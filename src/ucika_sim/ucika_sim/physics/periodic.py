@@ -9,13 +9,16 @@ P(z) = z, and its metrics are the means over that one period.
 
 The solve is Broyden's ("good") method on G(z) = P(z) - z, batched over the
 designs. Each iteration costs one period of integration, where Newton with a
-finite-difference Jacobian would cost one per coordinate more. The initial
-Jacobian is -I, which is exact for the coordinates that forget their start
-within a period (sway, tail, yaw rate). The first step is therefore one
-period of plain time-marching. After it the secant updates learn the slow
-surge mode that makes time-marching slow, so the solve converges
-superlinearly where marching converges only as fast as the surge settles
-(MODEL.md: about 20 s for a slow design).
+finite-difference Jacobian would cost one per coordinate more. It runs twice
+(:func:`coarse_to_fine`). First on the same model at an eighth of the steps,
+from the launch with the Jacobian -I. That is exact for the coordinates that
+forget their start within a period (sway, tail, yaw rate), so the first step
+is one period of plain time-marching, and the secant updates then learn the
+slow surge mode that makes marching slow. Then on the full steps, from the
+coarse cycle, with the coarse map's finite-difference Jacobian there: 2 to 10
+periods (3 or 4 typically, on bench_batch's 64 designs) reach the tolerance.
+Time-marching converges only as fast as the surge settles (MODEL.md: about
+20 s for a slow design).
 
 Every design's iterations depend on its own row alone, so a result does not
 depend on the batch it came in, and the solve is deterministic. A design whose
@@ -65,6 +68,11 @@ class PeriodicSolve:
     fallback: np.ndarray
     converged: np.ndarray
     residual: np.ndarray
+    #: Periods of the coarse solve that gave the initial guess (:func:`coarse_to_fine`), each an eighth of a period's work.
+    coarse_periods: np.ndarray = None
+    #: The solve's last motion state (n, d) and Broyden Jacobian of G (n, d, d), both in the scales' units.
+    motion: np.ndarray = None
+    jacobian: np.ndarray = None
 
     @property
     def fallback_count(self) -> int:
@@ -83,7 +91,7 @@ class PeriodicSolve:
 
 
 def solve_periodic(period_map, starts, motion, scales, frequency_hz, fallback_duration_s, *, tolerance=PERIODIC_TOLERANCE,
-                   max_periods=MAX_SOLVE_PERIODS):
+                   fast_tolerance=FAST_TOLERANCE, max_periods=MAX_SOLVE_PERIODS, guess=None, jacobian=None, fallback=True):
     """Solve P(z) = z for every row and return the converged period.
 
     Parameters
@@ -105,6 +113,10 @@ def solve_periodic(period_map, starts, motion, scales, frequency_hz, fallback_du
         The longest march of a fallback [s] (at least one period).
     max_periods : int
         Broyden iterations (periods, the first included) before a design falls back.
+    guess, jacobian : ndarray, shape (n, d) and (n, d, d), optional
+        The first motion state (scaled; default: the launch's) and Jacobian of G (scaled; default -I).
+    fallback : bool
+        False: no march; a row that did not converge keeps its last period (a coarse solve).
 
     Returns
     -------
@@ -118,7 +130,7 @@ def solve_periodic(period_map, starts, motion, scales, frequency_hz, fallback_du
     motion = np.asarray(motion, dtype=int)
     n, d = len(starts), len(motion)
     scales = np.asarray(scales, dtype=float)
-    z = starts[:, motion] / scales
+    z = (starts[:, motion] / scales if guess is None else np.array(guess, dtype=float))
     start_states = starts.copy()
     end_states = np.full_like(starts, np.nan)
     periods = np.zeros(n, dtype=np.int64)
@@ -135,12 +147,12 @@ def solve_periodic(period_map, starts, motion, scales, frequency_hz, fallback_du
         end, row_extras, row_status = period_map(rows, states)
         if extras is None:
             extras = np.full((n, row_extras.shape[1]), np.nan)
-        periods[rows] += 1
+        np.add.at(periods, rows, 1)
         with np.errstate(invalid="ignore", over="ignore"):
             g = end[:, motion] / scales[rows] - scaled
         return g, states, end, row_extras, np.asarray(row_status, dtype=np.int64)
 
-    limits = np.full(d, FAST_TOLERANCE)
+    limits = np.full(d, fast_tolerance)
     limits[0] = tolerance
 
     def keep(rows, g, states, end, row_extras, row_status):
@@ -152,7 +164,7 @@ def solve_periodic(period_map, starts, motion, scales, frequency_hz, fallback_du
     rows = np.arange(n)
     g, states, end, row_extras, row_status = run(rows, z)
     keep(rows, g, states, end, row_extras, row_status)
-    broyden = np.tile(-np.eye(d), (n, 1, 1))  # the Jacobian of G, scaled
+    broyden = np.tile(-np.eye(d), (n, 1, 1)) if jacobian is None else np.array(jacobian, dtype=float)  # G's Jacobian, scaled
     failed = status != _OK
     active = ~converged & ~failed
     for _ in range(max_periods - 1):
@@ -175,10 +187,63 @@ def solve_periodic(period_map, starts, motion, scales, frequency_hz, fallback_du
         g[rows] = new_g
         keep(rows, new_g, states, end, row_extras, row_status)
         active[rows] = ~converged[rows]
-    fallback = failed | active
-    if np.any(fallback):
-        _march(run, keep, starts, motion, scales, fallback, converged, status, frequency_hz, tolerance, fallback_duration_s)
-    return start_states, end_states, extras, status, PeriodicSolve(periods, fallback, converged, residual)
+    marched = (failed | active) if fallback else np.zeros(n, dtype=bool)
+    if np.any(marched):
+        _march(run, keep, starts, motion, scales, marched, converged, status, frequency_hz, tolerance, fallback_duration_s)
+    solve = PeriodicSolve(periods, marched, converged, residual, motion=z, jacobian=broyden)
+    return start_states, end_states, extras, status, solve
+
+
+#: The coarse solve's steps per cycle are the fine one's divided by this; its tolerance is
+#: :data:`COARSE_TOLERANCE` (its own cycle is off the fine one's by its discretisation error anyway).
+COARSE_FACTOR = 8
+COARSE_TOLERANCE = 1e-4
+
+
+def finite_difference_jacobian(period_map, starts, motion, scales, z, step=1e-5):
+    """The Jacobian of G = P(z) - z at the scaled motion states ``z`` (n, d) by forward differences of
+    ``step`` scale units, shape (n, d, d), NaN where a period failed: d + 1 periods per row, in one call."""
+    starts = np.asarray(starts, dtype=float)
+    motion = np.asarray(motion, dtype=int)
+    n, d = z.shape
+    rows = np.tile(np.arange(n), d + 1)
+    scaled = np.tile(z, (d + 1, 1))
+    for j in range(d):
+        scaled[(j + 1) * n:(j + 2) * n, j] += step
+    states = starts[rows].copy()
+    states[:, motion] = scaled * scales[rows]
+    end, _, status = period_map(rows, states)
+    with np.errstate(invalid="ignore", over="ignore"):
+        g = np.where((np.asarray(status) == _OK)[:, None], end[:, motion] / scales[rows] - scaled, np.nan)
+    base = g[:n]
+    return np.stack([(g[(j + 1) * n:(j + 2) * n] - base) / step for j in range(d)], axis=2)
+
+
+def coarse_to_fine(coarse_map, fine_map, starts, motion, scales, frequency_hz, fallback_duration_s, max_periods=MAX_SOLVE_PERIODS):
+    """:func:`solve_periodic` on ``fine_map``, started from the cycle of a solve on ``coarse_map`` (the same
+    model at 1/COARSE_FACTOR of the steps) and the coarse map's finite-difference Jacobian there: the
+    iterations that bring the launch to the cycle then cost an eighth of a period each, and the fine
+    solve starts next to its cycle with a Jacobian Broyden's updates need not learn. A row whose coarse
+    solve failed starts the fine one from the launch with -I. Returns as :func:`solve_periodic`; the
+    solve's ``coarse_periods`` counts the coarse periods (those of the Jacobian included)."""
+    starts = np.asarray(starts, dtype=float)
+    motion = np.asarray(motion, dtype=int)
+    d = len(motion)
+    *_, coarse_status, coarse = solve_periodic(coarse_map, starts, motion, scales, frequency_hz, fallback_duration_s,
+                                               tolerance=COARSE_TOLERANCE, fast_tolerance=COARSE_TOLERANCE,
+                                               max_periods=max_periods, fallback=False)
+    launch = starts[:, motion] / scales
+    good = (coarse_status == _OK) & np.all(np.isfinite(coarse.motion), axis=1)
+    guess = np.where(good[:, None], coarse.motion, launch)
+    jacobian = finite_difference_jacobian(coarse_map, starts, motion, scales, guess)
+    usable = good & np.all(np.isfinite(jacobian), axis=(1, 2))
+    usable[usable] = np.abs(np.linalg.det(jacobian[usable])) > 1e-12
+    guess = np.where(usable[:, None], guess, launch)
+    jacobian = np.where(usable[:, None, None], jacobian, -np.eye(d)[None, :, :])
+    result = solve_periodic(fine_map, starts, motion, scales, frequency_hz, fallback_duration_s,
+                            max_periods=max_periods, guess=guess, jacobian=jacobian)
+    result[-1].coarse_periods = coarse.periods + d + 1
+    return result
 
 
 def _march(run, keep, starts, motion, scales, fallback, converged, status, frequency_hz, tolerance, duration_s):

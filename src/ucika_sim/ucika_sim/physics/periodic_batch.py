@@ -20,7 +20,7 @@ from . import episode as ep
 from .design import FixedConstants, as_design_array, validate_design_array
 from .metrics import BatchMetrics, EpisodeStatus, compute_metrics, compute_physical_metrics
 from .model_options import PAPER, STAND_IN_MOTOR, ModelOptions, MotorParameters
-from .periodic import MAX_SOLVE_PERIODS, SPEED_SCALE_MPS, PeriodicSolve, solve_periodic
+from .periodic import COARSE_FACTOR, MAX_SOLVE_PERIODS, SPEED_SCALE_MPS, PeriodicSolve, coarse_to_fine
 
 
 def _paper_map(coefficients, steps_per_cycle, speed_limit_mps):
@@ -41,18 +41,23 @@ def _paper_map(coefficients, steps_per_cycle, speed_limit_mps):
 
 
 def _physical_map(coefficients, steps, speed_limit_mps, n_state):
-    from .physical_batch import N_EXTRAS, integrate_physical_batch
+    from .physical_batch import N_EXTRAS, integrate_physical_batch, new_caches
+
+    # Each design's step matrices, kept from period to period: filling them anew cost about as much as the period.
+    caches = new_caches(len(coefficients))
 
     def period(rows, states):
         c = np.ascontiguousarray(coefficients[rows])
+        row_caches = caches[rows]  # a copy (fancy indexing), written back after the call
         m = len(rows)
         end = np.full((m, n_state), np.nan)
         extras = np.full((m, N_EXTRAS), np.nan)
         status = np.empty(m, dtype=np.int64)
         integrate_physical_batch(
             c, 2.0 * np.pi / c[:, 1], np.zeros(m), np.ascontiguousarray(states), np.ascontiguousarray(steps[rows]),
-            float(speed_limit_mps), np.full((m, 2), np.nan), np.full((m, n_state), np.nan), end, extras, status,
+            float(speed_limit_mps), np.full((m, 2), np.nan), np.full((m, n_state), np.nan), end, extras, status, row_caches,
         )
+        caches[rows] = row_caches
         return end, extras, status
 
     return period
@@ -101,13 +106,15 @@ def evaluate_periodic_batch(
     start_state = np.full((n, n_state), np.nan)
     end_state = np.full((n, n_state), np.nan)
     status = np.full(n, int(EpisodeStatus.INVALID_DESIGN), dtype=np.int64)
-    solve = PeriodicSolve(np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.ones(n, dtype=bool), np.full(n, np.nan))
+    solve = PeriodicSolve(np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.ones(n, dtype=bool), np.full(n, np.nan),
+                          coarse_periods=np.zeros(n, dtype=np.int64))
     extras = None
     if len(rows):
         valid = designs[rows]
         if n_state == ep.STATE_SIZE:
             coefficients = model_coefficients(valid, constants)
             period_map = _paper_map(coefficients, steps_per_cycle, speed_limit_mps)
+            coarse_map = _paper_map(coefficients, max(steps_per_cycle // COARSE_FACTOR, 8), speed_limit_mps)
             starts = np.tile(ep.initial_state(settings), (len(rows), 1))
             motion, kinds = (ep.VX, ep.VY), {}
         else:
@@ -117,6 +124,8 @@ def evaluate_periodic_batch(
                 coefficients = np.ascontiguousarray(physical_coefficients(valid, options, motor, constants))
             steps = physical_steps_per_cycle(coefficients, motor, steps_per_cycle)
             period_map = _physical_map(coefficients, steps, speed_limit_mps, n_state)
+            coarse_steps = physical_steps_per_cycle(coefficients, motor, max(steps_per_cycle // COARSE_FACTOR, 8))
+            coarse_map = _physical_map(coefficients, coarse_steps, speed_limit_mps, n_state)
             starts = launch_states(coefficients, n_state, settings.initial_speed_mps)
             motion = [ep.P_VX, ep.P_VY]
             if planar and planar.yaw_free:
@@ -124,13 +133,13 @@ def evaluate_periodic_batch(
             if options.motor:
                 motion += [ep.P_THETA, ep.P_DTHETA]
             kinds = {ep.P_THETA: "angle", ep.P_DTHETA: "rate", YAW_RATE: "rate"}
-        first, last, row_extras, row_status, row_solve = solve_periodic(
-            period_map, starts, motion, _scales(coefficients, motion, kinds), valid[:, 1], settings.duration_s,
+        first, last, row_extras, row_status, row_solve = coarse_to_fine(
+            coarse_map, period_map, starts, motion, _scales(coefficients, motion, kinds), valid[:, 1], settings.duration_s,
             max_periods=max_solve_periods)
         start_state[rows], end_state[rows], status[rows] = first, last, row_status
         extras = np.full((n, row_extras.shape[1]), np.nan)
         extras[rows] = row_extras
-        for name in ("periods", "fallback", "converged", "residual"):
+        for name in ("periods", "fallback", "converged", "residual", "coarse_periods"):
             getattr(solve, name)[rows] = getattr(row_solve, name)
     messages = [str(error) if error is not None else "" for error in errors]
     frequency = np.where(np.isfinite(designs[:, 1]) & (designs[:, 1] > 0), designs[:, 1], 1.0)

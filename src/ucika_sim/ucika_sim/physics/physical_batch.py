@@ -752,13 +752,16 @@ def integrate_physical_one(
     window_state,
     end_state,
     extras,
+    cache,
 ):
     """Integrate one physical-model episode; returns a status code, outputs in place.
 
     c: (N_PHYSICAL_COEFFICIENTS,); start: the state at t = 0 (:func:`launch_states`; the tail's
     phase is 0 there, so a start at any whole cycle is one at t = 0); sample_times (m,) sorted, samples (m, PHYSICAL_STATE_SIZE);
     cycle_x (K,) receives x1 at whole cycles; window_state / end_state the state at
-    window_start and at duration; extras (N_EXTRAS,) peak |i| and event counts.
+    window_start and at duration; extras (N_EXTRAS,) peak |i| and event counts; cache
+    (CACHE_ROWS + 1, 3 + N_PACK) the step matrices (:func:`new_caches`), NaN rows free: a
+    caller that integrates the same design again (the periodic solve) hands the same one back.
     """
     n_state = window_state.shape[0]  # the physical model's state, or the planar model's
     frequency = c[1] / (2.0 * math.pi)
@@ -771,7 +774,6 @@ def integrate_physical_one(
     stage, fractions = work[STAGE], switch_work[FRACTIONS]
     for q in range(n_state):
         s0[q] = start[q]
-    cache = np.full((CACHE_ROWS + 1, 3 + N_PACK), np.nan)
     phase = (0.0, 1.0)  # (sin, cos) of eq. 1's phase omega t
     command = _command(phase, c)
     regeneration_loss = 1.0 - c[28]
@@ -914,9 +916,9 @@ def integrate_physical_one(
 
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def integrate_physical_batch(
-    coefficients, duration, window_start, starts, steps_per_cycle, speed_limit, cycle_x, window_state, end_state, extras, status
+    coefficients, duration, window_start, starts, steps_per_cycle, speed_limit, cycle_x, window_state, end_state, extras, status, caches
 ):
-    """Every row of ``coefficients`` in parallel; duration, window_start, starts and steps_per_cycle are per row."""
+    """Every row of ``coefficients`` in parallel; duration, window_start, starts, steps_per_cycle and caches are per row."""
     no_times = np.empty(0)
     no_samples = np.empty((0, window_state.shape[1]))
     for row in numba.prange(coefficients.shape[0]):
@@ -933,7 +935,13 @@ def integrate_physical_batch(
             window_state[row],
             end_state[row],
             extras[row],
+            caches[row],
         )
+
+
+def new_caches(n: int) -> np.ndarray:
+    """Empty step-matrix caches for n designs, shape (n, CACHE_ROWS + 1, 3 + N_PACK)."""
+    return np.full((n, CACHE_ROWS + 1, 3 + N_PACK), np.nan)
 
 
 def launch_states(coefficients, n_state: int, initial_speed_mps: float) -> np.ndarray:
@@ -1007,6 +1015,7 @@ def evaluate_physical_batch(designs, settings, constants, steps_per_cycle, speed
             sub_end,
             sub_extras,
             sub_status,
+            new_caches(len(rows)),
         )
         window_state[rows], end_state[rows], extras[rows], status[rows] = sub_state, sub_end, sub_extras, sub_status
         cycle_x[rows] = sub_cycles

@@ -31,7 +31,7 @@ def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None
     from .design import FixedConstants, as_design_array, validate_design_array
     from .metrics import cycle_x_length, whole_cycle_window_start
     from .model_options import PLANAR_MODEL, STAND_IN_MOTOR
-    from .physical_batch import N_EXTRAS, integrate_physical_batch, launch_states, physical_steps_per_cycle
+    from .physical_batch import N_EXTRAS, integrate_physical_batch, launch_states, new_caches, physical_steps_per_cycle
 
     constants = FixedConstants() if constants is None else constants
     options = PLANAR_MODEL if options is None else options
@@ -57,7 +57,7 @@ def evaluate_planar_batch(designs, settings=ep.EpisodeSettings(), constants=None
             coefficients, np.full(len(rows), settings.duration_s), np.ascontiguousarray(window_start[rows]),
             launch_states(coefficients, PLANAR_STATE_SIZE, settings.initial_speed_mps),
             physical_steps_per_cycle(coefficients, motor, steps_per_cycle), float(speed_limit_mps),
-            sub["cycles"], sub["window"], sub["end"], sub["extras"], sub_status,
+            sub["cycles"], sub["window"], sub["end"], sub["extras"], sub_status, new_caches(len(rows)),
         )
         window_state[rows], end_state[rows], extras[rows], status[rows] = sub["window"], sub["end"], sub["extras"], sub_status
         cycle_x[rows] = sub["cycles"]
