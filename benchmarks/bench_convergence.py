@@ -4,7 +4,8 @@
 Run: ``python benchmarks/bench_convergence.py`` (after ``source scripts/env.sh``); ``--objectives``,
 ``--methods``, ``--seeds`` narrow it, ``--front`` adds the default Pareto front, ``--main-job`` times
 ``ucika-main`` and ``ucika-main --pareto`` against the old defaults, ``--establish`` runs the long
-searches behind :data:`BEST_KNOWN`.
+searches behind :data:`BEST_KNOWN`, ``--episode-mode periodic`` evaluates every episode's steady
+cycle instead of the 30 s window (``both``: each problem in both modes, one after the other).
 
 Every run goes through the optimiser node's run loop (:func:`ucika_optimiser.run.run_optimisation`,
 :func:`ucika_optimiser.pareto.run_pareto`) with the in-process batch evaluator instead of ROS workers
@@ -33,6 +34,7 @@ import numpy as np
 
 from ucika_optimiser.strategies.pso import PSOSettings
 from ucika_optimiser.run import GEAR, RunSettings, in_process_evaluator, objective_value, run_optimisation
+from ucika_sim.physics.episode import EpisodeSettings
 from ucika_sim.physics.metrics import OBJECTIVE_DIRECTIONS
 from ucika_sim.physics.model_options import GEAR_RATIOS
 
@@ -66,10 +68,10 @@ METHODS = {
 }
 
 
-def settings_for(objective: str, method: str, seed: int, **multistart) -> RunSettings:
+def settings_for(objective: str, method: str, seed: int, episode_mode: str = "window", **multistart) -> RunSettings:
     spec = dict(METHODS[method])
     pso = PSOSettings(seed=seed, **spec.pop("pso", {}))
-    settings = PROBLEMS[objective](pso=pso, **spec)
+    settings = PROBLEMS[objective](pso=pso, episode=EpisodeSettings(episode_mode=episode_mode), **spec)
     if multistart:
         settings = RunSettings.from_dict({**settings.to_dict(), "multistart": {**settings.to_dict()["multistart"], **multistart}})
     return settings
@@ -84,9 +86,9 @@ def gap(value: float, objective: str) -> float:
     return sign * (best - value) / abs(best)
 
 
-def one_run(objective: str, method: str, seed: int, **multistart) -> dict:
+def one_run(objective: str, method: str, seed: int, episode_mode: str = "window", **multistart) -> dict:
     """One seeded run: its best value, gap, episodes, wall time, and the episodes to come within 1%."""
-    settings = settings_for(objective, method, seed, **multistart)
+    settings = settings_for(objective, method, seed, episode_mode, **multistart)
     started = time.perf_counter()
     stamps = []
     result = run_optimisation(settings, in_process_evaluator(settings), on_episode=lambda *_: stamps.append(time.perf_counter()))
@@ -182,7 +184,9 @@ def main(argv=None) -> int:
     parser.add_argument("--front", action="store_true", help="also the default Pareto front over the seeds")
     parser.add_argument("--main-job", action="store_true", help="also time ucika-main and ucika-main --pareto")
     parser.add_argument("--establish", action="store_true", help="the long searches behind BEST_KNOWN instead")
+    parser.add_argument("--episode-mode", choices=("window", "periodic", "both"), default="window")
     args = parser.parse_args(argv)
+    modes = ("window", "periodic") if args.episode_mode == "both" else (args.episode_mode,)
     seeds = list(range(args.seeds))
     print(f"bench_convergence: {time.strftime('%Y-%m-%d')}, seeds {seeds[0]}-{seeds[-1]}; best known: "
           + ", ".join(f"{name} {value:.6g}" for name, value in BEST_KNOWN.items()))
@@ -196,8 +200,9 @@ def main(argv=None) -> int:
     for objective in args.objectives:
         print(f"\n{objective} ({'paper' if objective == 'eta_froude' else 'physical'} model)")
         for method in args.methods:
-            runs = [one_run(objective, method, seed) for seed in seeds]
-            print(f"  {method:10s} {summarise(runs)}", flush=True)
+            for mode in modes:
+                runs = [one_run(objective, method, seed, mode) for seed in seeds]
+                print(f"  {method:10s} {mode:8s} {summarise(runs)}", flush=True)
             better = [run for run in runs if run["gap"] < -1e-6]
             if better:
                 best = min(better, key=lambda run: run["gap"])

@@ -36,6 +36,22 @@ def test_evaluate_takes_a_design_and_the_reference_integrator_agrees():
     assert fast["mean_speed"] == pytest.approx(reference["mean_speed"], rel=1e-6)
 
 
+def test_evaluate_solves_for_the_periodic_swim():
+    from ucika_sim.physics.batch import evaluate_batch
+    from ucika_sim.physics.design import TABLE1
+    from ucika_sim.physics.episode import EpisodeSettings
+    from ucika_sim.physics.model_options import PHYSICAL
+
+    result = run("ucika-evaluate", "--model", "physical", "--episode-mode", "periodic")
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads(result.stdout)
+    expected = evaluate_batch([TABLE1], EpisodeSettings(episode_mode="periodic"), options=PHYSICAL).episode(0)
+    assert metrics["mean_speed"] == expected.mean_speed and metrics["time_to_steady"] is None
+    assert abs(metrics["power_balance_error"]) < 1e-6  # one steady cycle: thrust and drag power balance
+    bad = run("ucika-evaluate", "--episode-mode", "steady")
+    assert bad.returncode == 2 and "invalid choice: 'steady'" in bad.stderr
+
+
 def test_evaluate_runs_the_physical_model_with_a_gear_ratio():
     from ucika_sim.physics.batch import evaluate_batch
     from ucika_sim.physics.design import TABLE1
@@ -87,6 +103,7 @@ def test_evaluate_runs_the_planar_model_and_a_biased_tail_turns():
         (["--tail-bias", "0.1"], ["--tail-bias", "--model planar"]),
         (["--model", "planar", "--tail-bias", "1"], ["tail_bias_rad", "0.523599"]),
         (["--model", "planar", "--tail-bias", "nan"], ["tail_bias_rad", "finite"]),
+        (["--episode-mode", "periodic", "--integrator", "reference"], ["--episode-mode periodic", "batch"]),
     ],
 )
 def test_evaluate_rejects_bad_input_clearly(args, words):
@@ -138,6 +155,9 @@ def test_main_job_on_the_physical_model_gives_a_design_that_swims(tmp_path):
     summary = json.loads((run_folder / "summary.json").read_text())
     assert summary["model"] == "physical" and summary["objective"] == "eta_electrical" and summary["direction"] == "maximise"
     assert summary["settings"]["strategy"] == "multistart"
+    assert summary["settings"]["episode"]["episode_mode"] == "periodic"
+    assert summary["periodic_solve"]["not_converged"] == 0 and summary["periodic_solve"]["episodes"] >= 100
+    assert "episode_mode periodic" in (run_folder / "summary.md").read_text()
     assert summary["best_value"] >= 0.99 * BEST_KNOWN["eta_electrical"]
     best = summary["best_metrics"]
     launch = summary["settings"]["episode"]["initial_speed_mps"]

@@ -281,3 +281,23 @@ def test_the_multistart_run_is_bit_identical_and_a_killed_run_resumes_to_it():
     resumed = run_optimisation(settings, evaluator, recorded={design_key(r.design): r for r in logged})
     assert resumed.episodes_reused >= len(logged) and resumed.episodes_reused + resumed.episodes_evaluated == len(first.records)
     assert np.array_equal(resumed.best_design, first.best_design) and resumed.history == first.history
+
+
+def test_the_periodic_mode_counts_a_converged_cycle_as_steady_and_refuses_one_that_is_not():
+    """No launch, no time to steady: the steady rule asks the periodic solve instead, in the run loop and in
+    the resume check's view of a record."""
+    import dataclasses
+
+    from ucika_optimiser.rules import eligibility_violation
+    from ucika_sim.physics.episode import EpisodeSettings
+
+    periodic = RunSettings(episode=EpisodeSettings(episode_mode="periodic"))
+    record = record_of(TABLE1, periodic)
+    assert math.isnan(record.metrics["time_to_steady"]) and record.periodic_converged
+    assert objective_value(record, periodic) == pytest.approx(record.metrics["eta_froude"])
+    assert ineligibility(record, periodic) == "" and eligibility_violation(record, periodic) == 0.0
+    unconverged = dataclasses.replace(record, periodic_converged=False)
+    assert ineligibility(unconverged, periodic) == "its periodic cycle did not converge, even marching 30 s"
+    assert math.isnan(objective_value(unconverged, periodic)) and eligibility_violation(unconverged, periodic) == 1.0
+    # The same record under the window's rule: no time to steady, so not steady.
+    assert "not steady" in ineligibility(record, RunSettings())

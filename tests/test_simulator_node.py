@@ -461,6 +461,21 @@ def test_bad_episode_requests_fail_clearly_and_the_node_keeps_serving(probe, ros
     assert batch.outcomes[0].mean_speed_mps == batch.outcomes[2].mean_speed_mps == pytest.approx(table1_speed(), rel=1e-9)
     empty = probe.call(RunEpisodeBatch, "/run_episode_batch", RunEpisodeBatch.Request(designs=[]))
     assert list(empty.outcomes) == []
+    # The periodic mode through the service: the steady cycle, said how it was found, the same as the core's.
+    periodic = probe.call(RunEpisodeBatch, "/run_episode_batch",
+                          RunEpisodeBatch.Request(designs=[good, nan_design], episode_mode="periodic")).outcomes
+    from ucika_sim.physics.batch import evaluate_batch
+    from ucika_sim.physics.episode import EpisodeSettings
+
+    core = evaluate_batch([TABLE1], EpisodeSettings(episode_mode="periodic"))
+    assert [o.status for o in periodic] == [0, EpisodeOutcome.STATUS_INVALID_DESIGN]
+    assert periodic[0].episode_mode == "periodic" and periodic[0].periodic_converged and not periodic[0].periodic_fallback
+    assert periodic[0].periodic_periods == core.periodic.periods[0] > 0
+    assert periodic[0].mean_speed_mps == core["mean_speed"][0] and math.isnan(periodic[0].time_to_steady_s)
+    window = probe.call(RunEpisode, "/run_episode", RunEpisode.Request(design=good)).outcome
+    assert window.episode_mode == "window" and window.periodic_periods == 0
+    bad_mode = probe.call(RunEpisode, "/run_episode", RunEpisode.Request(design=good, episode_mode="steady")).outcome
+    assert bad_mode.status == EpisodeOutcome.STATUS_INVALID_REQUEST and "episode_mode = 'steady'" in bad_mode.message
 
 
 @pytest.mark.timeout(60)

@@ -50,6 +50,7 @@ def _write_summary(folder, result, table1: EpisodeRecord, run_settings, seed: in
         "episodes_evaluated": result.episodes_evaluated,
         "episodes_reused": result.episodes_reused,
         "failed_episodes": result.failures,
+        "periodic_solve": periodic_solve(result.records, run_settings),
         "seed": seed,
         "settings": run_settings.to_dict(),
         **extra,
@@ -79,6 +80,27 @@ def write_summary(folder, result: RunResult, table1: EpisodeRecord, table1_value
         "table1_value": table1_value,
     }
     return _write_summary(folder, result, table1, settings, settings.pso.seed, own, extra, summary_markdown)
+
+
+def periodic_solve(records, run_settings) -> Optional[dict]:
+    """How the periodic mode found the run's swims: episodes, fallbacks to time-marching and cycles that did
+    not converge (None in the window mode)."""
+    if run_settings.episode.episode_mode != "periodic":
+        return None
+    ran = [record for record in records if record.ok]
+    return {
+        "episodes": len(ran),
+        "fallbacks": sum(record.periodic_fallback for record in ran),
+        "not_converged": sum(not record.periodic_converged for record in ran),
+    }
+
+
+def _mode_line(summary: dict) -> list:
+    solve = summary.get("periodic_solve")
+    if not solve:
+        return ["Episodes: the 30 s window from the launch (episode_mode window).", ""]
+    return [f"Episodes: each design's steady cycle solved for (episode_mode periodic): {solve['episodes']} swims, "
+            f"{solve['fallbacks']} fell back to time-marching, {solve['not_converged']} did not converge.", ""]
 
 
 def reproducibility(search: dict, strategy: str) -> Optional[dict]:
@@ -121,6 +143,7 @@ def summary_markdown(summary: dict) -> str:
         f"({_search_line(summary)}).",
         f"Best {summary['objective']}: {_fmt(summary['best_value'])} (Table 1: {_fmt(summary['table1_value'])}).",
         "",
+        *_mode_line(summary),
         "Limits that hold the optimum where it is:",
         "",
         *([f"- {line}" for line in summary.get("best_binding_limits") or []] or ["- none: the optimum is interior"]),
@@ -333,6 +356,7 @@ def pareto_markdown(summary: dict) -> str:
         f"{mopso['n_particles']} particles x {mopso['n_iterations']} iterations), the eligibility rules and "
         f"constraints of the single-objective run.",
         "",
+        *_mode_line(summary),
     ]
     if not summary["front"]:
         return "\n".join(lines + ["No eligible design was found: the front is empty.", ""])

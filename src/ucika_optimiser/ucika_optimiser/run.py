@@ -282,6 +282,8 @@ class EpisodeRecord:
     worker: str = ""
     #: The periodic mode's solve held its tolerances (always True in the window mode).
     periodic_converged: bool = True
+    #: The periodic mode's solve fell back to time-marching (always False in the window mode).
+    periodic_fallback: bool = False
 
     @property
     def ok(self) -> bool:
@@ -494,6 +496,7 @@ def in_process_evaluator(settings: RunSettings, steps_per_cycle: Optional[int] =
                 message=batch.messages[row],
                 worker="in-process",
                 periodic_converged=bool(batch.periodic.converged[row]) if batch.periodic is not None else True,
+                periodic_fallback=bool(batch.periodic.fallback[row]) if batch.periodic is not None else False,
             )
             for row in range(len(batch))
         ]

@@ -65,6 +65,7 @@ def record_from_outcome(outcome: EpisodeOutcome, worker: str = "") -> EpisodeRec
     return EpisodeRecord(
         design=conv.design_row(outcome.design), metrics=metrics, status=int(outcome.status), message=outcome.message, worker=worker,
         periodic_converged=bool(outcome.periodic_converged) if periodic else True,
+        periodic_fallback=bool(outcome.periodic_fallback) if periodic else False,
     )
 
 
@@ -75,6 +76,7 @@ def outcome_from_record(record: EpisodeRecord, settings: RunSettings, objective_
         steady_start_s=settings.episode.steady_start_s,
         episode_mode=settings.episode.episode_mode,
         periodic_converged=record.periodic_converged,
+        periodic_fallback=record.periodic_fallback,
         status=int(record.status),
         message=record.message,
         objective_value=float(objective_value),
