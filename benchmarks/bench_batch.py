@@ -230,7 +230,7 @@ PERIODIC_MODELS = {
 def periodic_section(designs, args) -> None:
     from ucika_sim.physics.episode import EpisodeSettings
     from ucika_sim.physics.model_options import PAPER, PLANAR_MODEL
-    from ucika_sim.physics.periodic_batch import settled_reference
+    from ucika_sim.physics.long_time import settled_reference
 
     periodic_settings = EpisodeSettings(episode_mode="periodic")
     n = len(designs)

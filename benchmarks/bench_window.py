@@ -3,8 +3,10 @@
     python benchmarks/bench_window.py [--designs 64] [--seed 7]
 
 Both with the batch evaluator: the window mode (30 s, means over whole tail
-cycles after 15 s) against a long-time reference (300 s, means over whole
-cycles after 270 s; its own settling is checked against 600 s), for the paper's
+cycles after 15 s) against the long-time reference
+(:func:`ucika_sim.physics.long_time.long_time_reference`: 300 s, every mean
+over the whole cycles of the last 30 s; its own settling is checked against
+600 s), for the paper's
 and the physical model, on bench_batch's 64 designs. Relative differences of
 the mean speed, the electrical power and eta_electrical (physical model),
 median and worst, over all designs and over the slower half, where the 30 s
@@ -22,11 +24,9 @@ from ucika_sim.physics.batch import evaluate_batch
 from ucika_sim.physics.design import random_designs
 from ucika_sim.physics.episode import EpisodeSettings
 from ucika_sim.physics.model_options import PAPER, PHYSICAL
+from ucika_sim.physics.long_time import long_time_reference
 
 WINDOW = EpisodeSettings(duration_s=30.0, steady_start_s=15.0)
-LONG = EpisodeSettings(duration_s=300.0, steady_start_s=270.0)
-#: The reference's own check: twice as long.
-LONGER = EpisodeSettings(duration_s=600.0, steady_start_s=570.0)
 
 
 def relative(a, b):
@@ -46,9 +46,9 @@ def main() -> None:
         window = evaluate_batch(designs, WINDOW, options=options)
         window_s = time.perf_counter() - started
         started = time.perf_counter()
-        long = evaluate_batch(designs, LONG, options=options)
+        long = long_time_reference(designs, options=options)
         long_s = time.perf_counter() - started
-        longer = evaluate_batch(designs, LONGER, options=options)
+        longer = long_time_reference(designs, options=options, duration_s=600.0)  # the reference's own check
         ok = np.isfinite(window["mean_speed"]) & np.isfinite(long["mean_speed"]) & (long["mean_speed"] > 0)
         slow = ok & (long["mean_speed"] <= np.median(long["mean_speed"][ok]))
         print(f"{name} model: {ok.sum()} of {len(designs)} designs finite; window {window_s:.2f} s, 300 s reference {long_s:.2f} s")

@@ -11,7 +11,8 @@ from ucika_sim.physics.episode import EpisodeSettings
 from ucika_sim.physics.metrics import EpisodeStatus
 from ucika_sim.physics.model_options import PAPER, PHYSICAL, PLANAR_MODEL
 from ucika_sim.physics.periodic import PeriodicSolve, solve_periodic
-from ucika_sim.physics.periodic_batch import episode_work_s, evaluate_periodic_batch, settled_reference
+from ucika_sim.physics.long_time import settled_reference
+from ucika_sim.physics.periodic_batch import episode_work_s, evaluate_periodic_batch
 
 PERIODIC = EpisodeSettings(episode_mode="periodic")
 #: Table 1 and 20 random designs inside the bounds.

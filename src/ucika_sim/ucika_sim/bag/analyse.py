@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from ucika_sim.bag import stamps
 from ucika_sim.physics import analysis
 from ucika_sim.physics.design import DESIGN_FIELDS, Design, FixedConstants
+from ucika_sim.physics.episode import EPISODE_MODES
 
 POSE_TYPES = (
     "geometry_msgs/msg/PoseStamped",
@@ -290,6 +291,11 @@ def _settings(settings) -> dict | None:
             raise AnalysisError(f"settings.{part} is {_shown(value)}, not a JSON object")
         if numbers_only:
             for key, item in value.items():
+                if part == "episode" and key == "episode_mode":
+                    # The one word of the episode's settings; analyse compares the swim with the window's episode either way.
+                    if item not in EPISODE_MODES:
+                        raise AnalysisError(f"settings.episode.episode_mode is {_shown(item)}, not one of {', '.join(EPISODE_MODES)}")
+                    continue
                 _json_number(item, f"settings.{part}.{key}", non_finite_text=True)
     return settings or None
 

@@ -34,7 +34,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .episode import EPISODE_MODES  # noqa: F401  (re-exported: the modes live with the settings)
 from .metrics import EpisodeStatus
 #: Converged when the surge speed's P(z) - z is below this, in units of its scale (a speed scale of
 #: 0.1 m/s: 1e-11 m/s): the slow surge mode amplifies it by 1 / (1 - its multiplier) in the means.
