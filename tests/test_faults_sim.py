@@ -107,9 +107,10 @@ def test_requests_beyond_the_work_limits_are_refused_and_the_node_keeps_serving(
     batches = [
         (RunEpisodeBatch.Request(designs=[good] * 1025, duration_s=1.0, steady_start_s=0.5), "1025 designs is more than max_batch_designs = 1024"),
         (RunEpisodeBatch.Request(designs=[good] * 1000, duration_s=3600.0, steady_start_s=10.0), "max_batch_episode_seconds = 100000"),
-        # The periodic mode's worst case: 40 periods and a fallback march each (600 designs x 56.6 s here).
-        (RunEpisodeBatch.Request(designs=[good] * 600, duration_s=30.0, steady_start_s=15.0, episode_mode="periodic"),
-         "periodic episodes (up to 40 tail periods and a fallback of duration_s = 30 s each) are up to"),
+        # The periodic mode's worst case: 40 periods and a fallback march each, 1000 x 126.6 s here; the same
+        # request in the window mode, 1000 x 100 s, is within the limit.
+        (RunEpisodeBatch.Request(designs=[good] * 1000, duration_s=100.0, steady_start_s=50.0, episode_mode="periodic"),
+         "1000 periodic episodes (up to 40 tail periods and a fallback of duration_s = 100 s each) are up to 126"),
     ]
     for request, words in batches:
         started = time.monotonic()
