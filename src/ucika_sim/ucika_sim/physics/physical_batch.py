@@ -767,6 +767,7 @@ def integrate_physical_one(
     frequency = c[1] / (2.0 * math.pi)
     dt = 1.0 / (frequency * steps_per_cycle)
     n_steps = int(math.ceil(duration / dt * (1.0 - 1e-14)))
+    last_whole = abs(duration - n_steps * dt) <= 1e-12 * duration
     work = np.zeros((N_STATE_ROWS, n_state))
     switch_work = np.zeros((N_SWITCH_ROWS, N_SWITCHES))
     s0, k1, s1, k_end, s_event, k_left = work[S0], work[K1], work[S1], work[K_END], work[S_EVENT], work[K_LEFT]
@@ -809,9 +810,10 @@ def integrate_physical_one(
         if cycle_end:
             step_in_cycle = 0
         # A rotor reversal within the step: the friction's tanh turns within a few omega_f of rotor
-        # speed, in a millisecond or two; the step is cut into pieces short against that turn. The
-        # last step, shortened to end with the episode, stays whole.
-        pieces = _friction_pieces(s0[ep.P_DTHETA], k1[ep.P_DTHETA], dt, c, resolution) if i < n_steps - 1 else 1
+        # speed, in a millisecond or two; the step is cut into pieces short against that turn. A last
+        # step shortened to end with the episode stays whole; a whole one is cut like the others, so
+        # that a period integrated alone (the periodic mode's map) is the period of a longer swim.
+        pieces = _friction_pieces(s0[ep.P_DTHETA], k1[ep.P_DTHETA], dt, c, resolution) if i < n_steps - 1 or last_whole else 1
         t = i * dt
         for piece in range(pieces):
             last = i == n_steps - 1 and piece == pieces - 1
