@@ -160,7 +160,8 @@ def time_main_job() -> None:
     if shutil.which("ucika-main") is None:
         sys.exit("bench_convergence.py --main-job: ucika-main is not on PATH (source scripts/env.sh)")
     jobs = [
-        ("ucika-main (default: eta_electrical, multistart)", []),
+        ("ucika-main (default: eta_electrical, multistart, periodic episodes)", []),
+        ("ucika-main --episode-mode window (the 30 s episode)", ["--episode-mode", "window"]),
         ("ucika-main, old default (cost_of_transport, PSO 5 x 40)", ["--objective", "cost_of_transport", "--strategy", "pso"]),
         ("ucika-main --pareto (default: speed, eta_electrical, epsilon)", ["--pareto"]),
         ("ucika-main --pareto, old default (speed, cost_of_transport, MOPSO 20 x 25)",

@@ -404,3 +404,11 @@ def test_ucika_main_refuses_bad_arguments_in_one_line_before_starting_anything(t
     code, output, took = ucika_main('--runs-root', str(tmp_path / 'runs'), '--no-replay', *argument)
     assert code == 2 and all(name in output for name in names), output
     assert 'started' not in output and 'Traceback' not in output and not (tmp_path / 'runs').exists()
+
+
+@pytest.mark.timeout(120)
+def test_an_unknown_episode_mode_stops_the_run_before_it_waits_for_workers(tmp_path):
+    code, output, took = optimiser('-p', f'run_folder:={tmp_path / "run"}', '-p', 'episode_mode:=steady',
+                                   workers=('/nobody_here',), worker_wait_s=60.0)
+    line = judge(code, output, ["episode_mode = 'steady' is invalid", 'window, periodic'], took=took, within=START_S)
+    assert 'waiting up to' not in output and not (tmp_path / 'run').exists(), line
