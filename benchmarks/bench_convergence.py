@@ -50,8 +50,20 @@ BEST_KNOWN = {
     # of the default search agree to 5 digits.
     "energy_per_metre": 0.370136,
     # The paper's model: its efficiency passes 1 (no losses), at A 0.1325 rad, f 0.510 Hz, a 0.020,
-    # b 0.0703, l2 0.030, L 0.400, CC 0.150 m (multi-start, seeds 0-9).
+    # b 0.0703, l2 0.030, L 0.400, CC 0.150 m (multi-start, seeds 0-9). An artifact of the window:
+    # its 15 s hold 7.65 tail cycles at 0.51 Hz; that design's steady cycle gives 0.966.
     "eta_froude": 1.00491,
+}
+#: The same in the periodic mode (every episode the design's steady cycle), from the ten-seed runs of the
+#: default search, all ten seeds agreeing to 5 digits. eta_electrical and speed are the window's to 7
+#: digits: their optima settle well within the 30 s. The others' optima are slow designs whose 30 s
+#: episode had not settled: a heavier body (a = b = 0.13 m) for the cost of transport, and for the
+#: paper's eta_froude a 5 Hz stroke of 0.0135 rad, below 1.
+BEST_KNOWN_PERIODIC = {
+    **BEST_KNOWN,
+    "cost_of_transport": 0.0389146,
+    "energy_per_metre": 0.367772,
+    "eta_froude": 0.974606,
 }
 
 PROBLEMS = {
@@ -77,9 +89,9 @@ def settings_for(objective: str, method: str, seed: int, episode_mode: str = "wi
     return settings
 
 
-def gap(value: float, objective: str) -> float:
-    """Shortfall from the best known value as a share of it (0: at it; negative: better than it)."""
-    best = BEST_KNOWN[objective]
+def gap(value: float, objective: str, episode_mode: str = "window") -> float:
+    """Shortfall from the best known value (of the episode mode) as a share of it (0: at it; negative: better)."""
+    best = (BEST_KNOWN_PERIODIC if episode_mode == "periodic" else BEST_KNOWN)[objective]
     if value is None or not math.isfinite(value):
         return math.inf
     sign = -1.0 if OBJECTIVE_DIRECTIONS[objective] == "minimise" else 1.0
@@ -96,11 +108,11 @@ def one_run(objective: str, method: str, seed: int, episode_mode: str = "window"
     to_within = None
     for index, record in enumerate(result.records):
         at_catalogue = settings.model.is_paper or record.design[GEAR] in GEAR_RATIOS
-        if at_catalogue and gap(objective_value(record, settings), objective) <= 0.01:
+        if at_catalogue and gap(objective_value(record, settings), objective, episode_mode) <= 0.01:
             to_within = (index + 1, stamps[index] - started if index < len(stamps) else wall)
             break
     return {
-        "value": result.best_value, "gap": gap(result.best_value, objective), "episodes": len(result.records), "wall_s": wall,
+        "value": result.best_value, "gap": gap(result.best_value, objective, episode_mode), "episodes": len(result.records), "wall_s": wall,
         "episodes_to_1pct": None if to_within is None else to_within[0], "wall_to_1pct_s": None if to_within is None else to_within[1],
         "agreeing": (result.search or {}).get("relaxed_agreeing"), "design": None if result.best_design is None else result.best_design.tolist(),
     }
@@ -190,11 +202,12 @@ def main(argv=None) -> int:
     modes = ("window", "periodic") if args.episode_mode == "both" else (args.episode_mode,)
     seeds = list(range(args.seeds))
     print(f"bench_convergence: {time.strftime('%Y-%m-%d')}, seeds {seeds[0]}-{seeds[-1]}; best known: "
-          + ", ".join(f"{name} {value:.6g}" for name, value in BEST_KNOWN.items()))
+          + ", ".join(f"{name} {value:.6g}" for name, value in BEST_KNOWN.items())
+          + "; periodic: " + ", ".join(f"{name} {value:.6g}" for name, value in BEST_KNOWN_PERIODIC.items()))
     if args.establish:
         for objective in args.objectives:
             for seed in seeds[:5]:
-                run = one_run(objective, "multistart", seed, screen_size=256, max_starts=32, max_evaluations=60000)
+                run = one_run(objective, "multistart", seed, modes[0], screen_size=256, max_starts=32, max_evaluations=60000)
                 print(f"  {objective} seed {seed}: {run['value']:.7g} ({100 * run['gap']:+.4f}%), {run['episodes']} episodes, "
                       f"design {np.round(run['design'], 5).tolist()}", flush=True)
         return 0
@@ -204,10 +217,10 @@ def main(argv=None) -> int:
             for mode in modes:
                 runs = [one_run(objective, method, seed, mode) for seed in seeds]
                 print(f"  {method:10s} {mode:8s} {summarise(runs)}", flush=True)
-            better = [run for run in runs if run["gap"] < -1e-6]
-            if better:
-                best = min(better, key=lambda run: run["gap"])
-                print(f"  {method:10s} beat the best known: {best['value']:.7g} at {np.round(best['design'], 5).tolist()}")
+                better = [run for run in runs if run["gap"] < -1e-6]
+                if better:
+                    best = min(better, key=lambda run: run["gap"])
+                    print(f"  {method:10s} {mode:8s} beat the best known: {best['value']:.7g} at {np.round(best['design'], 5).tolist()}")
     if args.front:
         front_runs(seeds)
     if args.main_job:

@@ -35,12 +35,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .metrics import EpisodeStatus
+
 #: Converged when the surge speed's P(z) - z is below this, in units of its scale (a speed scale of
 #: 0.1 m/s: 1e-11 m/s): the slow surge mode amplifies it by 1 / (1 - its multiplier) in the means.
 PERIODIC_TOLERANCE = 1e-10
 #: The same for the other coordinates. They forget their start within a period, so their error in the
-#: means is about their residual; and the located switches of a saturated motor leave the map noisy
-#: at about 1e-9 in them (sway speed 1e-10 m/s), where the surge speed's noise is 1e-11.
+#: means is about their residual, nothing amplifies it; a tighter one costs a period more on the
+#: motor-driven designs whose located switches leave the map at about 1e-10 of rounding.
 FAST_TOLERANCE = 1e-8
 #: Broyden iterations (periods) before a design falls back to time-marching.
 MAX_SOLVE_PERIODS = 40
@@ -188,7 +189,7 @@ def solve_periodic(period_map, starts, motion, scales, frequency_hz, fallback_du
         active[rows] = ~converged[rows]
     marched = (failed | active) if fallback else np.zeros(n, dtype=bool)
     if np.any(marched):
-        _march(run, keep, starts, motion, scales, marched, converged, status, frequency_hz, tolerance, fallback_duration_s)
+        _march(run, keep, starts, motion, scales, marched, converged, status, frequency_hz, fallback_duration_s)
     solve = PeriodicSolve(periods, marched, converged, residual, motion=z, jacobian=broyden)
     return start_states, end_states, extras, status, solve
 
@@ -245,7 +246,7 @@ def coarse_to_fine(coarse_map, fine_map, starts, motion, scales, frequency_hz, f
     return result
 
 
-def _march(run, keep, starts, motion, scales, fallback, converged, status, frequency_hz, tolerance, duration_s):
+def _march(run, keep, starts, motion, scales, fallback, converged, status, frequency_hz, duration_s):
     """Time-march the ``fallback`` rows from their launch, one period at a time, in place."""
     rows = np.flatnonzero(fallback)
     scaled = starts[rows][:, motion] / scales[rows]
