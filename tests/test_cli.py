@@ -171,6 +171,7 @@ def test_main_job_on_the_physical_model_gives_a_design_that_swims(tmp_path):
     assert "binding limit" in markdown and "gear ratio" in markdown and "body lengths/s" in markdown
     assert "Limits that hold the optimum" in markdown
     assert "limits that hold it there:" in result.stdout and "local searches agree" in result.stdout and "body lengths/s" in result.stdout
+    assert "fell back to time-marching, 0 did not converge" in result.stdout
 
 
 @pytest.mark.timeout(300)

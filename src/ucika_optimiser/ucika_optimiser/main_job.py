@@ -304,6 +304,10 @@ def _main(argv=None) -> int:
                 f"ucika-main: {found['relaxed_searches_agreeing']} of {found['local_searches']} local searches agree within 1%"
                 + (f"; with any gear ratio the design would want {wanted:.3g}:1" if wanted is not None else "")
             )
+    solve = summary.get("periodic_solve")
+    if solve:
+        print(f"ucika-main: every episode its design's steady cycle: {solve['episodes']} solved, "
+              f"{solve['fallbacks']} fell back to time-marching, {solve['not_converged']} did not converge")
     return 0
 
 
