@@ -374,17 +374,19 @@ def test_a_cma_run_through_ros_is_the_in_process_run(probe, ros_processes, tmp_p
 
 @pytest.mark.timeout(300)
 def test_a_sigkilled_multistart_run_resumes_to_the_in_process_answer(probe, ros_processes, tmp_path):
-    """The physical default through ROS: killed with SIGKILL after some episodes, resumed from its bag,
-    it reaches the in-process run's answer and history bit for bit."""
+    """The main job's run through ROS (the physical default, periodic episodes): killed with SIGKILL after
+    some episodes, resumed from its bag, it reaches the in-process run's answer and history bit for bit."""
     from ucika_msgs.msg import OptimiserProgress
     from ucika_optimiser.strategies.pso import PSOSettings
     from ucika_optimiser.run import RunSettings, in_process_evaluator, run_optimisation
     from ucika_sim.bag import recover_bag
+    from ucika_sim.physics.episode import EpisodeSettings
 
     start_worker(ros_processes, probe, "/w1")
     progress = probe.listen(OptimiserProgress, "/optimiser/progress")
     run = tmp_path / "run"
-    budget = ("-p", "model:=physical", "-p", "seed:=1", "-p", "flush_period_s:=0.05", "-p", "record_best_trajectory:=false")
+    budget = ("-p", "model:=physical", "-p", "seed:=1", "-p", "flush_period_s:=0.05", "-p", "record_best_trajectory:=false",
+              "-p", "episode_mode:=periodic")
     optimiser = ros_processes.run("ucika_optimiser", "optimiser", *optimiser_args(run, *budget))
     probe.spin_until(lambda: progress and progress[-1].episodes_done >= 300, 120, "300 episodes")
     optimiser.send_signal(signal.SIGKILL)
@@ -395,9 +397,10 @@ def test_a_sigkilled_multistart_run_resumes_to_the_in_process_answer(probe, ros_
     resumed = ros_processes.run("ucika_optimiser", "optimiser", "--ros-args", "-p", f"resume:={run}", "-p", "progress_bar:=false")
     assert wait_exit(resumed, 240) == 0, process_log(resumed)
     summary = json.loads((run / "summary.json").read_text())
-    settings = RunSettings.physical(pso=PSOSettings(seed=1))
+    settings = RunSettings.physical(pso=PSOSettings(seed=1), episode=EpisodeSettings(episode_mode="periodic"))
     expected = run_optimisation(settings, in_process_evaluator(settings))
     assert summary["settings"]["strategy"] == "multistart" and summary["objective"] == "eta_electrical"
+    assert summary["settings"]["episode"]["episode_mode"] == "periodic" and summary["periodic_solve"]["not_converged"] == 0
     assert summary["history"] == expected.history
     assert summary["best_design"] == dict(zip(summary["best_design"], expected.best_design.tolist()))
     assert summary["episodes_reused"] == len(finished)
