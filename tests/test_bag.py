@@ -997,3 +997,28 @@ def test_a_resumed_writer_that_died_is_found_and_recovered(tmp_path):
     with bag.BagWriter(folder, resume=True) as writer:
         writer.write('/episodes', outcome(6), 1_006)
     assert bag.bag_info(folder)['message_count'] == 7
+
+
+def test_the_salvageable_count_is_what_recover_keeps_and_more_than_the_last_flush(tmp_path):
+    """A writer killed between flushes: the chunks that filled up since its last flush reached the file, so the
+    count of its last flush is short; salvageable_message_count, which writes nothing, is what recover keeps."""
+    import shutil
+
+    from ucika_sim.bag import bag_info, recover_bag, salvageable_message_count
+
+    folder = tmp_path / 'killed'
+    writer = bag.BagWriter(folder, flush_period_s=None, chunk_size=2048, background_flush=False)
+    for i in range(300):
+        writer.write('/fish/pose', pose(i), 1_700_000_000_000_000_000 + i)
+        if i == 20:
+            writer.flush()
+    flushed = writer.flushed_message_count
+    writer._file.flush()  # what the OS holds of a writer that is killed now; no footer
+    path = writer.file_path
+    shutil.copy(path, tmp_path / 'copy.mcap')
+    writer._file.close()
+    counted = salvageable_message_count(tmp_path / 'copy.mcap')
+    assert flushed == 21 < counted < 300
+    shutil.copy(tmp_path / 'copy.mcap', path)
+    recover_bag(folder)
+    assert bag_info(folder)['message_count'] == counted

@@ -37,7 +37,7 @@ from .errors import BagCorruptError, BagError, BagTruncatedError, BagWriteError
 from .info import bag_info, format_bag_info
 from .qos import DEFAULT_QOS, QosProfile
 from .reader import BagMessage, read_bag
-from .recovery import RecoveryResult, drop_topics, recover_bag
+from .recovery import RecoveryResult, drop_topics, recover_bag, salvageable_message_count
 from .writer import BagWriter
 
 __all__ = [
@@ -58,6 +58,7 @@ __all__ = [
     'message_type_name',
     'read_bag',
     'recover_bag',
+    'salvageable_message_count',
     'serialize_cdr',
     'type_description_hash',
 ]

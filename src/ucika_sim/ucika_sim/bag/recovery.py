@@ -255,6 +255,19 @@ def _file_is_sound(path: str) -> bool:
         return False
 
 
+def salvageable_message_count(path) -> int:
+    """The messages :func:`recover_bag` would keep of one .mcap file, counted without writing anything
+    (a full disk has no room for the rebuilt file): a sound file's count, else its intact records'."""
+    path = os.fspath(path)
+    if _file_is_sound(path):
+        return summarize_file(path).message_count
+    try:
+        _, events, _ = _salvage(path)
+    except BagCorruptError:
+        return 0
+    return sum(1 for kind, _ in events if kind == 'message')
+
+
 def recover_bag(path, keep_damaged: bool = True) -> RecoveryResult:
     """Repair a bag folder (or one .mcap file) whose writer died.
 

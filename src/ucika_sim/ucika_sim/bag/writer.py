@@ -390,7 +390,8 @@ class BagWriter:
 
     @property
     def flushed_message_count(self) -> int:
-        """Messages of this writer's file on disk as of its last good flush: what ``recover_bag`` keeps after a write fails."""
+        """Messages of this writer's file on disk as of its last good flush: at least what ``recover_bag`` keeps after a
+        write fails (chunks that fill up between flushes reach the file too; ``salvageable_message_count`` counts them)."""
         return self._flushed
 
     @property

@@ -24,7 +24,7 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ucika_sim.bag import BagError, BagWriteError, BagWriter
+from ucika_sim.bag import BagError, BagWriteError, BagWriter, salvageable_message_count
 from .node_runner import NodeStartupError, events_executor, quiet_at_shutdown, run_node
 from .parameters import StrictParameters, float_descriptor, int_descriptor
 from .recording import DEFAULT_QUEUE_DEPTH, TopicRecorder
@@ -104,9 +104,10 @@ class RecorderNode(StrictParameters, Node):
     def destroy_node(self):
         if self.bag.failure is not None:
             self.bag.close()  # leaves the file as a killed writer would, for recover
+            # Counted on disk: the writer's last flush undercounts, chunks that fill up reach the file between flushes.
             print(
                 f"recorder: disk fault: {self.bag.file_path}: {self.bag.failure.strerror or self.bag.failure}; "
-                f"{self.bag.flushed_message_count} of the {self.recorder.received} messages "
+                f"{salvageable_message_count(self.bag.file_path)} of the {self.recorder.received} messages "
                 f"received are on disk; ucika-bag recover {self.bag.folder} keeps them",
                 file=sys.stderr,
             )
