@@ -107,8 +107,11 @@ def test_an_unknown_episode_mode_is_refused_by_name():
 
 
 def test_the_periodic_work_bound_counts_the_solve_and_the_fallback():
-    assert episode_work_s([1.0, 2.0], EpisodeSettings()) == 60.0
-    assert episode_work_s([1.0, 2.0], PERIODIC) == pytest.approx(40.0 + 30.0 + 20.0 + 30.0)
+    assert episode_work_s([1.0, 2.0], 30.0, "window") == 60.0
+    assert episode_work_s([1.0, 2.0], 30.0, "periodic") == pytest.approx(40.0 + 30.0 + 20.0 + 30.0)
+    # A duration shorter than the default window start: the bound needs no settings (they were built with the
+    # default steady_start_s, 15 s, and a 5 s periodic request was refused for it).
+    assert episode_work_s([1.0], 5.0, "periodic") == pytest.approx(45.0)
 
 
 def test_broyden_solves_a_linear_map_with_a_slow_mode_in_a_few_periods():

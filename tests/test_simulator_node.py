@@ -474,6 +474,9 @@ def test_bad_episode_requests_fail_clearly_and_the_node_keeps_serving(probe, ros
     assert periodic[0].mean_speed_mps == core["mean_speed"][0] and math.isnan(periodic[0].time_to_steady_s)
     window = probe.call(RunEpisode, "/run_episode", RunEpisode.Request(design=good)).outcome
     assert window.episode_mode == "window" and window.periodic_periods == 0
+    short = probe.call(RunEpisode, "/run_episode", RunEpisode.Request(design=good, duration_s=5.0, steady_start_s=2.0,
+                                                                     episode_mode="periodic")).outcome
+    assert short.status == 0 and short.mean_speed_mps == core["mean_speed"][0]  # the duration is only the fallback's
     bad_mode = probe.call(RunEpisode, "/run_episode", RunEpisode.Request(design=good, episode_mode="steady")).outcome
     assert bad_mode.status == EpisodeOutcome.STATUS_INVALID_REQUEST and "episode_mode = 'steady'" in bad_mode.message
 

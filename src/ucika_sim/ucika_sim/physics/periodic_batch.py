@@ -164,13 +164,13 @@ def evaluate_periodic_batch(
     return metrics
 
 
-def episode_work_s(frequency_hz, settings: ep.EpisodeSettings) -> float:
+def episode_work_s(frequency_hz, duration_s: float, episode_mode: str) -> float:
     """The most simulated time [s] a batch of designs with these tail frequencies [Hz] can cost:
-    ``duration_s`` each in the window mode; in the periodic mode the solve's periods and a
-    fallback march of ``duration_s`` each (a request's size check)."""
+    ``duration_s`` [s] each in the window mode; in the periodic mode the solve's periods and a
+    fallback march of ``duration_s`` each (a request's size check, made before its settings are)."""
     frequency_hz = np.asarray(frequency_hz, dtype=float)
-    if settings.episode_mode != "periodic":
-        return float(len(frequency_hz) * settings.duration_s)
+    if episode_mode != "periodic":
+        return float(len(frequency_hz) * duration_s)
     with np.errstate(divide="ignore", invalid="ignore"):
         solve = np.where(frequency_hz > 0, MAX_SOLVE_PERIODS / frequency_hz, 0.0)
-    return float(np.sum(solve + settings.duration_s))
+    return float(np.sum(solve + duration_s))

@@ -114,7 +114,7 @@ class EpisodeServices:
             # A frequency outside the bounds is refused later with its design; here it costs the slowest tail's.
             low, high = DESIGN_BOUNDS["frequency_hz"]
             frequency = [min(max(design.frequency_hz, low), high) if math.isfinite(design.frequency_hz) else low for design in design_msgs]
-            total = episode_work_s(frequency, EpisodeSettings(duration_s=duration_s, episode_mode="periodic"))
+            total = episode_work_s(frequency, duration_s, episode_mode)
             if total > limit:
                 raise ValueError(
                     f"{n_designs} periodic episodes (up to {MAX_SOLVE_PERIODS} tail periods and a fallback of duration_s = "
