@@ -44,7 +44,7 @@ import numpy as np
 
 from ucika_sim.physics.batch import DEFAULT_STEPS_PER_CYCLE, evaluate_batch
 from ucika_sim.physics.design import Design, random_designs
-from ucika_sim.physics.model_options import PHYSICAL
+from ucika_sim.physics.model_options import PAPER, PHYSICAL, PLANAR_MODEL
 from ucika_sim.physics.reference import evaluate_physical_reference, evaluate_reference
 
 LADDER = (1e-7, 1e-8, 1e-9, 1e-10, 1e-11)
@@ -221,15 +221,14 @@ def planar_section(designs, args) -> None:
 
 #: Per model: its options and the (speed, power, efficiency) metrics scored against the reference.
 PERIODIC_MODELS = {
-    "paper": (None, ("mean_speed", "mean_motor_power", "eta_froude")),
+    "paper": (PAPER, ("mean_speed", "mean_motor_power", "eta_froude")),
     "physical": (PHYSICAL, ("mean_speed", "mean_electrical_power", "eta_electrical")),
-    "planar": ("planar", ("mean_speed", "mean_electrical_power", "eta_electrical")),
+    "planar": (PLANAR_MODEL, ("mean_speed", "mean_electrical_power", "eta_electrical")),
 }
 
 
 def periodic_section(designs, args) -> None:
     from ucika_sim.physics.episode import EpisodeSettings
-    from ucika_sim.physics.model_options import PAPER, PLANAR_MODEL
     from ucika_sim.physics.long_time import settled_reference
 
     periodic_settings = EpisodeSettings(episode_mode="periodic")
@@ -237,7 +236,6 @@ def periodic_section(designs, args) -> None:
     print()
     print(f"periodic mode against the 30 s window, {n} designs, {args.steps_per_cycle} steps/cycle")
     for name, (options, names) in PERIODIC_MODELS.items():
-        options = {None: PAPER, "planar": PLANAR_MODEL}.get(options, options)
         evaluate_batch(designs[:2], periodic_settings, options=options)  # JIT warm-up (or cache load)
         window_times, periodic_times = [], []
         for _ in range(5):

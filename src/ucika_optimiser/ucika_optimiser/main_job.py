@@ -31,6 +31,7 @@ import time
 from . import processes
 from .disk import check_writable, describe
 from ucika_optimiser.ros.replay import ReplayProcesses, replay
+from ucika_sim.physics.episode import EPISODE_MODES
 
 
 def checked_params_file(path) -> pathlib.Path:
@@ -127,7 +128,7 @@ def _main(argv=None) -> int:
         help="a ROS parameters file for the optimiser (ucika-bag fit's fitted_parameters.yaml: optimise the fitted robot)",
     )
     parser.add_argument(
-        "--episode-mode", choices=("window", "periodic"), default=None,
+        "--episode-mode", choices=EPISODE_MODES, default=None,
         help="periodic (default): each design's steady swim solved for; window (--paper's default): "
         "the paper's 30 s episode from the launch",
     )

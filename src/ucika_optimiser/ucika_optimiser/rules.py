@@ -124,9 +124,8 @@ def eligibility_violation(record, settings) -> float:
             shortfalls.append(0.0 if record.periodic_converged else 1.0)
         elif settings.require_steady:
             shortfalls.append((metrics["time_to_steady"] - settings.episode.steady_start_s) / settings.episode.duration_s)
-        if settings.require_steady:
-            if not settings.model.is_paper:
-                shortfalls.append(abs(metrics["power_balance_error"]) - settings.max_power_balance_error)
+        if settings.require_steady and not settings.model.is_paper:
+            shortfalls.append(abs(metrics["power_balance_error"]) - settings.max_power_balance_error)
         if settings.model.motor:
             shortfalls.append(metrics["rms_current_ratio"] - settings.max_rms_current_ratio)
             shortfalls.append(metrics["tracking_error_ratio"] - settings.max_tracking_error_ratio)

@@ -277,6 +277,8 @@ def _design(fields: dict) -> Design:
 
 #: The parts of a run's settings analyse reads, and which of them hold only numbers.
 SETTINGS_PARTS = {"episode": True, "motor": True, "model": False}
+#: The words among those numbers, and the values each may take.
+SETTINGS_WORDS = {("episode", "episode_mode"): EPISODE_MODES}
 
 
 def _settings(settings) -> dict | None:
@@ -291,12 +293,11 @@ def _settings(settings) -> dict | None:
             raise AnalysisError(f"settings.{part} is {_shown(value)}, not a JSON object")
         if numbers_only:
             for key, item in value.items():
-                if part == "episode" and key == "episode_mode":
-                    # The one word of the episode's settings; analyse compares the swim with the window's episode either way.
-                    if item not in EPISODE_MODES:
-                        raise AnalysisError(f"settings.episode.episode_mode is {_shown(item)}, not one of {', '.join(EPISODE_MODES)}")
-                    continue
-                _json_number(item, f"settings.{part}.{key}", non_finite_text=True)
+                words = SETTINGS_WORDS.get((part, key))
+                if words is None:
+                    _json_number(item, f"settings.{part}.{key}", non_finite_text=True)
+                elif item not in words:
+                    raise AnalysisError(f"settings.{part}.{key} is {_shown(item)}, not one of {', '.join(words)}")
     return settings or None
 
 

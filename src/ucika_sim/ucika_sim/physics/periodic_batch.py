@@ -94,7 +94,7 @@ def evaluate_periodic_batch(
     iterations before a design falls back.
     """
     from .model import model_coefficients, physical_coefficients
-    from .physical_batch import launch_states, physical_steps_per_cycle
+    from .physical_batch import N_EXTRAS, launch_states, physical_steps_per_cycle
     from .planar import PLANAR, PLANAR_STATE_SIZE, YAW_RATE, planar_coefficients
 
     designs = as_design_array(designs)
@@ -108,7 +108,7 @@ def evaluate_periodic_batch(
     status = np.full(n, int(EpisodeStatus.INVALID_DESIGN), dtype=np.int64)
     solve = PeriodicSolve(np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.ones(n, dtype=bool), np.full(n, np.nan),
                           coarse_periods=np.zeros(n, dtype=np.int64))
-    extras = None
+    extras = np.full((n, N_EXTRAS), np.nan)  # the paper's kernel has none: its rows stay NaN, unread
     if len(rows):
         valid = designs[rows]
         if n_state == ep.STATE_SIZE:
@@ -137,8 +137,7 @@ def evaluate_periodic_batch(
             coarse_map, period_map, starts, motion, _scales(coefficients, motion, kinds), valid[:, 1], settings.duration_s,
             max_periods=max_solve_periods)
         start_state[rows], end_state[rows], status[rows] = first, last, row_status
-        extras = np.full((n, row_extras.shape[1]), np.nan)
-        extras[rows] = row_extras
+        extras[rows, : row_extras.shape[1]] = row_extras
         for name in ("periods", "fallback", "converged", "residual", "coarse_periods"):
             getattr(solve, name)[rows] = getattr(row_solve, name)
     messages = [str(error) if error is not None else "" for error in errors]
@@ -148,18 +147,14 @@ def evaluate_periodic_batch(
     if n_state == ep.STATE_SIZE:
         metrics = compute_metrics(designs, settings, start_state, end_state, no_cycles, status, messages, constants,
                                   window_start_s=0.0, duration_s=period_s, steady_means=True)
+    elif planar:
+        from .planar_batch import planar_batch_metrics
+
+        metrics = planar_batch_metrics(designs, settings, np.zeros(n), start_state, end_state, no_cycles, status, extras,
+                                       options, motor, planar, messages, constants, period_s, True)
     else:
-        from .physical_batch import N_EXTRAS
-
-        extras = np.full((n, N_EXTRAS), np.nan) if extras is None else extras
-        if planar:
-            from .planar_batch import planar_batch_metrics
-
-            metrics = planar_batch_metrics(designs, settings, np.zeros(n), start_state, end_state, no_cycles, status, extras,
-                                           options, motor, planar, messages, constants, period_s, True)
-        else:
-            metrics = compute_physical_metrics(designs, settings, np.zeros(n), start_state, end_state, no_cycles, status,
-                                               extras, options, motor, messages, constants, period_s, True)
+        metrics = compute_physical_metrics(designs, settings, np.zeros(n), start_state, end_state, no_cycles, status,
+                                           extras, options, motor, messages, constants, period_s, True)
     metrics.periodic = solve
     return metrics
 

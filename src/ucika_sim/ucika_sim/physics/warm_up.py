@@ -28,7 +28,6 @@ def warm_kernels(design: Design = TABLE1, constants: FixedConstants = FixedConst
     variants = (ModelOptions(), PHYSICAL, PHYSICAL.replace(tail_model="kinematic"), PLANAR_MODEL, PLANAR_MODEL.replace(tail_model="kinematic"))
     for options in variants:
         evaluate_batch([design], short, constants, options=options)
-        evaluate_batch([design], EpisodeSettings(duration_s=1.0, steady_start_s=0.5, episode_mode="periodic"), constants, options=options)
         simulate_trajectory(design, short, 0.5, constants, options=options)
         live = LiveSimulation(design, constants, options=options)
         live.advance_to(0.01, (0.0, 0.0, 0.0, 0.0))
